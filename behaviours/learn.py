@@ -6,6 +6,12 @@ the estimate's confidence) and, when the person gave one since, their SAM
 self-report mapped onto the same circumplex reward (valence 1..9 and arousal
 1..9 rescaled to [-1, 1]; r = sign(V) * min(1, sqrt(V^2 + A^2))). The update
 runs on the policy worker; the leaf is RUNNING until it is done.
+
+With `[reward] reaction = "change"` (the default) the affect part is the change
+in that reward since the affect the response answered: a person's mood carries
+over from turn to turn, so its level mostly credits a response for what came
+before it (on the simulator the level correlated 0.72 with the person's mood and
+~0.3 with the response's own effect). `"level"` scores the reward itself.
 """
 
 import logging
@@ -50,10 +56,18 @@ class Learn(PepperLeaf, register=False):
         self._future: Future[LearnStats] | None = None
         self._score = 0.0
         self._used_sam: SelfReportEvent | None = None
+        # The affect reward before the response now being scored (for reaction = "change").
+        self._before: float | None = None
+        self._seen_affect: FusedAffect | None = None
 
     def begin(self) -> Status | None:
         self._future = None
         conversation = self.services.conversation
+        affect = self.optional_input("affect")
+        before = self._before
+        if affect is not None and affect is not self._seen_affect and affect.fused.confidence > 0:
+            self._seen_affect = affect
+            self._before = affect_reward(affect.fused)
         response = self.optional_input("response")
         context = self.optional_input("context")
         if response is None or context is None:
@@ -62,7 +76,7 @@ class Learn(PepperLeaf, register=False):
         if response is conversation.learnt:
             self.feedback_message = "already learnt from the last response"
             return Status.SUCCESS
-        score = self._score_of(self.optional_input("affect"), self.optional_input("sam"))
+        score = self._score_of(affect, before, self.optional_input("sam"))
         if score is None:
             self.feedback_message = "no reaction to learn from"
             return Status.SUCCESS
@@ -78,13 +92,18 @@ class Learn(PepperLeaf, register=False):
         self.feedback_message = f"learning from score {score:+.2f}"
         return None
 
-    def _score_of(self, affect: FusedAffect | None, sam: SelfReportEvent | None) -> float | None:
+    def _score_of(
+        self, affect: FusedAffect | None, before: float | None, sam: SelfReportEvent | None
+    ) -> float | None:
         settings = self.services.settings
         total = 0.0
         weight = 0.0
         if affect is not None and affect.fused.confidence > 0:
+            reward = affect_reward(affect.fused)
+            if settings.reaction == "change":
+                reward -= before if before is not None else 0.0
             w = settings.affect_weight * affect.fused.confidence
-            total += w * affect_reward(affect.fused)
+            total += w * reward
             weight += w
         if sam is not None and sam is not self._used_sam and settings.self_report_weight > 0:
             self._used_sam = sam

@@ -8,6 +8,7 @@ real Pepper, with any estimator and policy.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Literal
 
 from behaviours.conversation import Conversation
 from behaviours.worker import PolicyWorker
@@ -32,6 +33,7 @@ class LeafSettings:
     wait_slice_s: float = 0.1
     affect_weight: float = 1.0
     self_report_weight: float = 0.5
+    reaction: Literal["change", "level"] = "change"
     reconnect_wait_s: float = 30.0
 
 

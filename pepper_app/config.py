@@ -18,7 +18,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from behaviours.conversation import ANONYMOUS
 from hardware.factory import BACKENDS, make_config
@@ -85,10 +85,15 @@ class RuntimeConfig:
 
 @dataclass(frozen=True)
 class RewardConfig:
-    """Weights of the reward sources the Learn leaf combines into one score."""
+    """Weights of the reward sources the Learn leaf combines into one score.
+
+    `reaction`: "change" scores a response by how much the person's affect reward
+    moved after it, "level" by the reward itself (see `behaviours.learn`).
+    """
 
     affect_weight: float = 1.0
     self_report_weight: float = 0.5
+    reaction: Literal["change", "level"] = "change"
 
     def validate(self) -> None:
         check_range("[reward]", "affect_weight", self.affect_weight, 0.0, 100.0)

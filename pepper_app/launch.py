@@ -76,6 +76,7 @@ def leaf_settings(config: AppConfig) -> LeafSettings:
         wait_slice_s=1.0 / rt.tick_hz,
         affect_weight=config.reward.affect_weight,
         self_report_weight=config.reward.self_report_weight,
+        reaction=config.reward.reaction,
         reconnect_wait_s=rt.reconnect_wait_s,
     )
 

@@ -14,7 +14,7 @@ class PolicyConfig:
     kind: Literal["gpt", "rules"] = "gpt"
     lm: str | None = None
     deadline_ms: float = 300.0
-    candidates: int = 1
+    candidates: int = 4
     personalise: bool = True
     device: Literal["auto", "cpu", "cuda"] = "auto"
     # Where per-user adapters live; None keeps them for the process lifetime only.

@@ -5,8 +5,9 @@ KL that PPO measures against the reference model is honest; the pad logit is
 masked so pad is never produced. A response stops at eos or a line break (the LM
 starting the next turn) and is cut after its last complete sentence. With
 `candidates` > 1, several responses are sampled in one batch and the one with
-the highest predicted reward (an injected scorer; by default the MiniLM
-reward model) is spoken.
+the highest predicted reward is spoken: this user's own predicted reaction
+(`pepper_app.policy.preference`) once they have reacted often enough, the global
+reward model (an injected scorer; by default the MiniLM one) until then.
 
 Personalisation delegates to `pepper_app.policy.online.OnlineLearner`, whose
 model is the one sampled from; when the user changes it is reset to the base
@@ -31,6 +32,7 @@ import torch
 from pepper_app.policy.base import LearnStats, Policy, PolicyContext, PolicyResponse
 from pepper_app.policy.config import PolicyConfig
 from pepper_app.policy.lm import LoadedLM, default_lm_dir, load_lm
+from pepper_app.policy.preference import Embedder, PreferenceModel
 from pepper_app.policy.prompting import MAX_TURNS, prompt_for_context, truncate_response
 
 Scorer = Callable[[Sequence[str]], Sequence[float]]
@@ -78,6 +80,7 @@ class GptPolicy(Policy):
         scorer: Scorer | None = None,
         personalise: bool = True,
         users_dir: Path | None = None,
+        embed: Embedder | None = None,
     ) -> None:
         if candidates < 1:
             raise ValueError(f"candidates must be >= 1, got {candidates}")
@@ -99,6 +102,10 @@ class GptPolicy(Policy):
         self._users_dir = users_dir
         self._learner: Any = None
         self._user: str | None = None
+        # Ranking by a user's taste needs candidates to choose from and an embedder.
+        self.preference = (
+            PreferenceModel(embed) if personalise and embed is not None and candidates > 1 else None
+        )
 
     @classmethod
     def from_config(
@@ -106,10 +113,12 @@ class GptPolicy(Policy):
     ) -> GptPolicy:
         """The policy for `[policy]`: config.lm (hub id or directory) or the embedded model."""
         lm = load_lm(config.lm if config.lm else default_lm_dir(), device=config.device)
+        embed: Embedder | None = None
         if scorer is None and config.candidates > 1:
             from pepper_app.policy.reward import MiniLMRewardModel
 
-            scorer = MiniLMRewardModel().score
+            reward = MiniLMRewardModel()
+            scorer, embed = reward.score, reward.model.embed
         policy = cls(
             lm,
             seed=seed,
@@ -117,6 +126,7 @@ class GptPolicy(Policy):
             scorer=scorer,
             personalise=config.personalise,
             users_dir=config.users_dir,
+            embed=embed,
         )
         if lm.device.type == "cpu" and _parameters(lm.model) <= SINGLE_THREAD_PARAMS:
             _use_one_thread()
@@ -211,8 +221,15 @@ class GptPolicy(Policy):
             texts = [""]
         predicted: float | None = None
         choice = 0
-        if self.scorer is not None:
+        by_preference = False
+        scores: list[float] | None = None
+        if len(texts) > 1 and self.preference is not None and self.preference.ready:
+            with self._lock:
+                scores = self.preference.predict(texts)
+            by_preference = True
+        elif self.scorer is not None:
             scores = [float(s) for s in self.scorer(texts)]
+        if scores is not None:
             choice = max(range(len(texts)), key=scores.__getitem__)
             predicted = scores[choice]
         return PolicyResponse(
@@ -221,7 +238,11 @@ class GptPolicy(Policy):
             predicted_reward=predicted,
             latency_s=time.perf_counter() - start,
             query=prompt,
-            extras={"candidates": float(len(texts)), "prompt_tokens": float(len(ids))},
+            extras={
+                "candidates": float(len(texts)),
+                "prompt_tokens": float(len(ids)),
+                "ranked_by_preference": float(by_preference),
+            },
         )
 
     # Personalisation: one OnlineLearner, reset or restored whenever the user changes.
@@ -257,6 +278,8 @@ class GptPolicy(Policy):
         path = self.user_path(user_id)
         if self._learner is not None:
             self._learner.reset()
+        if self.preference is not None:
+            self.preference.load(path)
         if path.exists():
             self._ensure_learner().load(path)
         self._sync_model()
@@ -272,14 +295,20 @@ class GptPolicy(Policy):
         with self._lock:
             if ctx.user_id != self._user:
                 self._switch_user(ctx.user_id)
+            if self.preference is not None:
+                self.preference.observe(response.text, score)
             stats: LearnStats = self._ensure_learner().step(response.query, response.text, score)
             self._sync_model()
         return stats
 
     def save_user(self, user_id: str) -> None:
         with self._lock:
-            if self._learner is not None and self._user == user_id:
+            if self._user != user_id:
+                return
+            if self._learner is not None:
                 self._learner.save(self.user_path(user_id))
+            if self.preference is not None and self.preference.n > 0:
+                self.preference.save(self.user_path(user_id))
 
     def load_user(self, user_id: str) -> None:
         with self._lock:

@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 import torch
+from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 from torch import nn
 
@@ -177,7 +178,7 @@ class OnlineLearner:
             meta = json.loads((path / META_FILE).read_text())
             weights = load_file(str(path / WEIGHTS_FILE))
             state = torch.load(path / STATE_FILE, weights_only=True)
-        except (OSError, ValueError, RuntimeError) as exc:
+        except (OSError, ValueError, RuntimeError, SafetensorError) as exc:
             raise DataError(f"{path}: unreadable user adapter ({exc})") from exc
         if meta.get("version") != ADAPTER_VERSION or meta.get("mode") != self.mode:
             raise DataError(

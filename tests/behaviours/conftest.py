@@ -52,8 +52,9 @@ class ScriptedRobot(Robot):
         answer_delay_s: float = 1.0,
         tablet: bool = True,
         sam: tuple[int, int] | None = None,
-        affect: Affect | None = None,
+        affect: Affect | Sequence[Affect] | None = None,
     ) -> None:
+        """`affect`: Pepper's reading with every answer; a sequence gives one per answer."""
         super().__init__(RobotConfig(robot_id="scripted"), clock)
         self.answers = list(answers)
         self.words_per_s = words_per_s
@@ -150,8 +151,11 @@ class ScriptedRobot(Robot):
         if answer is not None:
             due = self.clock.now() + self.answer_delay_s
             self._due.append((due, Heard(0.0, answer, 0.9, "ann")))
-            if self.affect is not None:
-                self._due.append((due, RobotAffect(0.0, "ann", self.affect)))
+            affect = self.affect
+            if isinstance(affect, Sequence):
+                affect = affect[min(len(self.vocabularies), len(affect)) - 1]
+            if affect is not None:
+                self._due.append((due, RobotAffect(0.0, "ann", affect)))
 
     @requires_connection
     def stop_listening(self) -> None:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import pytest
 from py_trees.common import Status
+from py_trees.ports import NoDataAvailable
 
 from behaviours.learn import sam_reward
 from behaviours.services import LeafSettings
@@ -41,19 +42,60 @@ class RecordingPolicy(Policy):
         return LearnStats(updated=True, score=score, kl=0.01, beta=0.1, loss=0.5, buffer_size=8)
 
 
-def test_learns_from_the_next_turns_reaction(harness, clock) -> None:
+PLEASED = Affect((0.1, 0.8, 0.1, 0, 0, 0, 0), 0.7, 0.5, 0.9, "pepper")
+UPSET = Affect((0.1, 0, 0, 0.8, 0.1, 0, 0), -0.6, 0.6, 0.9, "pepper")
+
+
+def test_learns_from_the_change_the_response_caused(harness, clock) -> None:
+    """Default reaction = "change": the reward after the response minus the one before."""
     policy = RecordingPolicy()
-    pleased = Affect((0.1, 0.8, 0.1, 0, 0, 0, 0), 0.7, 0.5, 0.9, "pepper")
-    robot = ScriptedRobot(clock, answers=["yes", "no"], affect=pleased)
+    robot = ScriptedRobot(clock, answers=["yes", "no"], affect=[UPSET, PLEASED])
     h = harness(TWO_TURNS, robot=robot, policy=policy)
-    assert h.run() == Status.SUCCESS
+    fused: list[float] = []
+
+    def watch(h) -> bool:
+        reward = _fused_reward(h)
+        if reward is not None and reward not in fused:
+            fused.append(reward)
+        return False
+
+    assert h.run(until=watch) == Status.SUCCESS
     (ctx, response, score) = policy.learnt[0]
     assert response.text == "Answer number 1. Why?"
     assert ctx.user_text == "yes"
-    affect = h.node("affect").get_last_output("affect")
-    assert score == pytest.approx(affect_reward(affect.fused)) and score > 0.3
+    before, after = fused
+    assert before < 0 < after
+    assert score == pytest.approx(after - before) and score > 0.6
     assert len(policy.learnt) == 1
     assert h.node("learn").get_last_output("score") == pytest.approx(score)
+
+
+def _fused_reward(h) -> float | None:
+    try:
+        affect = h.node("affect").get_last_output("affect")
+    except NoDataAvailable:
+        return None
+    return affect_reward(affect.fused)
+
+
+def test_level_reaction_scores_the_reward_itself(harness, clock) -> None:
+    """reaction = "level": an unchanged, pleased person still scores high."""
+    policy = RecordingPolicy()
+    robot = ScriptedRobot(clock, answers=["yes", "no"], affect=PLEASED)
+    h = harness(TWO_TURNS, robot=robot, policy=policy, settings=LeafSettings(reaction="level"))
+    assert h.run() == Status.SUCCESS
+    (_, _, score) = policy.learnt[0]
+    affect = h.node("affect").get_last_output("affect")
+    assert score == pytest.approx(affect_reward(affect.fused)) and score > 0.3
+
+
+def test_change_of_an_unchanged_person_is_zero(harness, clock) -> None:
+    policy = RecordingPolicy()
+    robot = ScriptedRobot(clock, answers=["yes", "no"], affect=PLEASED)
+    h = harness(TWO_TURNS, robot=robot, policy=policy)
+    assert h.run() == Status.SUCCESS
+    (_, _, score) = policy.learnt[0]
+    assert score == pytest.approx(0.0, abs=1e-9)
 
 
 def test_sam_reward_mapping() -> None:

@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import re
+from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
@@ -15,6 +17,7 @@ from pepper_app.policy.config import PolicyConfig
 from pepper_app.policy.corpus import generate_corpus, load_corpus, write_corpus
 from pepper_app.policy.gpt import GptPolicy, user_slug
 from pepper_app.policy.lm import LMLoadError, load_lm
+from pepper_app.policy.preference import PREFERENCE_FILE
 from pepper_app.policy.pretrain import PretrainConfig, pretrain
 from pepper_app.policy.prompting import ROBOT, emotion_tag, truncate_response
 
@@ -238,3 +241,51 @@ def test_the_factory_and_run_lm_flag_reach_the_gpt_policy(tiny_dir: Path, tmp_pa
     finally:
         store.close()
     assert main([*argv[:-2], "--lm", str(tmp_path / "missing"), "--quiet"]) == LMLoadError.exit_code
+
+
+def _fake_embed(texts: Sequence[str]) -> np.ndarray:
+    """Deterministic 'embedding': whether a text has '!' and its length (a real function)."""
+    return np.array([[float("!" in t), len(t) / 50.0] for t in texts])
+
+
+def test_the_gpt_policy_ranks_by_preference_once_ready(tiny_dir: Path, tmp_path: Path) -> None:
+    lm = load_lm(tiny_dir, device="cpu")
+    policy = GptPolicy(
+        lm,
+        seed=3,
+        candidates=6,
+        scorer=lambda texts: [float(len(t)) for t in texts],
+        users_dir=tmp_path / "users",
+        embed=_fake_embed,
+    )
+    assert policy.preference is not None
+    ctx = _ctx("I have a cat.", user="ann")
+    first = policy.respond(ctx)
+    assert first.extras["ranked_by_preference"] == 0.0
+    for i in range(6):
+        response = policy.respond(ctx)
+        # This person dislikes long responses: the shorter, the better.
+        policy.learn(ctx, response, score=-len(response.text) / 50.0 + 0.01 * i)
+    assert policy.preference.ready
+    ranked: list[list[str]] = []
+    predict = policy.preference.predict
+
+    def recording(texts: Sequence[str]) -> list[float]:
+        ranked.append(list(texts))
+        return predict(texts)
+
+    policy.preference.predict = recording  # type: ignore[method-assign]
+    picked = policy.respond(ctx)
+    assert picked.extras["ranked_by_preference"] == 1.0
+    (candidates,) = ranked
+    predicted = predict(candidates)
+    assert picked.text == candidates[predicted.index(max(predicted))]
+    assert picked.predicted_reward == pytest.approx(max(predicted))
+    # The global scorer would have spoken the longest; this person's taste is the opposite.
+    assert len(picked.text) == min(len(t) for t in candidates) or len(set(candidates)) == 1
+    policy.save_user("ann")
+    assert (tmp_path / "users" / user_slug("ann") / PREFERENCE_FILE).is_file()
+    policy.load_user("bob")
+    assert not policy.preference.ready
+    policy.load_user("ann")
+    assert policy.preference.ready and policy.preference.n == 6

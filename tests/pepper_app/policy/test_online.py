@@ -110,6 +110,10 @@ def test_loading_a_missing_or_bad_adapter_is_a_clear_error(tmp_path: Path, tiny_
     learner = _learner(tiny_lm, tiny_tokenizer)
     with pytest.raises(DataError, match="no saved user adapter"):
         learner.load(tmp_path / "nobody")
+    learner.save(tmp_path / "ann")
+    (tmp_path / "ann" / "weights.safetensors").write_bytes(b"truncated")
+    with pytest.raises(DataError, match="unreadable user adapter"):
+        learner.load(tmp_path / "ann")
     with pytest.raises(ConfigError, match="buffer_size"):
         OnlineLearner(*tiny_lm(0), tiny_tokenizer, config=PPOConfig.online(), buffer_size=4)
 
