@@ -3,9 +3,10 @@
 The policy runs on the policy worker. Past `deadline_ms` (`[policy]`, measured
 in real seconds: it bounds computing time), or when the policy fails, the
 rule-based fallback answers instead. Every candidate passes the SafetyFilter;
-a rejected one is replaced by the fallback's, and if that is rejected too by a
-fixed safe line. `policy="rules"` (the control condition) always uses the
-rule-based policy and never sees the person's affect.
+a rejected one is replaced by the policy's next-best alternative the filter
+accepts, else by the fallback's, and if that is rejected too by a fixed safe
+line. `policy="rules"` (the control condition) always uses the rule-based policy
+and never sees the person's affect.
 """
 
 import logging
@@ -109,6 +110,12 @@ class Respond(PepperLeaf, register=False):
         assert self._context is not None
         safety = self.services.safety
         reason = safety.check(response.text)
+        for text, predicted in response.alternatives if reason is not None else ():
+            rejected.append(f"{response.source}: {reason}")
+            reason = safety.check(text)
+            response = replace(response, text=text, predicted_reward=predicted, alternatives=())
+            if reason is None:
+                break
         if reason is not None:
             rejected.append(f"{response.source}: {reason}")
             fallback = self.services.fallback.respond(self._context)

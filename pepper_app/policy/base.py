@@ -29,7 +29,12 @@ class PolicyContext:
 
 @dataclass(frozen=True)
 class PolicyResponse:
-    """A response, where it came from, and what the policy expects it to earn."""
+    """A response, where it came from, and what the policy expects it to earn.
+
+    `alternatives` are the other candidates, best first, as (text, predicted
+    reward): when the safety filter rejects `text`, Respond speaks the first one
+    it accepts before falling back to the rules.
+    """
 
     text: str
     source: str
@@ -37,6 +42,7 @@ class PolicyResponse:
     latency_s: float = 0.0
     query: str = ""
     extras: dict[str, float] = field(default_factory=dict)
+    alternatives: tuple[tuple[str, float | None], ...] = ()
 
 
 @dataclass(frozen=True)

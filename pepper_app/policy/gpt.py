@@ -229,9 +229,16 @@ class GptPolicy(Policy):
             by_preference = True
         elif self.scorer is not None:
             scores = [float(s) for s in self.scorer(texts)]
+        order = list(range(len(texts)))
         if scores is not None:
-            choice = max(range(len(texts)), key=scores.__getitem__)
+            order.sort(key=lambda i: -scores[i])
+            choice = order[0]
             predicted = scores[choice]
+        alternatives = tuple(
+            (texts[i], None if scores is None else scores[i])
+            for i in order[1:]
+            if texts[i] != texts[choice]
+        )
         return PolicyResponse(
             text=texts[choice],
             source="gpt",
@@ -243,6 +250,7 @@ class GptPolicy(Policy):
                 "prompt_tokens": float(len(ids)),
                 "ranked_by_preference": float(by_preference),
             },
+            alternatives=alternatives,
         )
 
     # Personalisation: one OnlineLearner, reset or restored whenever the user changes.

@@ -50,6 +50,21 @@ class FixedPolicy(Policy):
         return PolicyResponse(text=self.text, source=self.name)
 
 
+class RankedPolicy(Policy):
+    """A best candidate and ranked alternatives, as the GPT policy returns them."""
+
+    name = "ranked"
+
+    def __init__(self, best: str, alternatives: tuple[tuple[str, float | None], ...]) -> None:
+        self.best = best
+        self.alternatives = alternatives
+
+    def respond(self, ctx: PolicyContext) -> PolicyResponse:
+        return PolicyResponse(
+            text=self.best, source=self.name, predicted_reward=0.9, alternatives=self.alternatives
+        )
+
+
 class BrokenPolicy(Policy):
     name = "broken"
 
@@ -103,6 +118,25 @@ def test_unsafe_response_is_replaced(harness, clock) -> None:
     _, robot, response = run_turn(harness, clock, FixedPolicy("That is a stupid idea."))
     assert response.source.startswith("fallback(safety: blocklist")
     assert "stupid" not in robot.said[-1]
+
+
+def test_an_unsafe_best_candidate_gives_way_to_the_next_safe_one(harness, clock) -> None:
+    alternatives = (("You idiot.", 0.5), ("Music helps me relax.", 0.2), ("Also fine.", 0.1))
+    h, robot, response = run_turn(
+        harness, clock, RankedPolicy("Shut up about music.", alternatives)
+    )
+    assert response.text == "Music helps me relax." and response.source == "ranked"
+    assert response.predicted_reward == 0.2
+    assert robot.said[-1] == "Music helps me relax."
+    (chosen,) = [n for n in h.notes if type(n).__name__ == "ResponseChosen"]
+    assert len(chosen.rejected) == 2 and all("blocklist" in r for r in chosen.rejected)
+
+
+def test_no_safe_alternative_falls_back_to_the_rules(harness, clock) -> None:
+    policy = RankedPolicy("Shut up.", (("You idiot.", 0.5),))
+    _, robot, response = run_turn(harness, clock, policy)
+    assert response.source.startswith("fallback(safety: blocklist")
+    assert "idiot" not in robot.said[-1]
 
 
 def test_rules_choice_never_sees_affect_nor_the_configured_policy(harness, clock) -> None:

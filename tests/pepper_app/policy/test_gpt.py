@@ -137,6 +137,10 @@ def test_candidates_are_ranked_by_the_scorer(tiny_dir: Path) -> None:
     assert response.text == max(seen[0], key=len)
     assert response.predicted_reward == float(len(response.text))
     assert response.extras["candidates"] == len(seen[0])
+    scores = [s for _, s in response.alternatives]
+    assert scores == sorted(scores, reverse=True)
+    assert all(s is not None and s <= len(response.text) for s in scores)
+    assert {t for t, _ in response.alternatives} == set(seen[0]) - {response.text}
 
 
 def test_long_histories_are_cut_to_fit_the_context(tiny_dir: Path) -> None:
