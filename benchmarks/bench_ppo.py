@@ -263,14 +263,17 @@ def bench_online(repeats: int) -> dict[str, Any]:
     from pepper_app.policy.corpus import load_corpus
     from pepper_app.policy.lm import default_lm_dir, load_lm
     from pepper_app.policy.online import OnlineLearner
-    from pepper_app.policy.ppo import PPOConfig, PPOTrainer
+    from pepper_app.policy.ppo import PPOConfig
 
     if not (default_lm_dir() / "config.json").is_file():
         return {"online_model": None}
     lm = load_lm(default_lm_dir(), device="cpu")
     ref = copy.deepcopy(lm.model)
     exchanges = load_corpus(split="held_out")[:16]
-    single = PPOTrainer(copy.deepcopy(lm.model), ref, lm.tokenizer, PPOConfig.online())
+    # The trainer as the online learner sets it up (the top blocks learn), fed one sample.
+    single = OnlineLearner(
+        copy.deepcopy(lm.model), ref, lm.tokenizer, config=PPOConfig.online()
+    ).trainer
     one: list[float] = []
     for i in range(repeats + 1):
         e = exchanges[i % len(exchanges)]

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from safetensors.torch import load_file
 
 from pepper_app.errors import ConfigError, DataError
 from pepper_app.policy.online import MIN_SAMPLES, OnlineLearner
@@ -94,6 +95,27 @@ def test_lora_adapter_leaves_the_base_weights_alone(tmp_path: Path, tiny_lm, tin
     full = _learner(tiny_lm, tiny_tokenizer, "full")
     with pytest.raises(DataError, match="mode 'lora'"):
         full.load(tmp_path / "u")
+
+
+def test_full_mode_trains_only_the_top_blocks_and_the_final_norm(
+    tmp_path: Path, tiny_lm, tiny_tokenizer
+):
+    policy, ref = tiny_lm(0)
+    config = PPOConfig.online(learning_rate=1e-3, ppo_epochs=1, seed=0)
+    learner = OnlineLearner(policy, ref, tiny_tokenizer, config=config, top_blocks=1)
+    base = _weights(learner.model)
+    _feed(learner, ["a cat.", "a dog!"], [1.0, -1.0])
+    after = _weights(learner.model)
+    changed = {n for n in base if not torch.equal(base[n], after[n])}
+    assert changed and all(n.startswith(("transformer.h.1.", "transformer.ln_f.")) for n in changed)
+    assert any(n.startswith("transformer.h.1.") for n in changed)
+    learner.save(tmp_path / "u")
+    saved = load_file(str(tmp_path / "u" / "weights.safetensors"))
+    assert set(saved) == {
+        n for n in base if n.startswith(("transformer.h.1.", "transformer.ln_f."))
+    }
+    with pytest.raises(ConfigError, match="top_blocks"):
+        OnlineLearner(*tiny_lm(0), tiny_tokenizer, config=config, top_blocks=0)
 
 
 def test_a_frozen_copy_of_the_reference_still_learns(tiny_lm, tiny_tokenizer) -> None:
