@@ -12,6 +12,12 @@ side); the fused valence the robot estimated is reported alongside. Printed:
 per-seed values, the mean paired difference with a 95% t confidence interval,
 and a one-line JSON summary last.
 
+Both conditions sample `--candidates` responses per turn (the `[policy]`
+default): the personalised one ranks them by the user's preference model once it
+is ready, the other always by the global MiniLM reward model.
+`--baseline-candidates 1` compares against a policy that speaks its first sample
+(no ranking at all) instead.
+
 The runtime runs on a virtual clock, but two things in it follow the wall
 clock, so on a busy CPU the same seed gave different sessions: the Respond
 deadline (300 ms turned some GPT turns into rule-based fallbacks at random), and
@@ -43,11 +49,19 @@ from typing import Any
 
 from scipy import stats as scipy_stats
 
+from pepper_app.policy.config import PolicyConfig
+
 DEADLINE_MS = 60_000.0
 
 
 def run_one(
-    persona: str, seed: int, personalise: bool, turns: int, workdir: Path, lm: str | None
+    persona: str,
+    seed: int,
+    personalise: bool,
+    turns: int,
+    workdir: Path,
+    lm: str | None,
+    candidates: int,
 ) -> dict:
     from pepper_app.config import AppConfig
     from pepper_app.launch import NO_RECORD, LaunchOptions, run_session
@@ -65,6 +79,7 @@ def run_one(
             kind="gpt",
             lm=lm,
             personalise=personalise,
+            candidates=candidates,
             deadline_ms=DEADLINE_MS,
             users_dir=workdir / f"users-{tag}-{seed}",
         ),
@@ -105,13 +120,18 @@ def run_one(
 
 
 def run_pair(
-    persona: str, turns: int, window: tuple[int, int], lm: str | None, seed: int
+    persona: str,
+    turns: int,
+    window: tuple[int, int],
+    lm: str | None,
+    candidates: tuple[int, int],
+    seed: int,
 ) -> dict[str, Any]:
     """The personalised and the non-personalised session of one seed, side by side."""
     first, last = window
     with tempfile.TemporaryDirectory(prefix="bench-personalisation-") as tmp:
-        on = run_one(persona, seed, True, turns, Path(tmp), lm)
-        off = run_one(persona, seed, False, turns, Path(tmp), lm)
+        on = run_one(persona, seed, True, turns, Path(tmp), lm, candidates[0])
+        off = run_one(persona, seed, False, turns, Path(tmp), lm, candidates[1])
     row = {
         "seed": seed,
         "on": window_mean(on["true_valence"], first, last),
@@ -154,21 +174,42 @@ def main() -> int:
     parser.add_argument("--persona", default="introvert")
     parser.add_argument("--jobs", type=int, default=1, help="seeds run in parallel")
     parser.add_argument("--lm", default=None, help="LM directory or id (default: embedded)")
+    default_candidates = PolicyConfig().candidates
+    parser.add_argument(
+        "--candidates",
+        type=int,
+        default=default_candidates,
+        help=f"responses sampled per turn (default: [policy] candidates, {default_candidates})",
+    )
+    parser.add_argument(
+        "--baseline-candidates",
+        type=int,
+        default=None,
+        help="the non-personalised policy's candidates (default: --candidates); with 1 it "
+        "speaks its first sample instead of the global reward model's pick",
+    )
     args = parser.parse_args()
     first, last = args.window
     if not 1 <= first <= last <= args.turns:
         parser.error(f"--window {first} {last}: expected 1 <= FIRST <= LAST <= --turns")
     if args.jobs < 1:
         parser.error(f"--jobs {args.jobs}: expected an integer >= 1")
+    baseline = args.candidates if args.baseline_candidates is None else args.baseline_candidates
+    for flag, value in (("--candidates", args.candidates), ("--baseline-candidates", baseline)):
+        if not 1 <= value <= 16:
+            parser.error(f"{flag} {value}: expected an integer in 1..16")
     print(
         f"persona {args.persona}, seeds {args.first_seed}..{args.first_seed + args.seeds - 1}, "
         f"{args.turns} turns, Respond deadline and tick wait slice {DEADLINE_MS:.0f} ms "
         "(deterministic per seed), "
+        f"candidates personalised {args.candidates} / not {baseline}, "
         f"{args.jobs} jobs",
         flush=True,
     )
     seeds = list(range(args.first_seed, args.first_seed + args.seeds))
-    work = partial(run_pair, args.persona, args.turns, (first, last), args.lm)
+    work = partial(
+        run_pair, args.persona, args.turns, (first, last), args.lm, (args.candidates, baseline)
+    )
     if args.jobs > 1:
         with ProcessPoolExecutor(args.jobs, mp_context=get_context("spawn")) as pool:
             rows = list(pool.map(work, seeds))
@@ -181,6 +222,8 @@ def main() -> int:
         "seeds": len(rows),
         "complete_pairs": len(paired),
         "window": [first, last],
+        "candidates": args.candidates,
+        "baseline_candidates": baseline,
         "deadline_ms": DEADLINE_MS,
         "wait_slice_ms": DEADLINE_MS,
         "per_seed": [{k: r[k] for k in ("seed", "on", "off")} for r in rows],
