@@ -99,9 +99,12 @@ class PPOConfig:
         appraisal as the score. Four epochs at 3e-4 (or one at 3e-4 with beta
         0.01) collapsed it onto a few liked lines that the safety filter then
         rejected as repetition; two epochs at 2e-4 with beta 0.02 did neither.
-        In bench_personalisation (introvert, 10 seeds) one epoch at 2e-4 with beta
-        0.02 made turns 31-40 worse (-0.14 +- 0.12 valence), two epochs did not
-        (-0.01 +- 0.10), at the cost of a second pass per update.
+        In bench_personalisation (introvert, 10 seeds, before the preference model)
+        one epoch at 2e-4 with beta 0.02 made turns 31-40 worse (-0.14 +- 0.12
+        valence), two epochs did not (-0.01 +- 0.10): PPO alone does not
+        personalise within 40 turns, which is why candidates are ranked by the
+        user's preference model (`pepper_app.policy.preference`) and PPO adapts
+        the generator underneath.
         """
         base: dict[str, Any] = {
             "kl": "fixed",
