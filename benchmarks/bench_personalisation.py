@@ -49,6 +49,7 @@ from typing import Any
 
 from scipy import stats as scipy_stats
 
+from pepper_app.affect.config import AffectConfig
 from pepper_app.policy.config import PolicyConfig
 
 DEADLINE_MS = 60_000.0
@@ -62,6 +63,7 @@ def run_one(
     workdir: Path,
     lm: str | None,
     candidates: int,
+    fusion: str = "decision",
 ) -> dict:
     from pepper_app.config import AppConfig
     from pepper_app.launch import NO_RECORD, LaunchOptions, run_session
@@ -71,6 +73,7 @@ def run_one(
     tag = "on" if personalise else "off"
     config = replace(
         base,
+        affect=replace(base.affect, fusion=fusion),
         runtime=replace(
             base.runtime, turns=turns, seed=seed, user_id=f"{persona}-{seed}", max_session_s=1e5
         ),
@@ -125,13 +128,14 @@ def run_pair(
     window: tuple[int, int],
     lm: str | None,
     candidates: tuple[int, int],
+    fusion: str,
     seed: int,
 ) -> dict[str, Any]:
     """The personalised and the non-personalised session of one seed, side by side."""
     first, last = window
     with tempfile.TemporaryDirectory(prefix="bench-personalisation-") as tmp:
-        on = run_one(persona, seed, True, turns, Path(tmp), lm, candidates[0])
-        off = run_one(persona, seed, False, turns, Path(tmp), lm, candidates[1])
+        on = run_one(persona, seed, True, turns, Path(tmp), lm, candidates[0], fusion)
+        off = run_one(persona, seed, False, turns, Path(tmp), lm, candidates[1], fusion)
     row = {
         "seed": seed,
         "on": window_mean(on["true_valence"], first, last),
@@ -188,6 +192,12 @@ def main() -> int:
         help="the non-personalised policy's candidates (default: --candidates); with 1 it "
         "speaks its first sample instead of the global reward model's pick",
     )
+    parser.add_argument(
+        "--fusion",
+        choices=("decision", "feature", "model"),
+        default=AffectConfig().fusion,
+        help="[affect] fusion for both conditions (what the Learn score is read from)",
+    )
     args = parser.parse_args()
     first, last = args.window
     if not 1 <= first <= last <= args.turns:
@@ -202,13 +212,19 @@ def main() -> int:
         f"persona {args.persona}, seeds {args.first_seed}..{args.first_seed + args.seeds - 1}, "
         f"{args.turns} turns, Respond deadline and tick wait slice {DEADLINE_MS:.0f} ms "
         "(deterministic per seed), "
-        f"candidates personalised {args.candidates} / not {baseline}, "
+        f"candidates personalised {args.candidates} / not {baseline}, fusion {args.fusion}, "
         f"{args.jobs} jobs",
         flush=True,
     )
     seeds = list(range(args.first_seed, args.first_seed + args.seeds))
     work = partial(
-        run_pair, args.persona, args.turns, (first, last), args.lm, (args.candidates, baseline)
+        run_pair,
+        args.persona,
+        args.turns,
+        (first, last),
+        args.lm,
+        (args.candidates, baseline),
+        args.fusion,
     )
     if args.jobs > 1:
         with ProcessPoolExecutor(args.jobs, mp_context=get_context("spawn")) as pool:
@@ -224,6 +240,7 @@ def main() -> int:
         "window": [first, last],
         "candidates": args.candidates,
         "baseline_candidates": baseline,
+        "fusion": args.fusion,
         "deadline_ms": DEADLINE_MS,
         "wait_slice_ms": DEADLINE_MS,
         "per_seed": [{k: r[k] for k in ("seed", "on", "off")} for r in rows],
