@@ -4,12 +4,12 @@ A single (query, response, score) triple cannot be whitened, so the learner keep
 a small replay buffer of the user's recent turns and updates only once it holds
 at least `MIN_SAMPLES`; every update replays the whole buffer. The policy model
 the caller generates with is `learner.model`: for a tiny model it is the model
-itself, of which the top `top_blocks` transformer blocks and the final norm learn
+itself, of which the top `top_blocks` transformer block(s) and the final norm learn
 (the user's adapter is those weights); above `lora_above_params` it is a peft
 LoRA wrapper, so a user's adapter is a few hundred kilobytes instead of a model
-copy. Training the top half of the embedded model instead of all of it made a
-batch-1 update 0.67x as long (backward and Adam stop halfway) for the same two
-epochs.
+copy. Training the top block of the embedded model (4 blocks) instead of all
+of it made a batch-1 update 0.53x as long (backward and Adam stop early; the top
+two blocks: 0.66x) for the same two epochs, and a user's adapter 3 MB.
 
 Per-user state (trainable weights, value head, Adam moments, beta, the buffer) is
 saved to and restored from one directory per user id; `reset()` returns to the
@@ -39,7 +39,7 @@ log = logging.getLogger(__name__)
 
 MIN_SAMPLES = 8
 ADAPTER_VERSION = 2
-TOP_BLOCKS = 2
+TOP_BLOCKS = 1
 # Where causal LMs keep their block stack and final norm (GPT-2, Llama-style, GPT-NeoX).
 _BLOCK_PATHS = ("transformer.h", "model.layers", "gpt_neox.layers", "model.decoder.layers")
 _NORM_PATHS = ("transformer.ln_f", "model.norm", "gpt_neox.final_layer_norm")
