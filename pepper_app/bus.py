@@ -22,9 +22,9 @@ from __future__ import annotations
 
 import json
 import logging
+import queue
 import threading
 import time
-from collections import deque
 from dataclasses import dataclass
 from types import TracebackType
 from typing import Literal
@@ -108,8 +108,9 @@ class Bus:
         config.validate()
         self.config = config
         self.robot_id = robot_id
-        self._queue: deque[RobotEvent] = deque()
-        self._arrived = threading.Condition()
+        # A C-level FIFO: zenoh's threads put, drain() gets; a blocked get wakes on
+        # a put without the Python-level Condition round trip (the bus's latency).
+        self._queue: queue.SimpleQueue[RobotEvent] = queue.SimpleQueue()
         self._lock = threading.Lock()
         self._dropped = 0
         self._closed = False
@@ -147,8 +148,7 @@ class Bus:
             raise BusError("publish() on a closed bus")
         payload = encode(event)
         self._publishers[type(event)].put(payload)
-        with self._arrived:
-            self._queue.append(event)
+        self._queue.put(event)
 
     def drain(self, min_events: int = 0, timeout_s: float = 1.0) -> list[RobotEvent]:
         """Every event published here or received since the last call, in arrival order.
@@ -157,11 +157,22 @@ class Bus:
         flight (a test, a lock-stepped remote producer) passes `min_events` to
         wait up to `timeout_s` for them.
         """
-        with self._arrived:
-            if min_events > 0:
-                self._arrived.wait_for(lambda: len(self._queue) >= min_events, timeout_s)
-            events = list(self._queue)
-            self._queue.clear()
+        pending = self._queue
+        events: list[RobotEvent] = []
+        while not pending.empty():
+            events.append(pending.get_nowait())
+        if len(events) < min_events:
+            deadline = time.monotonic() + timeout_s
+            while len(events) < min_events:
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    break
+                try:
+                    events.append(pending.get(timeout=remaining))
+                except queue.Empty:
+                    break
+            while not pending.empty():
+                events.append(pending.get_nowait())
         return events
 
     def endpoints(self) -> tuple[str, ...]:
@@ -226,9 +237,7 @@ class Bus:
         except Exception as exc:
             self._drop(key, f"{type(exc).__name__}: {exc}")
             return
-        with self._arrived:
-            self._queue.append(event)
-            self._arrived.notify()
+        self._queue.put(event)
 
     def _drop(self, key: str, reason: str) -> None:
         with self._lock:
