@@ -39,10 +39,11 @@ class RuntimeConfig:
     `user_id` is whom the policy personalises for; left "anonymous", the id of
     the person the robot perceives is used (stable on the simulator, not on a
     real robot: give participants an id there). `torch_threads` caps torch's
-    intra-op threads for the session's small models (text affect, GPT): the
-    tick and policy threads already run side by side, and oversubscribed
-    OpenMP threads made one text prediction ~20x slower on a busy 2-core
-    machine; 0 leaves torch's default. `reconnect_wait_s` is how long a lost
+    intra-op threads for the session's models; 0 (auto) is one thread when the
+    GPT policy runs (the tick and policy threads run side by side, and
+    oversubscribed OpenMP threads made one text prediction ~20x slower on a busy
+    2-core machine) and every core otherwise (`launch.torch_threads`).
+    `reconnect_wait_s` is how long a lost
     robot link is waited for: the running turn is stopped and the tree waits
     (RobotConnected RUNNING), the conversation resumes when the backend
     reconnects, and only a link down that long ends the session
@@ -61,7 +62,7 @@ class RuntimeConfig:
     speech_timeout_s: float = 30.0
     max_session_s: float = 1800.0
     user_id: str = ANONYMOUS
-    torch_threads: int = 1
+    torch_threads: int = 0
     reconnect_wait_s: float = 30.0
 
     def validate(self) -> None:

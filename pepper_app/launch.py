@@ -8,6 +8,7 @@ recording, the affect estimator and the policy, then runs a `Runtime`.
 
 from __future__ import annotations
 
+import os
 import sys
 from collections.abc import Callable, Iterator
 from contextlib import ExitStack, contextmanager
@@ -81,6 +82,21 @@ def leaf_settings(config: AppConfig) -> LeafSettings:
     )
 
 
+def torch_threads(config: AppConfig, tree_uses_policy: bool) -> int:
+    """`[runtime] torch_threads`, or for 0 (auto): one thread when a GPT policy will
+    sample on its worker beside the tick thread's models, every core otherwise.
+
+    One thread keeps the two from oversubscribing the cores; a session without an
+    LM (the rule policy, the baseline tree) runs the text model alone, and two
+    threads made the simulator's real-time factor 1.15x higher on 2 cores.
+    """
+    if config.runtime.torch_threads > 0:
+        return config.runtime.torch_threads
+    if tree_uses_policy and config.policy.kind == "gpt":
+        return 1
+    return os.cpu_count() or 1
+
+
 def uses_configured_policy(root: py_trees.behaviour.Behaviour) -> bool:
     """Whether some leaf asks the configured policy (the baseline tree never does)."""
     return any(
@@ -136,10 +152,9 @@ def open_session(
     # previous session's keys leaks into this one.
     py_trees.blackboard.Blackboard.clear()
     tree = load_tree(rt.tree)
-    if rt.torch_threads > 0:
-        import torch
+    import torch
 
-        torch.set_num_threads(rt.torch_threads)
+    torch.set_num_threads(torch_threads(config, uses_configured_policy(tree.root)))
     if estimator is None:
         from pepper_app.affect.factory import build_estimator
 
