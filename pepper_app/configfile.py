@@ -42,7 +42,7 @@ def _describe(tp: Any) -> str:
     if origin in (tuple, list):
         return f"a list of {_describe(get_args(tp)[0])}"
     if dataclasses.is_dataclass(tp):
-        return f"a table [{tp.__name__}]"
+        return f"a table [{getattr(tp, '__name__', tp)}]"
     return getattr(tp, "__name__", str(tp))
 
 

@@ -15,7 +15,7 @@ from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
-from typing import Any, TextIO
+from typing import TYPE_CHECKING, Any, TextIO
 
 import py_trees
 
@@ -37,6 +37,9 @@ from pepper_app.store import DEFAULT_DB_PATH, SessionStore
 from pepper_app.transcript import TranscriptPrinter
 from pepper_app.treeloader import load_tree
 from pepper_app.viz import Viz
+
+if TYPE_CHECKING:
+    from pepper_app.affect.text import TextAffectModel
 
 NO_RECORD = Path("-")
 """Pass as `record` to keep no rerun recording."""
@@ -80,6 +83,14 @@ def leaf_settings(config: AppConfig) -> LeafSettings:
         reaction=config.reward.reaction,
         reconnect_wait_s=rt.reconnect_wait_s,
     )
+
+
+def _text_model(estimator: AffectEstimator) -> TextAffectModel | None:
+    """The estimator's MiniLM text model, if it has one, for the policy to share."""
+    from pepper_app.affect.text import TextAffectModel
+
+    model = getattr(estimator, "text_model", None)
+    return model if isinstance(model, TextAffectModel) else None
 
 
 def torch_threads(config: AppConfig, tree_uses_policy: bool) -> int:
@@ -161,7 +172,9 @@ def open_session(
         estimator = build_estimator(config.affect)
     if policy is None:
         if uses_configured_policy(tree.root):
-            policy = build_policy(config.policy, seed=rt.seed, user_id=rt.user_id)
+            policy = build_policy(
+                config.policy, seed=rt.seed, user_id=rt.user_id, text_model=_text_model(estimator)
+            )
         else:
             policy = RulePolicy(seed=rt.seed)
     # After the slow parts, so a wall clock's session time starts near zero.

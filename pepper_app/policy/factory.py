@@ -2,10 +2,15 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 from pepper_app.errors import PepperAppError
 from pepper_app.policy.base import Policy
 from pepper_app.policy.config import PolicyConfig
 from pepper_app.policy.rules import RulePolicy
+
+if TYPE_CHECKING:
+    from pepper_app.affect.text import TextAffectModel
 
 
 class PolicyUnavailable(PepperAppError):
@@ -14,8 +19,13 @@ class PolicyUnavailable(PepperAppError):
     exit_code = 3
 
 
-def build_policy(config: PolicyConfig, *, seed: int, user_id: str) -> Policy:
-    """The policy of `config.kind`, with what it learnt about `user_id` restored."""
+def build_policy(
+    config: PolicyConfig, *, seed: int, user_id: str, text_model: TextAffectModel | None = None
+) -> Policy:
+    """The policy of `config.kind`, with what it learnt about `user_id` restored.
+
+    `text_model` is shared with the GPT policy's candidate ranking (one copy per session).
+    """
     if config.kind == "rules":
         return RulePolicy(seed=seed)
     try:
@@ -25,7 +35,7 @@ def build_policy(config: PolicyConfig, *, seed: int, user_id: str) -> Policy:
             f"[policy] kind = 'gpt' cannot be imported ({exc}); "
             "use --policy rules or install the project with its dependencies"
         ) from exc
-    policy: Policy = GptPolicy.from_config(config, seed=seed)
+    policy: Policy = GptPolicy.from_config(config, seed=seed, text_model=text_model)
     if config.personalise:
         policy.load_user(user_id)
     return policy

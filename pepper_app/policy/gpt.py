@@ -25,7 +25,7 @@ import threading
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import torch
 
@@ -34,6 +34,9 @@ from pepper_app.policy.config import PolicyConfig
 from pepper_app.policy.lm import LoadedLM, default_lm_dir, load_lm
 from pepper_app.policy.preference import Embedder, PreferenceModel
 from pepper_app.policy.prompting import MAX_TURNS, prompt_for_context, truncate_response
+
+if TYPE_CHECKING:
+    from pepper_app.affect.text import TextAffectModel
 
 Scorer = Callable[[Sequence[str]], Sequence[float]]
 MAX_NEW_TOKENS = 24
@@ -109,15 +112,25 @@ class GptPolicy(Policy):
 
     @classmethod
     def from_config(
-        cls, config: PolicyConfig, *, seed: int, scorer: Scorer | None = None
+        cls,
+        config: PolicyConfig,
+        *,
+        seed: int,
+        scorer: Scorer | None = None,
+        text_model: TextAffectModel | None = None,
     ) -> GptPolicy:
-        """The policy for `[policy]`: config.lm (hub id or directory) or the embedded model."""
+        """The policy for `[policy]`: config.lm (hub id or directory) or the embedded model.
+
+        With candidates, the MiniLM reward model ranks them and embeds them for the
+        preference model: `text_model` (the affect estimator's, so the session holds
+        one copy) or the default one.
+        """
         lm = load_lm(config.lm if config.lm else default_lm_dir(), device=config.device)
         embed: Embedder | None = None
         if scorer is None and config.candidates > 1:
             from pepper_app.policy.reward import MiniLMRewardModel
 
-            reward = MiniLMRewardModel()
+            reward = MiniLMRewardModel(text_model)
             scorer, embed = reward.score, reward.model.embed
         policy = cls(
             lm,
@@ -135,9 +148,14 @@ class GptPolicy(Policy):
 
     @torch.no_grad()
     def warm_up(self) -> None:
-        """One forward pass, so the first live turn does not pay torch's start-up costs."""
+        """One pass through each model, so the first live turn does not pay torch's
+        start-up costs (they pushed turn 1 past the 300 ms deadline)."""
         ids = self.lm.tokenizer("Robot:")["input_ids"] or [self._pad_id]
         self.lm.model(input_ids=torch.tensor([ids], device=self.lm.device), use_cache=True)
+        if self.scorer is not None:
+            self.scorer(["Hello there.", "Nice to meet you!"])
+        if self.preference is not None:
+            self.preference.features(["Hello there."])
 
     def _stop_table(self) -> torch.Tensor:
         """Tokens that end a response: eos and anything containing a line break."""

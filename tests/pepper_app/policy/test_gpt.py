@@ -247,6 +247,19 @@ def test_the_factory_and_run_lm_flag_reach_the_gpt_policy(tiny_dir: Path, tmp_pa
     assert main([*argv[:-2], "--lm", str(tmp_path / "missing"), "--quiet"]) == LMLoadError.exit_code
 
 
+def test_a_session_shares_its_text_model_with_the_ranking(tiny_dir: Path, tmp_path: Path) -> None:
+    from pepper_app.config import AppConfig
+    from pepper_app.launch import NO_RECORD, LaunchOptions, open_session
+
+    config = AppConfig(policy=PolicyConfig(lm=str(tiny_dir), candidates=2))
+    options = LaunchOptions(backend="sim", record=NO_RECORD, db=tmp_path / "s.sqlite")
+    with open_session(config, options) as runtime:
+        policy = runtime.services.policy
+        assert isinstance(policy, GptPolicy) and policy.scorer is not None
+        text_model = runtime.services.estimator.text_model  # type: ignore[attr-defined]
+        assert policy.scorer.__self__.model is text_model  # type: ignore[attr-defined]
+
+
 def _fake_embed(texts: Sequence[str]) -> np.ndarray:
     """Deterministic 'embedding': whether a text has '!' and its length (a real function)."""
     return np.array([[float("!" in t), len(t) / 50.0] for t in texts])
