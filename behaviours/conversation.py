@@ -103,6 +103,10 @@ class Conversation:
         self.end_reason: str | None = None
         self.affect_mark = 0
         self.learnt: PolicyResponse | None = None
+        # The last affect a Learn leaf saw and its reward: what the next response's
+        # reaction is measured against (shared by the turn's and the final Learn).
+        self.reaction_affect: FusedAffect | None = None
+        self.reaction_reward: float | None = None
         self._notes: list[Note] = []
 
     @property

@@ -56,18 +56,17 @@ class Learn(PepperLeaf, register=False):
         self._future: Future[LearnStats] | None = None
         self._score = 0.0
         self._used_sam: SelfReportEvent | None = None
-        # The affect reward before the response now being scored (for reaction = "change").
-        self._before: float | None = None
-        self._seen_affect: FusedAffect | None = None
 
     def begin(self) -> Status | None:
         self._future = None
         conversation = self.services.conversation
         affect = self.optional_input("affect")
-        before = self._before
-        if affect is not None and affect is not self._seen_affect and affect.fused.confidence > 0:
-            self._seen_affect = affect
-            self._before = affect_reward(affect.fused)
+        before = conversation.reaction_reward
+        if affect is conversation.reaction_affect:
+            affect = None  # no new estimate since the last score: not a reaction to this response
+        elif affect is not None and affect.fused.confidence > 0:
+            conversation.reaction_affect = affect
+            conversation.reaction_reward = affect_reward(affect.fused)
         response = self.optional_input("response")
         context = self.optional_input("context")
         if response is None or context is None:

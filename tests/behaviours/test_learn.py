@@ -98,6 +98,33 @@ def test_change_of_an_unchanged_person_is_zero(harness, clock) -> None:
     assert score == pytest.approx(0.0, abs=1e-9)
 
 
+def test_the_change_is_measured_across_learn_leaves(harness, clock) -> None:
+    """A second Learn (as the session tree's final one) measures from the first's affect."""
+    policy = RecordingPolicy()
+    robot = ScriptedRobot(clock, answers=["yes", "no"], affect=[UPSET, PLEASED])
+    body = (
+        '<Sequence name="s" memory="true">'
+        '<PromptTopic name="prompt" topic="{topic}"/>'
+        '<Listen name="listen" user_text="{said}"/>'
+        '<EstimateAffect name="affect" user_text="{said}" affect="{affect}"/>'
+        '<Learn name="learn" affect="{affect}" response="{response}" context="{context}"/>'
+        '<Respond name="respond" topic="{topic}" user_text="{said}" affect="{affect}" '
+        'response="{response}" context="{context}"/>'
+        '<Speak name="speak" response="{response}"/>'
+        '<Listen name="listen2" user_text="{said2}"/>'
+        '<EstimateAffect name="final_affect" user_text="{said2}" affect="{final}"/>'
+        '<Learn name="final_learn" affect="{final}" response="{response}" context="{context}"/>'
+        "</Sequence>"
+    )
+    h = harness(body, robot=robot, policy=policy)
+    assert h.run() == Status.SUCCESS
+    (_, _, score) = policy.learnt[0]
+    first = affect_reward(h.node("s.affect").get_last_output("affect").fused)
+    final = affect_reward(h.node("final_affect").get_last_output("affect").fused)
+    assert first < 0 < final
+    assert score == pytest.approx(final - first)
+
+
 def test_sam_reward_mapping() -> None:
     assert sam_reward(5, 9) == 0.0
     assert sam_reward(9, 5) == pytest.approx(1.0)
