@@ -8,7 +8,9 @@ model) with the same persona and seed: one with `[policy] personalise = true`
 (the Learn leaf's online PPO steps on the user's reactions), one with it off.
 The outcome is the simulated person's mean valence over turns 31-40 (the sim's
 own state, read after every turn, so estimator errors cannot flatter either
-side); the fused valence the robot estimated is reported alongside. Printed:
+side); the fused valence the robot estimated is reported alongside, and so is
+the simulator's appraisal (dV) of the responses spoken in the window: how well
+they suit the person, free of where the conversation's topics wandered. Printed:
 per-seed values, the mean paired difference with a 95% t confidence interval,
 and a one-line JSON summary last.
 
@@ -119,7 +121,26 @@ def run_one(
         "fallbacks": summary.fallbacks,
         "true_valence": true_valence,
         "estimated_valence": estimated,
+        "spoken_dv": spoken_dv(records, persona),
     }
+
+
+def spoken_dv(records: list[Any], persona: str) -> list[float]:
+    """The simulator's own appraisal (dV) of each response the robot spoke, per turn.
+
+    A direct reading of how well the responses suit the person: the valence a
+    session reaches also depends on where the topics wandered, which differs
+    between two sessions as soon as they say different things.
+    """
+    from sim.appraisal import appraise
+    from sim.personas import PERSONAS
+
+    previous: str | None = None
+    out = []
+    for r in records:
+        out.append(appraise(r.robot_text, PERSONAS[persona], r.topic, previous)[0])
+        previous = r.robot_text
+    return out
 
 
 def run_pair(
@@ -142,12 +163,15 @@ def run_pair(
         "off": window_mean(off["true_valence"], first, last),
         "on_est": window_mean(on["estimated_valence"], first, last),
         "off_est": window_mean(off["estimated_valence"], first, last),
+        "on_dv": window_mean(on["spoken_dv"], first, last),
+        "off_dv": window_mean(off["spoken_dv"], first, last),
         "turns": (on["turns"], off["turns"]),
         "fallbacks": (on["fallbacks"], off["fallbacks"]),
     }
     print(
         f"seed {seed}: valence turns {first}-{last} personalised {row['on']}, "
-        f"not {row['off']} (estimated {row['on_est']} vs {row['off_est']}); "
+        f"not {row['off']} (estimated {row['on_est']} vs {row['off_est']}; "
+        f"appraisal dV of the responses {row['on_dv']} vs {row['off_dv']}); "
         f"turns {row['turns']}, fallbacks {row['fallbacks']}",
         flush=True,
     )
@@ -249,6 +273,8 @@ def main() -> int:
         diff, half = mean_ci([r["on"] - r["off"] for r in paired])
         est_pairs = [r for r in paired if r["on_est"] is not None and r["off_est"] is not None]
         est_diff, est_half = mean_ci([r["on_est"] - r["off_est"] for r in est_pairs] or [math.nan])
+        dv_pairs = [r for r in paired if r["on_dv"] is not None and r["off_dv"] is not None]
+        dv_diff, dv_half = mean_ci([r["on_dv"] - r["off_dv"] for r in dv_pairs] or [math.nan])
         summary.update(
             {
                 "personalised_valence": statistics.fmean(r["on"] for r in paired),
@@ -257,13 +283,16 @@ def main() -> int:
                 "diff_ci95": half,
                 "estimated_diff": est_diff,
                 "estimated_diff_ci95": est_half,
+                "spoken_dv_diff": dv_diff,
+                "spoken_dv_diff_ci95": dv_half,
                 "target_met": bool(diff - half > 0.0),
             }
         )
         print(
             f"personalised - not personalised, true valence over turns {first}-{last}: "
             f"{diff:+.3f} +- {half:.3f} (95% CI, {len(paired)} seeds); "
-            f"estimated valence {est_diff:+.3f} +- {est_half:.3f}"
+            f"estimated valence {est_diff:+.3f} +- {est_half:.3f}; "
+            f"appraisal dV of the responses {dv_diff:+.4f} +- {dv_half:.4f}"
         )
     clean = {
         k: None if isinstance(v, float) and not math.isfinite(v) else v for k, v in summary.items()
