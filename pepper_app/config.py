@@ -39,10 +39,11 @@ class RuntimeConfig:
     `user_id` is whom the policy personalises for; left "anonymous", the id of
     the person the robot perceives is used (stable on the simulator, not on a
     real robot: give participants an id there). `torch_threads` caps torch's
-    intra-op threads for the session's models; 0 (auto) is one thread when the
-    GPT policy runs (the tick and policy threads run side by side, and
-    oversubscribed OpenMP threads made one text prediction ~20x slower on a busy
-    2-core machine) and every core otherwise (`launch.torch_threads`).
+    intra-op threads for the session's models; 0 (auto) is every core for a
+    simulated session on the virtual clock without the GPT policy, one thread
+    otherwise (threads running side by side with oversubscribed OpenMP threads
+    made one text prediction ~20x slower on a busy 2-core machine; see
+    `launch.torch_threads`).
     `reconnect_wait_s` is how long a lost
     robot link is waited for: the running turn is stopped and the tree waits
     (RobotConnected RUNNING), the conversation resumes when the backend

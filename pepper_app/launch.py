@@ -93,17 +93,21 @@ def _text_model(estimator: AffectEstimator) -> TextAffectModel | None:
     return model if isinstance(model, TextAffectModel) else None
 
 
-def torch_threads(config: AppConfig, tree_uses_policy: bool) -> int:
-    """`[runtime] torch_threads`, or for 0 (auto): one thread when a GPT policy will
-    sample on its worker beside the tick thread's models, every core otherwise.
+def torch_threads(config: AppConfig, tree_uses_policy: bool, backend: str) -> int:
+    """`[runtime] torch_threads`, or for 0 (auto): every core for a simulated session
+    on the virtual clock without a GPT policy, one thread otherwise.
 
-    One thread keeps the two from oversubscribing the cores; a session without an
-    LM (the rule policy, the baseline tree) runs the text model alone, and two
-    threads made the simulator's real-time factor 1.15x higher on 2 cores.
+    One thread keeps the session's threads from oversubscribing the cores: a GPT
+    policy samples on its worker beside the tick thread, and on the wall clock the
+    robot link's threads (and the NAOqi emulator's, in tests) run beside it while
+    every tick is due on time. A virtual-clock session without an LM (the rule
+    policy, the baseline tree) is a batch computation whose text model runs
+    alone: two threads made the simulator's real-time factor 1.15x higher on 2 cores.
     """
     if config.runtime.torch_threads > 0:
         return config.runtime.torch_threads
-    if tree_uses_policy and config.policy.kind == "gpt":
+    gpt = tree_uses_policy and config.policy.kind == "gpt"
+    if gpt or isinstance(make_clock(config, backend), WallClock):
         return 1
     return os.cpu_count() or 1
 
@@ -165,7 +169,7 @@ def open_session(
     tree = load_tree(rt.tree)
     import torch
 
-    torch.set_num_threads(torch_threads(config, uses_configured_policy(tree.root)))
+    torch.set_num_threads(torch_threads(config, uses_configured_policy(tree.root), backend))
     if estimator is None:
         from pepper_app.affect.factory import build_estimator
 

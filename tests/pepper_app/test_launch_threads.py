@@ -1,4 +1,4 @@
-"""torch_threads = 0 (auto): one thread beside a GPT policy's worker, every core otherwise."""
+"""torch_threads = 0 (auto): every core for a virtual-clock sim session without an LM, else 1."""
 
 from __future__ import annotations
 
@@ -12,16 +12,19 @@ from pepper_app.launch import NO_RECORD, LaunchOptions, open_session, torch_thre
 from pepper_app.policy.config import PolicyConfig
 
 
-def test_auto_is_one_thread_with_the_gpt_policy_and_every_core_without() -> None:
+def test_auto_is_every_core_only_for_a_virtual_clock_session_without_an_lm() -> None:
     config = AppConfig()
     assert config.runtime.torch_threads == 0 and config.policy.kind == "gpt"
-    assert torch_threads(config, tree_uses_policy=True) == 1
+    assert torch_threads(config, True, "sim") == 1
     cores = os.cpu_count() or 1
-    assert torch_threads(config, tree_uses_policy=False) == cores
+    assert torch_threads(config, False, "sim") == cores
     rules = replace(config, policy=PolicyConfig(kind="rules"))
-    assert torch_threads(rules, tree_uses_policy=True) == cores
+    assert torch_threads(rules, True, "sim") == cores
+    assert torch_threads(rules, True, "naoqi") == 1
+    realtime = replace(rules, runtime=replace(rules.runtime, realtime=True))
+    assert torch_threads(realtime, True, "sim") == 1
     fixed = replace(config, runtime=replace(config.runtime, torch_threads=3))
-    assert torch_threads(fixed, tree_uses_policy=True) == 3
+    assert torch_threads(fixed, True, "naoqi") == 3
 
 
 def test_a_session_applies_it(tmp_path) -> None:
