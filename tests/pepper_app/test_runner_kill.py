@@ -8,6 +8,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 from pepper_app.store import SessionStore
@@ -24,11 +25,15 @@ def _stored_turns(db: Path) -> int:
         return 0
 
 
-def _run_until_three_turns_then(sig: int, db: Path, cwd: Path) -> subprocess.Popen[bytes]:
+def _run_until_three_turns_then(
+    sig: int, db: Path, cwd: Path, preexec: Callable[[], None]
+) -> subprocess.Popen[bytes]:
     """Start a 40-turn session and send `sig` as soon as 3 turns are stored (far from its end)."""
     script = shutil.which("pepper-app") or str(Path(sys.executable).parent / "pepper-app")
     cmd = [script, "run", "--turns", "40", "--no-record", "--quiet", "--db", str(db)]
-    proc = subprocess.Popen(cmd, cwd=cwd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    proc = subprocess.Popen(
+        cmd, cwd=cwd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, preexec_fn=preexec
+    )
     try:
         deadline = time.monotonic() + 180
         while _stored_turns(db) < 3:
@@ -44,9 +49,9 @@ def _run_until_three_turns_then(sig: int, db: Path, cwd: Path) -> subprocess.Pop
     return proc
 
 
-def test_sigkill_keeps_completed_turns(tmp_path: Path) -> None:
+def test_sigkill_keeps_completed_turns(tmp_path: Path, interruptible) -> None:
     db = tmp_path / "s.sqlite"
-    proc = _run_until_three_turns_then(signal.SIGKILL, db, tmp_path)
+    proc = _run_until_three_turns_then(signal.SIGKILL, db, tmp_path, interruptible)
     assert proc.returncode == -signal.SIGKILL
     with SessionStore(db, readonly=True) as store:
         (session,) = store.list_sessions()
@@ -57,9 +62,9 @@ def test_sigkill_keeps_completed_turns(tmp_path: Path) -> None:
     assert all(t.robot_text and t.ended_at >= t.started_at for t in turns)
 
 
-def test_ctrl_c_closes_the_session_record(tmp_path: Path) -> None:
+def test_ctrl_c_closes_the_session_record(tmp_path: Path, interruptible) -> None:
     db = tmp_path / "s.sqlite"
-    proc = _run_until_three_turns_then(signal.SIGINT, db, tmp_path)
+    proc = _run_until_three_turns_then(signal.SIGINT, db, tmp_path, interruptible)
     assert proc.stderr is not None
     err = proc.stderr.read().decode()
     assert proc.returncode == 130, err
