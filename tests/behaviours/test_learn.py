@@ -14,15 +14,20 @@ from pepper_app.policy.base import LearnStats, Policy, PolicyContext, PolicyResp
 
 from .conftest import ScriptedRobot
 
-TWO_TURNS = (
-    '<Repeat name="turns" num_success="2"><Sequence name="s" memory="true">'
+# One turn's leaves up to Speak: the reaction measured, learnt from, then answered.
+TURN_STEPS = (
     '<PromptTopic name="prompt" topic="{topic}"/>'
     '<Listen name="listen" user_text="{said}"/>'
     '<EstimateAffect name="affect" user_text="{said}" affect="{affect}"/>'
     '<Learn name="learn" affect="{affect}" response="{response}" context="{context}"/>'
     '<Respond name="respond" topic="{topic}" user_text="{said}" affect="{affect}" '
     'response="{response}" context="{context}"/>'
-    '<Speak name="speak" response="{response}"/><EndTurn name="end"/></Sequence></Repeat>'
+    '<Speak name="speak" response="{response}"/>'
+)
+TWO_TURNS = (
+    '<Repeat name="turns" num_success="2"><Sequence name="s" memory="true">'
+    + TURN_STEPS
+    + '<EndTurn name="end"/></Sequence></Repeat>'
 )
 
 
@@ -104,14 +109,8 @@ def test_the_change_is_measured_across_learn_leaves(harness, clock) -> None:
     robot = ScriptedRobot(clock, answers=["yes", "no"], affect=[UPSET, PLEASED])
     body = (
         '<Sequence name="s" memory="true">'
-        '<PromptTopic name="prompt" topic="{topic}"/>'
-        '<Listen name="listen" user_text="{said}"/>'
-        '<EstimateAffect name="affect" user_text="{said}" affect="{affect}"/>'
-        '<Learn name="learn" affect="{affect}" response="{response}" context="{context}"/>'
-        '<Respond name="respond" topic="{topic}" user_text="{said}" affect="{affect}" '
-        'response="{response}" context="{context}"/>'
-        '<Speak name="speak" response="{response}"/>'
-        '<Listen name="listen2" user_text="{said2}"/>'
+        + TURN_STEPS
+        + '<Listen name="listen2" user_text="{said2}"/>'
         '<EstimateAffect name="final_affect" user_text="{said2}" affect="{final}"/>'
         '<Learn name="final_learn" affect="{final}" response="{response}" context="{context}"/>'
         "</Sequence>"
