@@ -107,7 +107,7 @@ def torch_threads(config: AppConfig, tree_uses_policy: bool, backend: str) -> in
     if config.runtime.torch_threads > 0:
         return config.runtime.torch_threads
     gpt = tree_uses_policy and config.policy.kind == "gpt"
-    if gpt or isinstance(make_clock(config, backend), WallClock):
+    if gpt or uses_wall_clock(config, backend):
         return 1
     return os.cpu_count() or 1
 
@@ -120,8 +120,13 @@ def uses_configured_policy(root: py_trees.behaviour.Behaviour) -> bool:
     )
 
 
+def uses_wall_clock(config: AppConfig, backend: str) -> bool:
+    """A real robot, or `--realtime`, runs on the wall clock; the simulator on a virtual one."""
+    return config.runtime.realtime or backend == "naoqi"
+
+
 def make_clock(config: AppConfig, backend: str) -> Clock:
-    return WallClock() if config.runtime.realtime or backend == "naoqi" else VirtualClock()
+    return WallClock() if uses_wall_clock(config, backend) else VirtualClock()
 
 
 def run_session(

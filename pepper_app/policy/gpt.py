@@ -31,7 +31,7 @@ import torch
 
 from pepper_app.policy.base import LearnStats, Policy, PolicyContext, PolicyResponse
 from pepper_app.policy.config import PolicyConfig
-from pepper_app.policy.lm import LoadedLM, default_lm_dir, load_lm
+from pepper_app.policy.lm import LoadedLM, default_lm_dir, load_lm, parameter_count
 from pepper_app.policy.preference import Embedder, PreferenceModel
 from pepper_app.policy.prompting import MAX_TURNS, prompt_for_context, truncate_response
 
@@ -44,10 +44,6 @@ MAX_NEW_TOKENS = 24
 SINGLE_THREAD_PARAMS = 50_000_000
 log = logging.getLogger(__name__)
 _UNSAFE_ID = re.compile(r"[^A-Za-z0-9_.-]+")
-
-
-def _parameters(model: Any) -> int:
-    return sum(p.numel() for p in model.parameters())
 
 
 def _use_one_thread() -> None:
@@ -141,7 +137,7 @@ class GptPolicy(Policy):
             users_dir=config.users_dir,
             embed=embed,
         )
-        if lm.device.type == "cpu" and _parameters(lm.model) <= SINGLE_THREAD_PARAMS:
+        if lm.device.type == "cpu" and parameter_count(lm.model) <= SINGLE_THREAD_PARAMS:
             _use_one_thread()
         policy.warm_up()
         return policy

@@ -49,6 +49,11 @@ class LoadedLM:
     name: str
 
 
+def parameter_count(model: Any) -> int:
+    """How many parameters `model` has (what picks threads and LoRA vs full adapters)."""
+    return sum(p.numel() for p in model.parameters())
+
+
 def default_lm_dir() -> Path:
     """The embedded model the project ships (made by `pepper-app policy pretrain`)."""
     return Path(__file__).parent / "models" / "tiny-gpt"

@@ -33,6 +33,7 @@ from torch import nn
 
 from pepper_app.errors import ConfigError, DataError
 from pepper_app.policy.base import LearnStats
+from pepper_app.policy.lm import parameter_count
 from pepper_app.policy.ppo import PPOConfig, PPOTrainer, Rollout
 
 log = logging.getLogger(__name__)
@@ -51,10 +52,6 @@ LORA_ABOVE_PARAMS = 50_000_000
 AdapterMode = Literal["auto", "full", "lora"]
 
 
-def _count_params(model: nn.Module) -> int:
-    return sum(p.numel() for p in model.parameters())
-
-
 def _submodule(model: nn.Module, paths: tuple[str, ...]) -> nn.Module | None:
     for path in paths:
         found: object = model
@@ -68,8 +65,8 @@ def _submodule(model: nn.Module, paths: tuple[str, ...]) -> nn.Module | None:
 def _train_top_blocks(model: nn.Module, top_blocks: int | None) -> nn.Module:
     """Let the top `top_blocks` blocks and the final norm learn (all of it when None or
     when the block stack is not found)."""
-    blocks = _submodule(model, _BLOCK_PATHS) if top_blocks is not None else None
-    if not isinstance(blocks, nn.ModuleList) or top_blocks is None:
+    blocks = _submodule(model, _BLOCK_PATHS)
+    if top_blocks is None or not isinstance(blocks, nn.ModuleList):
         return model.requires_grad_(True)
     model.requires_grad_(False)
     for block in list(blocks)[-top_blocks:]:
@@ -124,7 +121,7 @@ class OnlineLearner:
         if top_blocks is not None and top_blocks < 1:
             raise ConfigError("OnlineLearner", "top_blocks", top_blocks, "an integer >= 1 or None")
         if adapter == "auto":
-            adapter = "lora" if _count_params(policy_model) > lora_above_params else "full"
+            adapter = "lora" if parameter_count(policy_model) > lora_above_params else "full"
         self.mode: Literal["full", "lora"] = adapter
         # In full mode the top blocks of the tiny model are the user's adapter (their
         # gradients are switched on: a copy of a frozen reference arrives with them off).
