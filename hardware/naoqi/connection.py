@@ -289,7 +289,11 @@ class Connection:
         return link
 
     def _install(self, link: _Link) -> None:
-        """Make `link` current, prepare it, then mark it ready; undo all on failure."""
+        """Make `link` current, prepare it, then mark it ready; undo all on failure.
+
+        Subscriptions attach before the session hooks run, so an event raised while
+        a hook catches up (who is already there?) is delivered, not lost between
+        the hook's query and the subscription."""
         generation = link.generation
         session = link.session
         session.disconnected.connect(lambda reason: self._lost(generation, str(reason)))
@@ -299,12 +303,12 @@ class Connection:
             self._generation = generation
             self._link = link
         try:
-            for hook in list(self._session_hooks):
-                hook(link.session)
             with self._lock:
                 subs = [s for s in self._subs if s.active]
             for sub in subs:
                 self._attach(link, sub)
+            for hook in list(self._session_hooks):
+                hook(link.session)
         except BaseException:
             with self._lock:
                 if self._link is link:

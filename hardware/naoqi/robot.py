@@ -130,13 +130,13 @@ class NaoqiRobot(Robot):
     def connect(self, timeout_s: float = 5.0) -> None:
         if self.is_connected:
             return
-        self._conn.connect(timeout_s)
         if not self._subscribed:
             self._conn.subscribe(WORD_RECOGNIZED, self._word_recognized)
             self._conn.subscribe(TABLET_INPUT, self._tablet_input)
             self._conn.subscribe(SELF_REPORT, self._self_report)
             self._perception.subscribe()
             self._subscribed = True
+        self._conn.connect(timeout_s)
         self._perception.start()
         self._push(ConnectionChanged(self.clock.now(), True, f"connected to {self.config.url}"))
 

@@ -233,3 +233,25 @@ def test_a_robot_can_connect_again_after_disconnect(
     robot.say("again")
     log.wait_event(SpeechDone)
     robot.disconnect()
+
+
+def test_an_arrival_while_a_session_is_being_prepared_is_not_missed(
+    emulator: NaoqiEmulator, make_config: Any, event_log: Any
+) -> None:
+    """A person who arrives after the robot's catch-up query (who is already there?)
+    but before the session counts as connected: their JustArrived must still come
+    through, on the first connection and after a reconnection."""
+    robot = NaoqiRobot(make_config(emulator.url), WallClock())
+    arrivals = iter([11, 12])
+    robot.connection.on_session(lambda _session: emulator.person_arrives(next(arrivals)))
+    robot.connect()
+    log = event_log(robot)
+    try:
+        assert log.wait_event(PersonArrived)[0].person_id == "11"
+        emulator.kill()
+        log.wait_for(lambda: not robot.is_connected, "the loss to be noticed")
+        emulator.restart()
+        log.wait_event(PersonArrived, count=2)
+        assert [e.person_id for e in log.of(PersonArrived)] == ["11", "12"]
+    finally:
+        robot.disconnect()
