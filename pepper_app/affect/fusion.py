@@ -2,9 +2,13 @@
 
 Three strategies, chosen by `AffectConfig.fusion`:
 
-- decision (default): a confidence-weighted average of the modalities' own
+- decision (default): a confidence-weighted average of the modalities'
   estimates, each weighted per dimension by how much that modality can tell
-  (a voice says much about arousal and little about valence or which emotion);
+  (a voice says much about arousal and little about valence or which emotion).
+  Where a per-modality calibrator is shipped (`decision.safetensors`), each
+  modality's estimate is first recalibrated from its own features and estimate
+  (a small MLP per modality, trained on simulator data): late fusion of
+  per-modality decisions, each made as well as that modality alone can;
 - feature: the modalities' feature vectors concatenated, with a presence mask,
   into a small MLP;
 - model: a small transformer encoder over one token per present modality (its
@@ -116,36 +120,86 @@ class Fusion(ABC):
 
 
 class DecisionFusion(Fusion):
-    """Confidence-weighted average of the modalities' estimates, per dimension."""
+    """Confidence-weighted average of the modalities' (calibrated) estimates, per dimension."""
 
     kind = "decision"
 
-    def __init__(self, trust: Mapping[str, tuple[float, float, float]] | None = None) -> None:
+    def __init__(
+        self,
+        trust: Mapping[str, tuple[float, float, float]] | None = None,
+        calibration: Mapping[str, FeatureFusionNet] | None = None,
+    ) -> None:
         self.trust = dict(TRUST if trust is None else trust)
+        self.calibration = {m: net.eval() for m, net in (calibration or {}).items()}
 
     @classmethod
     def load(cls, directory: Path) -> DecisionFusion:
-        """Trust fitted on data (`decision.json`) when `directory` has it, else `TRUST`."""
+        """Trust fitted on data (`decision.json`) when `directory` has it, else `TRUST`;
+        the per-modality calibrators in `decision.safetensors` when it has them."""
         path = directory / "decision.json"
         if not path.is_file():
             return cls()
         try:
-            table = json.loads(path.read_text(encoding="utf-8"))["trust"]
-            trust = {m: (float(w[0]), float(w[1]), float(w[2])) for m, w in table.items()}
+            body = json.loads(path.read_text(encoding="utf-8"))
+            trust = {m: (float(w[0]), float(w[1]), float(w[2])) for m, w in body["trust"].items()}
+            calibrated = [m for m in body.get("calibrated", []) if m in MODALITIES]
+            hyper = dict(body.get("calibration_hyper", {}))
         except (OSError, ValueError, KeyError, TypeError, IndexError) as exc:
             raise DataError(f"{path}: cannot read the decision-level trust ({exc})") from exc
-        return cls(TRUST | trust)
+        calibration: dict[str, FeatureFusionNet] = {}
+        if calibrated:
+            weights = directory / "decision.safetensors"
+            try:
+                tensors = load_file(str(weights))
+                for m in calibrated:
+                    net = FeatureFusionNet((m,), **hyper)
+                    prefix = f"{m}."
+                    net.load_state_dict(
+                        {k[len(prefix) :]: v for k, v in tensors.items() if k.startswith(prefix)}
+                    )
+                    calibration[m] = net
+            except (OSError, ValueError, TypeError, RuntimeError, SafetensorError) as exc:
+                raise DataError(
+                    f"{weights}: cannot load the decision-level calibrators ({exc})"
+                ) from exc
+        return cls(TRUST | trust, calibration)
 
     def save(self, directory: Path, info: Mapping[str, Any] | None = None) -> None:
         directory.mkdir(parents=True, exist_ok=True)
-        body = {"trust": {m: list(w) for m, w in self.trust.items()}, **(info or {})}
-        (directory / "decision.json").write_text(json.dumps(body, indent=2) + "\n")
+        body: dict[str, Any] = {"trust": {m: list(w) for m, w in self.trust.items()}}
+        if self.calibration:
+            body["calibrated"] = sorted(self.calibration)
+            body["calibration_hyper"] = {"hidden": next(iter(self.calibration.values())).hidden}
+            tensors = {
+                f"{m}.{k}": v.detach().contiguous()
+                for m, net in self.calibration.items()
+                for k, v in net.state_dict().items()
+            }
+            save_file(tensors, str(directory / "decision.safetensors"))
+        (directory / "decision.json").write_text(
+            json.dumps({**body, **(info or {})}, indent=2) + "\n"
+        )
+
+    def calibrated(self, modality: str, reading: ModalityReading) -> ModalityReading:
+        """The reading with its estimate recalibrated (as it is without a calibrator);
+        the modality's own confidence is kept, since it says how well it saw the person."""
+        net = self.calibration.get(modality)
+        if net is None:
+            return reading
+        inputs, mask = encode([{modality: reading}], (modality,))
+        with torch.inference_mode():
+            logits, va = net(inputs, mask)
+        probs = torch.softmax(logits[0], dim=0).numpy()
+        valence, arousal = (float(x) for x in va[0])
+        affect = make_affect(probs, valence, arousal, reading.affect.confidence, modality)
+        return ModalityReading(affect, reading.features, reading.extras)
 
     def _fuse(self, readings: Mapping[str, ModalityReading]) -> Affect:
         probs = np.zeros(len(EMOTIONS))
         sums = np.zeros(3)
         valence = arousal = 0.0
-        for modality, reading in readings.items():
+        calibrated = {m: self.calibrated(m, r) for m, r in readings.items()}
+        for modality, reading in calibrated.items():
             a = reading.affect
             wp, wv, wa = (a.confidence * w for w in self.trust.get(modality, (1.0, 1.0, 1.0)))
             probs += wp * np.asarray(a.probs)
@@ -153,7 +207,7 @@ class DecisionFusion(Fusion):
             arousal += wa * a.arousal
             sums += (wp, wv, wa)
         if sums[0] <= 0:
-            probs = np.mean([r.affect.probs for r in readings.values()], axis=0)
+            probs = np.mean([r.affect.probs for r in calibrated.values()], axis=0)
         return make_affect(
             probs,
             valence / sums[1] if sums[1] > 0 else 0.0,
@@ -198,6 +252,7 @@ class FeatureFusionNet(nn.Module):
     def __init__(self, modalities: Sequence[str], hidden: int = 64, dropout: float = 0.1) -> None:
         super().__init__()
         self.modalities = tuple(modalities)
+        self.hidden = hidden
         width = sum(input_dim(m) for m in self.modalities) + len(self.modalities)
         self.body = nn.Sequential(
             nn.Linear(width, hidden),

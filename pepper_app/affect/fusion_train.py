@@ -35,7 +35,13 @@ from tqdm import tqdm
 from pepper_app.affect.base import TurnObservations
 from pepper_app.affect.config import AffectConfig
 from pepper_app.affect.factory import MultimodalEstimator, TextModel, load_text_model
-from pepper_app.affect.fusion import DEFAULT_MODEL_DIR, DecisionFusion, LearnedFusion, encode
+from pepper_app.affect.fusion import (
+    DEFAULT_MODEL_DIR,
+    DecisionFusion,
+    FeatureFusionNet,
+    LearnedFusion,
+    encode,
+)
 from pepper_app.affect.modality import ModalityReading
 from pepper_app.affect.types import EMOTIONS, Affect
 
@@ -178,6 +184,58 @@ def fit_trust(
     return DecisionFusion(trust)  # type: ignore[arg-type]
 
 
+def fit_calibration(
+    train: Sequence[Readings],
+    train_targets: Targets,
+    val: Sequence[Readings],
+    val_targets: Targets,
+    modalities: Sequence[str],
+    *,
+    epochs: int,
+    seed: int,
+) -> dict[str, FeatureFusionNet]:
+    """One small MLP per modality from its own features and estimate to (emotion, V, A):
+    the per-modality decisions the decision-level fusion then weighs."""
+    nets: dict[str, FeatureFusionNet] = {}
+    for m in modalities:
+        fit = np.array([i for i, r in enumerate(train) if m in r], dtype=np.int64)
+        held = np.array([i for i, r in enumerate(val) if m in r], dtype=np.int64)
+        if len(fit) == 0 or len(held) == 0:
+            continue
+        fusion, _ = train_fusion(
+            "feature",
+            [train[i] for i in fit],
+            train_targets.subset(fit),
+            [val[i] for i in held],
+            val_targets.subset(held),
+            (m,),
+            epochs=epochs,
+            seed=seed,
+            modality_dropout=0.0,
+        )
+        nets[m] = fusion.net  # type: ignore[assignment]
+    return nets
+
+
+def fit_decision(
+    train: Sequence[Readings],
+    train_targets: Targets,
+    val: Sequence[Readings],
+    val_targets: Targets,
+    modalities: Sequence[str],
+    *,
+    epochs: int,
+    seed: int,
+) -> DecisionFusion:
+    """Calibrators per modality, then the trust of their calibrated estimates."""
+    calibration = fit_calibration(
+        train, train_targets, val, val_targets, modalities, epochs=epochs, seed=seed
+    )
+    recalibrate = DecisionFusion(calibration=calibration).calibrated
+    calibrated = [{m: recalibrate(m, r) for m, r in turn.items()} for turn in train]
+    return DecisionFusion(fit_trust(calibrated, train_targets, modalities).trust, calibration)
+
+
 def _drop_modalities(mask: torch.Tensor, p: float, generator: torch.Generator) -> torch.Tensor:
     keep = (torch.rand(mask.shape, generator=generator) >= p).float() * mask
     empty = keep.sum(dim=1) == 0
@@ -262,6 +320,7 @@ def evaluate(
     readings: Sequence[Readings],
     targets: Targets,
     modalities: Sequence[str],
+    uncalibrated: DecisionFusion | None = None,
 ) -> dict[str, dict[str, float]]:
     """Every single modality beside every fusion, on the same held-out samples."""
     results: dict[str, dict[str, float]] = {}
@@ -271,9 +330,16 @@ def evaluate(
         if "model" in fusions:
             alone = [fusions["model"].fuse({m: r[m]}) if m in r else None for r in readings]
             results[f"{m} alone (model-level net)"] = scores(alone, targets)
+        if m in decision.calibration:
+            own = [decision.calibrated(m, r[m]).affect if m in r else None for r in readings]
+            results[f"{m} alone (calibrated)"] = scores(own, targets)
     results["decision fusion (default trust)"] = scores(
         _predict(DecisionFusion().fuse, readings), targets
     )
+    if uncalibrated is not None:
+        results["decision fusion (uncalibrated)"] = scores(
+            _predict(uncalibrated.fuse, readings), targets
+        )
     results["decision fusion"] = scores(_predict(decision.fuse, readings), targets)
     for kind, fusion in fusions.items():
         results[f"{kind} fusion"] = scores(_predict(fusion.fuse, readings), targets)
@@ -347,7 +413,7 @@ def _card(
         f"{r['arousal_mae']:.3f} | {r['va_mae']:.3f} |"
         for name, r in results.items()
     )
-    text = f"""# Affect fusion (feature- and model-level)
+    text = f"""# Affect fusion (decision-, feature- and model-level)
 
 Trained by `pepper_app.affect.fusion_train` on the simulator's multimodal samples.
 
@@ -365,11 +431,17 @@ Trained by `pepper_app.affect.fusion_train` on the simulator's multimodal sample
 - Training: AdamW lr 3e-3, cosine schedule, {summary["epochs"]} epochs, modality dropout 0.3,
   loss = cross-entropy + 2 * MSE(valence, arousal); the epoch with the lowest validation
   loss is kept. {summary["train_seconds"]:.0f} s on {summary["machine"]}.
-- decision (the default fusion): each modality's trust for (probabilities, valence,
+- decision (the default fusion): each modality's estimate recalibrated by a small MLP of
+  its own (features and estimate -> emotion, valence, arousal; 2 x 64, GELU, trained as
+  above without modality dropout; `decision.safetensors`), then a confidence x trust
+  weighted average, the trust of each calibrated modality for (probabilities, valence,
   arousal) fitted through the decision rule on the same training split (`decision.json`).
 
-"X alone" is that modality's own estimator; "X alone (model-level net)" is the trained
-model-level fusion given only that modality: a learned single-modality baseline.
+"X alone" is that modality's own estimator; "X alone (calibrated)" is it after its
+calibrator, the decision the default fusion weighs; "X alone (model-level net)" is the
+trained model-level fusion given only that modality. "decision fusion (uncalibrated)" is
+the same rule over the raw estimates with trust fitted to them; "(default trust)" uses the
+hand-set table of `pepper_app.affect.fusion.TRUST`.
 
 ## Held-out results
 
@@ -448,8 +520,20 @@ def run(
         histories[kind] = history
     train_seconds = time.perf_counter() - started
 
-    decision = fit_trust([train_readings[i] for i in fit_idx], targets.subset(fit_idx), modalities)
-    results = evaluate(fusions, decision, test_readings, test_targets, modalities)
+    fit = [train_readings[i] for i in fit_idx]
+    decision = fit_decision(
+        fit,
+        targets.subset(fit_idx),
+        [train_readings[i] for i in val_idx],
+        targets.subset(val_idx),
+        modalities,
+        epochs=epochs,
+        seed=seed,
+    )
+    uncalibrated = fit_trust(fit, targets.subset(fit_idx), modalities)
+    results = evaluate(
+        fusions, decision, test_readings, test_targets, modalities, uncalibrated=uncalibrated
+    )
     out.mkdir(parents=True, exist_ok=True)
     for fusion in fusions.values():
         fusion.save(out)

@@ -20,7 +20,7 @@ from pepper_app.affect.fusion import (
     build_fusion,
     encode,
 )
-from pepper_app.affect.fusion_train import Targets, fit_trust, scores, train_fusion
+from pepper_app.affect.fusion_train import Targets, fit_decision, fit_trust, scores, train_fusion
 from pepper_app.affect.modality import ModalityReading, make_affect
 from pepper_app.affect.types import EMOTIONS, Affect
 from pepper_app.errors import DataError
@@ -171,6 +171,52 @@ def test_fit_trust_prefers_the_modality_that_is_right() -> None:
     assert trust["voice"][2] == 1.0 and trust["face"][2] < 0.5  # arousal: the voice
 
 
+@pytest.fixture(scope="module")
+def calibrated() -> Iterator[DecisionFusion]:
+    train, train_t = synthetic_task(800, 0)
+    val, val_t = synthetic_task(200, 1)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield fit_decision(train, train_t, val, val_t, ("face", "voice"), epochs=30, seed=0)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def test_calibrated_decision_fusion_beats_raw_estimates_and_each_modality(
+    calibrated: DecisionFusion,
+) -> None:
+    """The synthetic modalities' own probabilities are flat: only a calibrator that reads
+    their features can name the emotion; fused, face (valence) and voice (arousal) agree."""
+    assert set(calibrated.calibration) == {"face", "voice"}
+    train, train_t = synthetic_task(800, 0)
+    raw = fit_trust(train, train_t, ("face", "voice"))
+    test, targets = synthetic_task(400, 2)
+    fused = scores([calibrated.fuse(t) for t in test], targets)
+    uncalibrated = scores([raw.fuse(t) for t in test], targets)
+    assert fused["accuracy"] > uncalibrated["accuracy"] + 0.2
+    assert fused["va_mae"] < uncalibrated["va_mae"] + 0.01
+    for m in ("face", "voice"):
+        alone = scores(
+            [calibrated.calibrated(m, t[m]).affect if m in t else None for t in test], targets
+        )
+        assert fused["va_mae"] < alone["va_mae"] - 0.05, m
+
+
+def test_calibrated_decision_fusion_round_trips_and_a_broken_file_is_a_data_error(
+    calibrated: DecisionFusion, tmp_path: Path
+) -> None:
+    calibrated.save(tmp_path)
+    loaded = DecisionFusion.load(tmp_path)
+    assert set(loaded.calibration) == {"face", "voice"}
+    assert all(loaded.trust[m] == calibrated.trust[m] for m in ("face", "voice"))
+    for turn in synthetic_task(5, 6)[0]:
+        assert loaded.fuse(turn) == calibrated.fuse(turn)
+    (tmp_path / "decision.safetensors").write_bytes(b"not tensors")
+    with pytest.raises(DataError, match="decision-level calibrators"):
+        DecisionFusion.load(tmp_path)
+
+
 def test_save_and_load_round_trip(trained: dict[str, LearnedFusion], tmp_path: Path) -> None:
     test, _ = synthetic_task(5, 5)
     for kind, fusion in trained.items():
@@ -235,11 +281,19 @@ def test_training_run_writes_weights_card_plot_and_recording(tmp_path: Path) -> 
     out = tmp_path / "fusion"
     for name in ("feature", "model"):
         assert (out / f"{name}.safetensors").is_file() and (out / f"{name}.json").is_file()
-    for name in ("decision.json", "metrics.json", "MODEL_CARD.md", "fusion_eval.png"):
+    for name in (
+        "decision.json",
+        "decision.safetensors",
+        "metrics.json",
+        "MODEL_CARD.md",
+        "fusion_eval.png",
+    ):
         assert (out / name).is_file(), name
     assert (tmp_path / "train.rrd").stat().st_size > 0
     results = report["results"]
     assert {"face alone", "voice alone", "decision fusion", "model fusion"} <= set(results)
+    assert {"face alone (calibrated)", "decision fusion (uncalibrated)"} <= set(results)
+    assert set(build_fusion("decision", out).calibration) == {"face", "body", "voice"}
     assert all(0.0 <= r["accuracy"] <= 1.0 and r["va_mae"] >= 0.0 for r in results.values())
     assert "`pytest`" in (out / "MODEL_CARD.md").read_text()
     assert isinstance(build_fusion("model", out), LearnedFusion)
