@@ -184,7 +184,7 @@ def fit_trust(
     return DecisionFusion(trust)  # type: ignore[arg-type]
 
 
-def fit_calibration(
+def fit_decision(
     train: Sequence[Readings],
     train_targets: Targets,
     val: Sequence[Readings],
@@ -193,10 +193,10 @@ def fit_calibration(
     *,
     epochs: int,
     seed: int,
-) -> dict[str, FeatureFusionNet]:
-    """One small MLP per modality from its own features and estimate to (emotion, V, A):
-    the per-modality decisions the decision-level fusion then weighs."""
-    nets: dict[str, FeatureFusionNet] = {}
+) -> DecisionFusion:
+    """One small MLP per modality from its own features and estimate to (emotion, V, A)
+    (the per-modality decisions), then the trust of their calibrated estimates."""
+    calibration: dict[str, FeatureFusionNet] = {}
     for m in modalities:
         fit = np.array([i for i, r in enumerate(train) if m in r], dtype=np.int64)
         held = np.array([i for i, r in enumerate(val) if m in r], dtype=np.int64)
@@ -213,24 +213,7 @@ def fit_calibration(
             seed=seed,
             modality_dropout=0.0,
         )
-        nets[m] = fusion.net  # type: ignore[assignment]
-    return nets
-
-
-def fit_decision(
-    train: Sequence[Readings],
-    train_targets: Targets,
-    val: Sequence[Readings],
-    val_targets: Targets,
-    modalities: Sequence[str],
-    *,
-    epochs: int,
-    seed: int,
-) -> DecisionFusion:
-    """Calibrators per modality, then the trust of their calibrated estimates."""
-    calibration = fit_calibration(
-        train, train_targets, val, val_targets, modalities, epochs=epochs, seed=seed
-    )
+        calibration[m] = fusion.net  # type: ignore[assignment]
     recalibrate = DecisionFusion(calibration=calibration).calibrated
     calibrated = [{m: recalibrate(m, r) for m, r in turn.items()} for turn in train]
     return DecisionFusion(fit_trust(calibrated, train_targets, modalities).trust, calibration)
