@@ -9,9 +9,21 @@ user, speaks the one it predicts they will like best (until then the global
 reward model ranks them); PPO keeps adapting the generator underneath.
 
 The model is ridge regression of the Learn score on
-phi(text) = [sentence embedding (L2-normalised), log(1 + words)], solved in
-closed form from sufficient statistics (n, sums, X^T X, X^T y): an update is
-O(d^2), nothing is replayed, and the state saved per user is ~0.6 MB.
+phi(text) = [EMBED_SCALE * sentence embedding (L2-normalised), log(1 + words),
+question marks, exclamation marks], solved in closed form from sufficient
+statistics (n, sums, X^T X, X^T y): an update is O(d^2), nothing is replayed,
+and the state saved per user is ~0.6 MB. The three style cues (length,
+questions, exclamations) are where people differ most visibly in how they like
+to be talked to; a reaction is a weak signal (on the simulator it correlates
+~0.1-0.2 with the response's true effect), and with 384 embedding dimensions
+beside them 30 reactions cannot pin down a style. Scaling the embedding down
+shrinks its weights harder, so the cues are learnt first and content later. On
+the embedded model's samples, judged by the simulator's appraisal plus noise to a
+correlation of ~0.2, ranking 4 candidates after 10-30 reactions picked responses
+worth +0.018..+0.026 more valence than a random pick for an enthusiast
+(+0.005..+0.011 with the unscaled embedding and length alone); for an introvert
+both gave +0.007..+0.011. (The simulator's appraisal reads these same surface
+cues, so on real people the gain may well be smaller.)
 """
 
 from __future__ import annotations
@@ -30,6 +42,8 @@ Embedder = Callable[[Sequence[str]], np.ndarray]
 PREFERENCE_FILE = "preference.safetensors"
 MIN_SAMPLES = 6
 RIDGE = 1.0
+EMBED_SCALE = 0.3
+FEATURES_VERSION = 2
 
 
 class PreferenceModel:
@@ -63,12 +77,12 @@ class PreferenceModel:
         return self.n >= self.min_samples
 
     def features(self, texts: Sequence[str]) -> np.ndarray:
-        """(n, dim + 1) float64: the embedding and log(1 + word count) of each text."""
+        """(n, dim + 3) float64: the scaled embedding, then the style cues of each text."""
         emb = np.asarray(self._embed(list(texts)), dtype=np.float64)
         if emb.ndim != 2 or emb.shape[0] != len(texts):
             raise ValueError(f"embedder returned shape {emb.shape} for {len(texts)} texts")
-        words = np.array([[math.log1p(len(t.split()))] for t in texts])
-        return np.concatenate([emb, words], axis=1)
+        cues = np.array([[math.log1p(len(t.split())), t.count("?"), t.count("!")] for t in texts])
+        return np.concatenate([EMBED_SCALE * emb, cues], axis=1)
 
     def observe(self, text: str, score: float) -> None:
         """Add one (response, reaction score) pair; non-finite scores are ignored."""
@@ -111,7 +125,11 @@ class PreferenceModel:
         """Write the sufficient statistics to `directory/preference.safetensors`."""
         directory = Path(directory)
         directory.mkdir(parents=True, exist_ok=True)
-        tensors = {"n": np.array([self.n], dtype=np.int64), "sum_y": np.array([self._sum_y])}
+        tensors = {
+            "version": np.array([FEATURES_VERSION], dtype=np.int64),
+            "n": np.array([self.n], dtype=np.int64),
+            "sum_y": np.array([self._sum_y]),
+        }
         if self._xx is not None:
             assert self._sum_x is not None and self._xy is not None
             tensors.update({"sum_x": self._sum_x, "xx": self._xx, "xy": self._xy})
@@ -125,10 +143,16 @@ class PreferenceModel:
             return False
         try:
             data = load_file(str(path))
+            version = int(data["version"][0]) if "version" in data else 1
             n = int(data["n"][0])
             sum_y = float(data["sum_y"][0])
         except (OSError, ValueError, KeyError, SafetensorError) as exc:
             raise DataError(f"{path}: unreadable preference model ({exc})") from exc
+        if version != FEATURES_VERSION:
+            raise DataError(
+                f"{path}: preference model of feature version {version}, this app reads "
+                f"version {FEATURES_VERSION}; delete the file to learn this user's taste afresh"
+            )
         if n > 0:
             missing = {"sum_x", "xx", "xy"} - set(data)
             if missing:
@@ -136,9 +160,11 @@ class PreferenceModel:
             dim = data["sum_x"].shape[0]
             if data["xx"].shape != (dim, dim) or data["xy"].shape != (dim,):
                 raise DataError(f"{path}: preference model arrays do not fit together")
-            if self._dim is not None and dim != self._dim:
+            expected = self._dim or self.features(["Hello."]).shape[1]
+            if dim != expected:
                 raise DataError(
-                    f"{path}: preference model of dimension {dim}, expected {self._dim}"
+                    f"{path}: preference model of dimension {dim}, this embedder gives "
+                    f"{expected}: it was learnt with another text model"
                 )
             self._sum_x, self._xx, self._xy = data["sum_x"], data["xx"], data["xy"]
             self._dim = dim

@@ -96,3 +96,32 @@ def test_a_broken_file_is_a_data_error(embed, tmp_path: Path) -> None:
     (tmp_path / PREFERENCE_FILE).write_bytes(b"not safetensors")
     with pytest.raises(DataError, match="unreadable preference model"):
         PreferenceModel(embed).load(tmp_path)
+
+
+def test_style_cues_are_learnt_when_the_embedding_says_nothing() -> None:
+    """With an embedder that gives every text the same vector and lines of equal length,
+    the exclamation and question marks alone must carry a person's taste."""
+    model = PreferenceModel(lambda texts: np.ones((len(texts), 4)) / 2.0)
+    for line in ("Nice day today", "Good food here", "Lovely book again"):
+        model.observe(line + ".", 0.1)
+        model.observe(line + "!!", -0.1)
+        model.observe(line + "?", 0.05)
+    calm, gush, asked = model.predict(["Quiet walk outside.", "Quiet walk outside!", "Why not?"])
+    assert calm > asked > gush
+
+
+def test_a_model_from_another_feature_set_or_embedder_is_a_data_error(
+    embed, tmp_path: Path
+) -> None:
+    model = _introvert(embed)
+    model.save(tmp_path / "u")
+    small = PreferenceModel(lambda texts: np.zeros((len(texts), 8)))
+    with pytest.raises(DataError, match="dimension 387, this embedder gives 11"):
+        small.load(tmp_path / "u")
+    from safetensors.numpy import load_file, save_file
+
+    data = load_file(str(tmp_path / "u" / PREFERENCE_FILE))
+    del data["version"]
+    save_file(data, str(tmp_path / "u" / PREFERENCE_FILE))
+    with pytest.raises(DataError, match="feature version 1, this app reads version 2"):
+        PreferenceModel(embed).load(tmp_path / "u")
