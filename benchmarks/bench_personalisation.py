@@ -20,6 +20,14 @@ is ready, the other always by the global MiniLM reward model.
 `--baseline-candidates 1` compares against a policy that speaks its first sample
 (no ranking at all) instead.
 
+The ranking itself is measured directly too: on every turn where a condition
+ranked its candidates (the personalised one: by the user's preference model), the
+simulator's appraisal dV of the response it chose minus the mean dV of the
+distinct candidates it chose from, i.e. the gain over a random pick among the very
+same responses. This paired figure is free of the topic wandering that makes
+session valence vary by +-0.3 between seeds, so it shows whether a ranking has
+learnt the person's taste long before the valence difference can.
+
 The runtime runs on a virtual clock, but two things in it follow the wall
 clock, so on a busy CPU the same seed gave different sessions: the Respond
 deadline (300 ms turned some GPT turns into rule-based fallbacks at random), and
@@ -52,6 +60,7 @@ from typing import Any
 from scipy import stats as scipy_stats
 
 from pepper_app.affect.config import AffectConfig
+from pepper_app.policy.base import PolicyContext, PolicyResponse
 from pepper_app.policy.config import PolicyConfig
 
 DEADLINE_MS = 60_000.0
@@ -96,6 +105,7 @@ def run_one(
         db=workdir / f"sessions-{tag}.sqlite",
     )
     true_valence: list[float] = []
+    choices: list[dict[str, Any]] = []
 
     def after_tick(rt: Runtime) -> None:
         humans = getattr(rt.robot, "humans", [])
@@ -105,6 +115,25 @@ def run_one(
     def prepare(rt: Runtime) -> None:
         rt.services.settings = replace(rt.services.settings, wait_slice_s=DEADLINE_MS / 1000.0)
         rt.on_tick(after_tick)
+        policy = rt.services.policy
+        respond = policy.respond
+
+        def recording_respond(ctx: PolicyContext) -> PolicyResponse:
+            response = respond(ctx)
+            robot = [t.text for t in ctx.history if t.speaker == "robot"]
+            choices.append(
+                {
+                    "turn": ctx.turn_index,
+                    "topic": ctx.topic,
+                    "previous": robot[-1] if robot else None,
+                    "texts": [response.text, *(text for text, _ in response.alternatives)],
+                    "ranked": response.predicted_reward is not None,
+                    "by_preference": bool(response.extras.get("ranked_by_preference")),
+                }
+            )
+            return response
+
+        policy.respond = recording_respond  # type: ignore[method-assign]
 
     summary = run_session(config, options, out=None, prepare=prepare)
     from pepper_app.store import SessionStore
@@ -122,7 +151,24 @@ def run_one(
         "true_valence": true_valence,
         "estimated_valence": estimated,
         "spoken_dv": spoken_dv(records, persona),
+        "ranking_gain": ranking_gain(choices, persona, personalise),
     }
+
+
+def ranking_gain(choices: list[dict[str, Any]], persona: str, personalised: bool) -> list[float]:
+    """Per ranked turn (by the preference model when `personalised`, else by the global
+    reward model): the chosen response's appraisal dV minus the candidates' mean dV."""
+    from sim.appraisal import appraise
+    from sim.personas import PERSONAS
+
+    out = []
+    for c in choices:
+        texts = list(dict.fromkeys(c["texts"]))
+        if len(texts) < 2 or not c["ranked"] or c["by_preference"] != personalised:
+            continue
+        dvs = [appraise(t, PERSONAS[persona], c["topic"], c["previous"])[0] for t in texts]
+        out.append(dvs[0] - statistics.fmean(dvs))
+    return out
 
 
 def spoken_dv(records: list[Any], persona: str) -> list[float]:
@@ -165,6 +211,9 @@ def run_pair(
         "off_est": window_mean(off["estimated_valence"], first, last),
         "on_dv": window_mean(on["spoken_dv"], first, last),
         "off_dv": window_mean(off["spoken_dv"], first, last),
+        "on_gain": statistics.fmean(on["ranking_gain"]) if on["ranking_gain"] else None,
+        "off_gain": statistics.fmean(off["ranking_gain"]) if off["ranking_gain"] else None,
+        "ranked_turns": (len(on["ranking_gain"]), len(off["ranking_gain"])),
         "turns": (on["turns"], off["turns"]),
         "fallbacks": (on["fallbacks"], off["fallbacks"]),
     }
@@ -172,7 +221,8 @@ def run_pair(
         f"seed {seed}: valence turns {first}-{last} personalised {row['on']}, "
         f"not {row['off']} (estimated {row['on_est']} vs {row['off_est']}; "
         f"appraisal dV of the responses {row['on_dv']} vs {row['off_dv']}); "
-        f"turns {row['turns']}, fallbacks {row['fallbacks']}",
+        f"ranking gain {row['on_gain']} vs {row['off_gain']} over {row['ranked_turns']} "
+        f"ranked turns; turns {row['turns']}, fallbacks {row['fallbacks']}",
         flush=True,
     )
     return row
@@ -275,8 +325,16 @@ def main() -> int:
         est_diff, est_half = mean_ci([r["on_est"] - r["off_est"] for r in est_pairs] or [math.nan])
         dv_pairs = [r for r in paired if r["on_dv"] is not None and r["off_dv"] is not None]
         dv_diff, dv_half = mean_ci([r["on_dv"] - r["off_dv"] for r in dv_pairs] or [math.nan])
+        gains = {
+            side: mean_ci([r[side] for r in rows if r[side] is not None] or [math.nan])
+            for side in ("on_gain", "off_gain")
+        }
         summary.update(
             {
+                "ranking_gain": gains["on_gain"][0],
+                "ranking_gain_ci95": gains["on_gain"][1],
+                "baseline_ranking_gain": gains["off_gain"][0],
+                "baseline_ranking_gain_ci95": gains["off_gain"][1],
                 "personalised_valence": statistics.fmean(r["on"] for r in paired),
                 "baseline_valence": statistics.fmean(r["off"] for r in paired),
                 "diff": diff,
@@ -293,6 +351,12 @@ def main() -> int:
             f"{diff:+.3f} +- {half:.3f} (95% CI, {len(paired)} seeds); "
             f"estimated valence {est_diff:+.3f} +- {est_half:.3f}; "
             f"appraisal dV of the responses {dv_diff:+.4f} +- {dv_half:.4f}"
+        )
+        print(
+            "ranking gain over a random pick among the same candidates (appraisal dV, mean of "
+            f"per-seed means): personalised (preference model) {gains['on_gain'][0]:+.4f} +- "
+            f"{gains['on_gain'][1]:.4f}, not personalised (global reward model) "
+            f"{gains['off_gain'][0]:+.4f} +- {gains['off_gain'][1]:.4f}"
         )
     clean = {
         k: None if isinstance(v, float) and not math.isfinite(v) else v for k, v in summary.items()
