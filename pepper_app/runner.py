@@ -418,12 +418,13 @@ class Runtime:
                 self.viz.log_affect(note.affect)
                 self.viz.log_scalar("reward/affect", note.reward)
             elif isinstance(note, ResponseChosen):
-                if note.rejected:
+                if note.fell_back:
                     self.fallbacks += 1
+                if note.rejected:
                     self.store.add_event(
                         self.session_id,
                         note.t,
-                        "fallback",
+                        "fallback" if note.fell_back else "rejected",
                         {"source": note.response.source, "rejected": list(note.rejected)},
                     )
                 self.viz.log_scalar("policy/latency_ms", note.response.latency_s * 1000)

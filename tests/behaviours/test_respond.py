@@ -130,13 +130,16 @@ def test_an_unsafe_best_candidate_gives_way_to_the_next_safe_one(harness, clock)
     assert robot.said[-1] == "Music helps me relax."
     (chosen,) = [n for n in h.notes if type(n).__name__ == "ResponseChosen"]
     assert len(chosen.rejected) == 2 and all("blocklist" in r for r in chosen.rejected)
+    assert not chosen.fell_back  # the policy's own candidate spoke
 
 
 def test_no_safe_alternative_falls_back_to_the_rules(harness, clock) -> None:
     policy = RankedPolicy("Shut up.", (("You idiot.", 0.5),))
-    _, robot, response = run_turn(harness, clock, policy)
+    h, robot, response = run_turn(harness, clock, policy)
     assert response.source.startswith("fallback(safety: blocklist")
     assert "idiot" not in robot.said[-1]
+    (chosen,) = [n for n in h.notes if type(n).__name__ == "ResponseChosen"]
+    assert chosen.fell_back
 
 
 def test_rules_choice_never_sees_affect_nor_the_configured_policy(harness, clock) -> None:

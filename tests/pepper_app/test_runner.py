@@ -214,6 +214,39 @@ class SlowPolicy(Policy):
         return PolicyResponse(text="A slow but fine answer about it.", source=self.name)
 
 
+SAFE_SECONDS = ("Tell me more about it.", "What else comes to mind?", "How did that go?")
+
+
+class RudeFirstPolicy(Policy):
+    """Ranks a blocklisted line first and a safe one second, as a GPT policy might."""
+
+    name = "rude-first"
+
+    def __init__(self) -> None:
+        self.calls = 0
+
+    def respond(self, ctx: PolicyContext) -> PolicyResponse:
+        self.calls += 1
+        return PolicyResponse(
+            text="Shut up, idiot.",
+            source=self.name,
+            predicted_reward=0.5,
+            alternatives=((SAFE_SECONDS[self.calls % len(SAFE_SECONDS)], 0.1),),
+        )
+
+
+def test_a_safe_alternative_is_no_fallback_but_the_rejection_is_stored(
+    tmp_path: Path, estimator: AffectEstimator
+) -> None:
+    summary, _ = session(tmp_path, estimator, turns=2, policy=RudeFirstPolicy())
+    assert summary.status == "completed" and summary.fallbacks == 0
+    with SessionStore(Path(summary.db), readonly=True) as store:
+        sources = [t.response_source for t in store.turns(summary.session_id)]
+        kinds = [kind for _, kind, _ in store.events(summary.session_id)]
+    assert sources == ["rude-first", "rude-first"]
+    assert kinds.count("rejected") == 2 and "fallback" not in kinds
+
+
 def test_deadline_falls_back_to_rules(tmp_path: Path, estimator: AffectEstimator) -> None:
     policy = SlowPolicy(delay_s=0.4)
     summary, transcript = session(tmp_path, estimator, turns=2, policy=policy, deadline_ms=20)
@@ -221,7 +254,9 @@ def test_deadline_falls_back_to_rules(tmp_path: Path, estimator: AffectEstimator
     assert summary.fallbacks == 2 and policy.calls >= 1
     with SessionStore(Path(summary.db), readonly=True) as store:
         sources = [t.response_source for t in store.turns(summary.session_id)]
+        kinds = [kind for _, kind, _ in store.events(summary.session_id)]
     assert all(s.startswith("fallback(") for s in sources), sources
+    assert kinds.count("fallback") == 2
     assert "A slow but fine answer" not in transcript
 
 
