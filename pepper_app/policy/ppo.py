@@ -33,6 +33,7 @@ from tqdm import tqdm  # type: ignore[import-untyped]
 from pepper_app.configfile import check_range
 from pepper_app.errors import ConfigError, DataError
 from pepper_app.policy.kl import AdaptiveKLController, FixedKLController, KLController
+from pepper_app.policy.lm import fuse_activations
 from pepper_app.policy.value_head import ValueHead
 
 if TYPE_CHECKING:
@@ -493,6 +494,8 @@ class PPOTrainer:
         self, model: nn.Module, ref_model: nn.Module, tokenizer: Any, config: PPOConfig
     ) -> None:
         config.validate()
+        fuse_activations(model)
+        fuse_activations(ref_model)
         self.model: Any = model
         self.ref_model: Any = ref_model
         self.tokenizer = tokenizer

@@ -11,7 +11,13 @@ from tokenizers import Tokenizer, decoders, models, pre_tokenizers, trainers
 from transformers import GPT2Config, GPT2LMHeadModel, PreTrainedTokenizerFast
 
 from pepper_app.errors import PepperAppError
-from pepper_app.policy.lm import PAD_TOKEN, LMLoadError, default_lm_dir, load_lm
+from pepper_app.policy.lm import (
+    PAD_TOKEN,
+    LMLoadError,
+    default_lm_dir,
+    fuse_activations,
+    load_lm,
+)
 from pepper_app.policy.pretrain import EOS, train_tokenizer
 
 _TEXT = ["[topic: pets] [mood: joy]\nUser: My cat is lovely.\nRobot: How nice! What is her name?"]
@@ -63,6 +69,30 @@ def test_loads_a_local_directory_on_cpu(tmp_path: Path) -> None:
     assert lm.tokenizer.padding_side == "left"
     assert next(lm.model.parameters()).dtype == torch.float32
     assert lm.name == str(tmp_path / "m")
+
+
+def test_gpt2_gelu_is_swapped_for_the_fused_kernel_with_the_same_outputs() -> None:
+    from transformers.activations import NewGELUActivation
+
+    torch.manual_seed(0)
+    config = GPT2Config(vocab_size=50, n_positions=16, n_embd=32, n_layer=2, n_head=2)
+    plain = GPT2LMHeadModel(config).eval()
+    fused = GPT2LMHeadModel(config).eval()
+    fused.load_state_dict(plain.state_dict())
+    assert fuse_activations(fused) == 2 and fuse_activations(fused) == 0
+    assert not any(isinstance(m, NewGELUActivation) for m in fused.modules())
+    ids = torch.randint(0, 50, (3, 12))
+    with torch.no_grad():
+        assert torch.allclose(plain(ids).logits, fused(ids).logits, atol=1e-5)
+    relu = GPT2LMHeadModel(GPT2Config(**{**config.to_dict(), "activation_function": "relu"}))
+    assert fuse_activations(relu) == 0
+
+
+def test_loading_fuses_the_activations(tmp_path: Path) -> None:
+    from transformers.activations import NewGELUActivation
+
+    lm = load_lm(_save_tiny(tmp_path / "m", pad="default"), device="cpu")
+    assert not any(isinstance(m, NewGELUActivation) for m in lm.model.modules())
 
 
 def test_a_tokenizer_without_pad_gets_a_distinct_one(tmp_path: Path) -> None:
