@@ -188,23 +188,30 @@ class GptPolicy(Policy):
     def sample_ids(self, prompt_ids: Sequence[int], n: int) -> list[list[int]]:
         """`n` continuations of one prompt, sampled together (pad masked, no top-k/top-p).
 
-        Each row ends at its first stop token (eos, line break), which is dropped.
+        Each row ends at its first stop token (eos, line break), which is dropped. The
+        prompt is run once and its cache copied to the `n` rows (its prefill was ~15% of
+        a 4-candidate Respond when every row ran it).
         """
         model = self.lm.model
         device = self.lm.device
-        ids = torch.tensor([list(prompt_ids)] * n, dtype=torch.long, device=device)
+        ids = torch.tensor([list(prompt_ids)], dtype=torch.long, device=device)
         out = model(input_ids=ids, use_cache=True, logits_to_keep=1)
+        cache = out.cache
+        if n > 1:
+            cache.batch_repeat_interleave(n)
+        logits = out.logits[:, -1].float().cpu().expand(n, -1).clone()
         tokens: list[torch.Tensor] = []
         ended = torch.zeros(n, dtype=torch.bool)
         for step in range(self.max_new_tokens):
-            logits = out.logits[:, -1].float().cpu()
             logits[:, self._pad_id] = float("-inf")
             token = torch.multinomial(torch.softmax(logits, dim=-1), 1, generator=self._generator)
             tokens.append(token)
             ended |= self._stops[token.squeeze(1)]
             if bool(ended.all()) or step == self.max_new_tokens - 1:
                 break
-            out = model(input_ids=token.to(device), cache=out.cache, use_cache=True)
+            out = model(input_ids=token.to(device), cache=cache, use_cache=True)
+            cache = out.cache
+            logits = out.logits[:, -1].float().cpu()
         rows: list[list[int]] = []
         for row in torch.cat(tokens, dim=1).tolist():
             kept: list[int] = []

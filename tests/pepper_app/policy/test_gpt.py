@@ -114,6 +114,31 @@ def test_the_pad_token_is_never_sampled(tiny_dir: Path) -> None:
     assert sum(len(row) for row in rows) > 0
 
 
+def test_candidates_share_one_prompt_pass_and_decode_as_without_a_cache(tiny_dir: Path) -> None:
+    """The prompt runs once and its cache is copied to every row: the logits of the first
+    decoding step must be those of a plain forward pass over prompt + that row's token."""
+    lm = load_lm(tiny_dir, device="cpu")
+    policy = GptPolicy(lm, seed=3, personalise=False)
+    _, ids = policy.prompt_ids(_ctx())
+    seen: list[torch.Tensor] = []
+    hook = lm.model.register_forward_hook(
+        lambda _m, _a, out: seen.append(out.logits[:, -1].detach().clone())
+    )
+    try:
+        rows = policy.sample_ids(ids, 4)
+    finally:
+        hook.remove()
+    assert seen[0].shape[0] == 1 and len(seen) >= 2  # one prompt pass, then decoding
+    assert len({tuple(r) for r in rows}) > 1  # four samples, not one copied
+    assert any(rows)
+    with torch.no_grad():
+        for j, row in enumerate(rows):
+            if not row:
+                continue
+            plain = lm.model(input_ids=torch.tensor([[*ids, row[0]]])).logits[0, -1]
+            assert torch.allclose(seen[1][j], plain, atol=1e-4), j
+
+
 def test_same_seed_same_responses(tiny_dir: Path) -> None:
     lm = load_lm(tiny_dir, device="cpu")
     contexts = [_ctx(t) for t in ("My cat is sick.", "I love my dog!", "I have a rabbit.")]
