@@ -12,6 +12,10 @@ in that reward since the affect the response answered: a person's mood carries
 over from turn to turn, so its level mostly credits a response for what came
 before it (on the simulator the level correlated 0.72 with the person's mood and
 ~0.3 with the response's own effect). `"level"` scores the reward itself.
+`"valence-change"` scores the change in the fused valence alone: the circumplex
+reward counts arousal as reward too, which misreads a person who is pleased by
+calm (on the simulator's introvert the valence change correlated 0.25 with the
+response's own effect, the reward change 0.19).
 """
 
 import logging
@@ -66,7 +70,7 @@ class Learn(PepperLeaf, register=False):
             affect = None  # no new estimate since the last score: not a reaction to this response
         elif affect is not None and affect.fused.confidence > 0:
             conversation.reaction_affect = affect
-            conversation.reaction_reward = affect_reward(affect.fused)
+            conversation.reaction_reward = self._reaction_value(affect)
         response = self.optional_input("response")
         context = self.optional_input("context")
         if response is None or context is None:
@@ -91,6 +95,12 @@ class Learn(PepperLeaf, register=False):
         self.feedback_message = f"learning from score {score:+.2f}"
         return None
 
+    def _reaction_value(self, affect: FusedAffect) -> float:
+        """What a reaction is measured on: the fused valence, or its circumplex reward."""
+        if self.services.settings.reaction == "valence-change":
+            return affect.fused.valence
+        return affect_reward(affect.fused)
+
     def _score_of(
         self, affect: FusedAffect | None, before: float | None, sam: SelfReportEvent | None
     ) -> float | None:
@@ -98,8 +108,8 @@ class Learn(PepperLeaf, register=False):
         total = 0.0
         weight = 0.0
         if affect is not None and affect.fused.confidence > 0:
-            reward = affect_reward(affect.fused)
-            if settings.reaction == "change":
+            reward = self._reaction_value(affect)
+            if settings.reaction != "level":
                 reward -= before if before is not None else 0.0
             w = settings.affect_weight * affect.fused.confidence
             total += w * reward

@@ -33,7 +33,7 @@ class LeafSettings:
     wait_slice_s: float = 0.1
     affect_weight: float = 1.0
     self_report_weight: float = 0.5
-    reaction: Literal["change", "level"] = "change"
+    reaction: Literal["change", "level", "valence-change"] = "change"
     reconnect_wait_s: float = 30.0
 
 

@@ -60,6 +60,7 @@ from typing import Any
 from scipy import stats as scipy_stats
 
 from pepper_app.affect.config import AffectConfig
+from pepper_app.config import RewardConfig
 from pepper_app.policy.base import PolicyContext, PolicyResponse
 from pepper_app.policy.config import PolicyConfig
 
@@ -75,6 +76,7 @@ def run_one(
     lm: str | None,
     candidates: int,
     fusion: str = "decision",
+    reaction: str = "change",
 ) -> dict:
     from pepper_app.config import AppConfig
     from pepper_app.launch import NO_RECORD, LaunchOptions, run_session
@@ -85,6 +87,7 @@ def run_one(
     config = replace(
         base,
         affect=replace(base.affect, fusion=fusion),
+        reward=replace(base.reward, reaction=reaction),
         runtime=replace(
             base.runtime, turns=turns, seed=seed, user_id=f"{persona}-{seed}", max_session_s=1e5
         ),
@@ -196,13 +199,14 @@ def run_pair(
     lm: str | None,
     candidates: tuple[int, int],
     fusion: str,
+    reaction: str,
     seed: int,
 ) -> dict[str, Any]:
     """The personalised and the non-personalised session of one seed, side by side."""
     first, last = window
     with tempfile.TemporaryDirectory(prefix="bench-personalisation-") as tmp:
-        on = run_one(persona, seed, True, turns, Path(tmp), lm, candidates[0], fusion)
-        off = run_one(persona, seed, False, turns, Path(tmp), lm, candidates[1], fusion)
+        on = run_one(persona, seed, True, turns, Path(tmp), lm, candidates[0], fusion, reaction)
+        off = run_one(persona, seed, False, turns, Path(tmp), lm, candidates[1], fusion, reaction)
     row = {
         "seed": seed,
         "on": window_mean(on["true_valence"], first, last),
@@ -272,6 +276,12 @@ def main() -> int:
         default=AffectConfig().fusion,
         help="[affect] fusion for both conditions (what the Learn score is read from)",
     )
+    parser.add_argument(
+        "--reaction",
+        choices=("change", "level", "valence-change"),
+        default=RewardConfig().reaction,
+        help="[reward] reaction for both conditions (how Learn scores a reaction)",
+    )
     args = parser.parse_args()
     first, last = args.window
     if not 1 <= first <= last <= args.turns:
@@ -287,6 +297,7 @@ def main() -> int:
         f"{args.turns} turns, Respond deadline and tick wait slice {DEADLINE_MS:.0f} ms "
         "(deterministic per seed), "
         f"candidates personalised {args.candidates} / not {baseline}, fusion {args.fusion}, "
+        f"reaction {args.reaction}, "
         f"{args.jobs} jobs",
         flush=True,
     )
@@ -299,6 +310,7 @@ def main() -> int:
         args.lm,
         (args.candidates, baseline),
         args.fusion,
+        args.reaction,
     )
     if args.jobs > 1:
         with ProcessPoolExecutor(args.jobs, mp_context=get_context("spawn")) as pool:
@@ -315,6 +327,7 @@ def main() -> int:
         "candidates": args.candidates,
         "baseline_candidates": baseline,
         "fusion": args.fusion,
+        "reaction": args.reaction,
         "deadline_ms": DEADLINE_MS,
         "wait_slice_ms": DEADLINE_MS,
         "per_seed": [{k: r[k] for k in ("seed", "on", "off")} for r in rows],

@@ -90,12 +90,13 @@ class RewardConfig:
     """Weights of the reward sources the Learn leaf combines into one score.
 
     `reaction`: "change" scores a response by how much the person's affect reward
-    moved after it, "level" by the reward itself (see `behaviours.learn`).
+    moved after it, "level" by the reward itself, "valence-change" by how much their
+    fused valence moved (see `behaviours.learn`).
     """
 
     affect_weight: float = 1.0
     self_report_weight: float = 0.5
-    reaction: Literal["change", "level"] = "change"
+    reaction: Literal["change", "level", "valence-change"] = "change"
 
     def validate(self) -> None:
         check_range("[reward]", "affect_weight", self.affect_weight, 0.0, 100.0)

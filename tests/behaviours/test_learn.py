@@ -94,6 +94,31 @@ def test_level_reaction_scores_the_reward_itself(harness, clock) -> None:
     assert score == pytest.approx(affect_reward(affect.fused)) and score > 0.3
 
 
+def test_valence_change_reaction_scores_the_valence_the_response_moved(harness, clock) -> None:
+    """reaction = "valence-change": the fused valence after minus before, arousal ignored."""
+    policy = RecordingPolicy()
+    robot = ScriptedRobot(clock, answers=["yes", "no"], affect=[UPSET, PLEASED])
+    h = harness(
+        TWO_TURNS, robot=robot, policy=policy, settings=LeafSettings(reaction="valence-change")
+    )
+    valences: list[float] = []
+
+    def watch(h) -> bool:
+        try:
+            v = h.node("affect").get_last_output("affect").fused.valence
+        except NoDataAvailable:
+            return False
+        if v not in valences:
+            valences.append(v)
+        return False
+
+    assert h.run(until=watch) == Status.SUCCESS
+    (_, _, score) = policy.learnt[0]
+    before, after = valences
+    assert before < 0 < after
+    assert score == pytest.approx(after - before)
+
+
 def test_change_of_an_unchanged_person_is_zero(harness, clock) -> None:
     policy = RecordingPolicy()
     robot = ScriptedRobot(clock, answers=["yes", "no"], affect=PLEASED)
