@@ -15,7 +15,8 @@ before it (on the simulator the level correlated 0.72 with the person's mood and
 `"valence-change"` scores the change in the fused valence alone: the circumplex
 reward counts arousal as reward too, which misreads a person who is pleased by
 calm (on the simulator's introvert the valence change correlated 0.25 with the
-response's own effect, the reward change 0.19).
+response's own effect, the reward change 0.19, yet personalisation learnt no faster
+with it: bench_personalisation, 20 seeds, +0.298 +- 0.113 against +0.291 +- 0.115).
 """
 
 import logging
