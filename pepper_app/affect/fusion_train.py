@@ -480,19 +480,15 @@ def run(
     n_val = len(order) // 6
     val_idx, fit_idx = order[:n_val], order[n_val:]
 
+    fit, fit_targets = [train_readings[i] for i in fit_idx], targets.subset(fit_idx)
+    val, val_targets = [train_readings[i] for i in val_idx], targets.subset(val_idx)
+
     started = time.perf_counter()
     fusions: dict[str, LearnedFusion] = {}
     histories = {}
     for kind in ("feature", "model"):
         fusion, history = train_fusion(
-            kind,
-            [train_readings[i] for i in fit_idx],
-            targets.subset(fit_idx),
-            [train_readings[i] for i in val_idx],
-            targets.subset(val_idx),
-            modalities,
-            epochs=epochs,
-            seed=seed,
+            kind, fit, fit_targets, val, val_targets, modalities, epochs=epochs, seed=seed
         )
         fusion.info["trained_on"] = {
             "n": len(fit_idx),
@@ -503,17 +499,10 @@ def run(
         histories[kind] = history
     train_seconds = time.perf_counter() - started
 
-    fit = [train_readings[i] for i in fit_idx]
     decision = fit_decision(
-        fit,
-        targets.subset(fit_idx),
-        [train_readings[i] for i in val_idx],
-        targets.subset(val_idx),
-        modalities,
-        epochs=epochs,
-        seed=seed,
+        fit, fit_targets, val, val_targets, modalities, epochs=epochs, seed=seed
     )
-    uncalibrated = fit_trust(fit, targets.subset(fit_idx), modalities)
+    uncalibrated = fit_trust(fit, fit_targets, modalities)
     results = evaluate(
         fusions, decision, test_readings, test_targets, modalities, uncalibrated=uncalibrated
     )
