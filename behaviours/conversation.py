@@ -60,13 +60,9 @@ class ResponseChosen:
     t: float
     response: PolicyResponse
     rejected: tuple[str, ...] = ()
-
-    @property
-    def fell_back(self) -> bool:
-        """Whether the rule-based fallback (or a last-resort safe line) spoke instead of the
-        policy: a safety rejection answered by the policy's own next candidate is not one."""
-        source = self.response.source
-        return source.startswith("fallback(") or source == "safe-line"
+    # The rule-based fallback (or a last-resort safe line) spoke instead of the policy;
+    # a safety rejection answered by the policy's own next candidate is not one.
+    fell_back: bool = False
 
 
 @dataclass(frozen=True)

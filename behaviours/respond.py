@@ -104,9 +104,11 @@ class Respond(PepperLeaf, register=False):
         assert self._context is not None
         response = self.services.fallback.respond(self._context)
         source = f"fallback({why})"
-        return self._finish(replace(response, source=source), [why])
+        return self._finish(replace(response, source=source), [why], fell_back=True)
 
-    def _finish(self, response: PolicyResponse, rejected: list[str]) -> Status:
+    def _finish(
+        self, response: PolicyResponse, rejected: list[str], *, fell_back: bool = False
+    ) -> Status:
         assert self._context is not None
         safety = self.services.safety
         reason = safety.check(response.text)
@@ -120,6 +122,7 @@ class Respond(PepperLeaf, register=False):
             rejected.append(f"{response.source}: {reason}")
             fallback = self.services.fallback.respond(self._context)
             response = replace(fallback, source=f"fallback(safety: {reason})")
+            fell_back = True
             second = safety.check(response.text)
             if second is not None:
                 rejected.append(f"fallback: {second}")
@@ -134,7 +137,7 @@ class Respond(PepperLeaf, register=False):
         if draft is not None:
             draft.response_source = response.source
             draft.respond_latency_s = latency
-        conversation.note(ResponseChosen(self.now(), response, tuple(rejected)))
+        conversation.note(ResponseChosen(self.now(), response, tuple(rejected), fell_back))
         self.feedback_message = f"{response.source} answered in {latency * 1000:.0f} ms"
         return Status.SUCCESS
 
