@@ -106,10 +106,11 @@ class Conversation:
         self.end_reason: str | None = None
         self.affect_mark = 0
         self.learnt: PolicyResponse | None = None
-        # The last affect a Learn leaf saw and its reward: what the next response's
-        # reaction is measured against (shared by the turn's and the final Learn).
+        # The last affect a Learn leaf saw and its value (reward or valence, by [reward]
+        # reaction): what the next response's reaction is measured against (shared by
+        # the turn's and the final Learn).
         self.reaction_affect: FusedAffect | None = None
-        self.reaction_reward: float | None = None
+        self.reaction_value: float | None = None
         self._notes: list[Note] = []
 
     @property

@@ -66,12 +66,12 @@ class Learn(PepperLeaf, register=False):
         self._future = None
         conversation = self.services.conversation
         affect = self.optional_input("affect")
-        before = conversation.reaction_reward
+        before = conversation.reaction_value
         if affect is conversation.reaction_affect:
             affect = None  # no new estimate since the last score: not a reaction to this response
         elif affect is not None and affect.fused.confidence > 0:
             conversation.reaction_affect = affect
-            conversation.reaction_reward = self._reaction_value(affect)
+            conversation.reaction_value = self._reaction_value(affect)
         response = self.optional_input("response")
         context = self.optional_input("context")
         if response is None or context is None:
