@@ -81,6 +81,7 @@ def test_a_full_file(tmp_path: Path) -> None:
         ("[runtim]\n", ("'runtim'", "known section", "runtime")),
         ("runtime = 3\n", ("'runtime' = 3", "a table [runtime]")),
         ("[reward]\naffect_weight = 0\nself_report_weight = 0\n", ("at least one weight",)),
+        ("[reward]\nreaction = 'mood'\n", ("[reward]", "'reaction' = 'mood'", "'valence-change'")),
         ("[policy]\nkind = 'magic'\n", ("[policy]", "'kind' = 'magic'", "'gpt'", "'rules'")),
         ("[policy]\ndeadline_ms = 0\n", ("deadline_ms",)),
         ("[bus]\nlisten = ['nowhere']\n", ("listen[0]", "zenoh endpoint")),
