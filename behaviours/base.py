@@ -21,9 +21,9 @@ import py_trees
 from py_trees.common import Access, Status
 from py_trees.ports import BehaviourWithPorts, NoDataAvailable, PortInformation
 
-from behaviours.conversation import ROBOT_DISCONNECTED
 from behaviours.services import Services
 from hardware.errors import RobotError, RobotNotConnected
+from pepper_app.conversation import ROBOT_DISCONNECTED
 from pepper_app.perception import PERCEPTION_KEY, Perception
 
 

@@ -12,12 +12,12 @@ from py_trees.common import Status
 from py_trees.ports import PortInformation
 
 from behaviours.base import PepperLeaf, ports
-from behaviours.conversation import AffectEstimated
-from hardware.events import RobotAffect
 from pepper_app.affect.base import TurnObservations
 from pepper_app.affect.circumplex import affect_reward
-from pepper_app.affect.observations import BodyObservation, FaceObservation, VoiceObservation
-from pepper_app.affect.types import FusedAffect
+from pepper_app.affect_types import FusedAffect
+from pepper_app.conversation import AffectEstimated
+from pepper_app.events import RobotAffect
+from pepper_app.observations import BodyObservation, FaceObservation, VoiceObservation
 
 
 class EstimateAffect(PepperLeaf, register=False):

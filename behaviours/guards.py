@@ -10,23 +10,77 @@ from typing import Any
 from py_trees.common import Status
 
 from behaviours.base import PepperLeaf, ports
-from behaviours.conversation import ROBOT_DISCONNECTED
+from pepper_app.conversation import PERSON_LEFT, ROBOT_DISCONNECTED, PersonAbsence
 
 
 class PersonPresent(PepperLeaf, register=False):
-    """SUCCESS while the engaged person is perceived."""
+    """SUCCESS while the engaged person is perceived; RUNNING while they are briefly unseen.
+
+    A person who looks away, is occluded or is re-detected after a robot restart
+    has not left: while nobody is perceived for less than `grace_s` (default:
+    `[runtime] person_lost_grace_s`) the guard returns RUNNING, which in its
+    `memory="false"` sequence stops the running turn (no prompting an empty
+    room) and holds the tree. When someone is perceived again (the perception
+    engages whoever arrives) the guard succeeds and the conversation resumes
+    with the same user, in a fresh turn. The unseen time counts from the later
+    of the tick the person was first missed and the last reconnection of the
+    robot link. Past the grace the conversation ends as "person left"; once it
+    has, no guard waits again. Each absence is noted (`PersonAbsence`: lost,
+    then back or gone) for the store and the recording.
+    """
 
     INPUT_PORTS = ports()
     OUTPUT_PORTS = ports()
 
+    def __init__(self, name: str, grace_s: float | None = None, **kwargs: Any) -> None:
+        super().__init__(name=name, **kwargs)
+        if grace_s is not None and grace_s < 0:
+            raise ValueError(f"grace_s={grace_s}: expected a number >= 0")
+        self.grace_s = grace_s
+        self._missed_at: float | None = None
+        self._missed: str = ""
+        self._gone = False
+
+    @property
+    def window_s(self) -> float:
+        return self.services.settings.person_lost_grace_s if self.grace_s is None else self.grace_s
+
     def update(self) -> Status:
         perception = self.perception
+        conversation = self.services.conversation
+        if self._gone or conversation.end_reason == PERSON_LEFT:
+            self.feedback_message = "the person left"
+            return Status.FAILURE
+        now = self.now()
         if perception.person_present:
-            self.feedback_message = f"{perception.engaged} is here"
+            engaged = perception.engaged or ""
+            if self._missed_at is not None:
+                unseen = now - self._missed_at
+                conversation.note(PersonAbsence(now, "back", engaged, unseen))
+                self.feedback_message = f"{engaged} back after {unseen:.1f} s unseen"
+                self._missed_at = None
+            else:
+                self.feedback_message = f"{engaged} is here"
             return Status.SUCCESS
-        self.services.conversation.end("person left")
-        self.feedback_message = "the person left"
-        return Status.FAILURE
+        grace = self.window_s
+        if self._missed_at is None:
+            self._missed_at = now
+            self._missed = perception.engaged or ""
+            if grace > 0:
+                conversation.note(PersonAbsence(now, "lost", self._missed, 0.0))
+        connected_at = perception.connected_at
+        since = self._missed_at if connected_at is None else max(self._missed_at, connected_at)
+        unseen = now - since
+        if unseen >= grace:
+            if grace > 0:
+                conversation.note(PersonAbsence(now, "gone", self._missed, now - self._missed_at))
+            conversation.end(PERSON_LEFT)
+            self._gone = True
+            self.feedback_message = "the person left"
+            return Status.FAILURE
+        who = self._missed or "the person"
+        self.feedback_message = f"{who} unseen {unseen:.1f} s; waiting up to {grace:g} s"
+        return Status.RUNNING
 
 
 class RobotConnected(PepperLeaf, register=False):

@@ -28,12 +28,12 @@ from py_trees.common import Status
 from py_trees.ports import PortInformation
 
 from behaviours.base import PepperLeaf, ports
-from behaviours.conversation import Learned
 from behaviours.worker import wait_briefly
-from hardware.events import SelfReport as SelfReportEvent
 from pepper_app.affect.circumplex import affect_reward
-from pepper_app.affect.types import FusedAffect
-from pepper_app.policy.base import LearnStats, PolicyContext, PolicyResponse
+from pepper_app.affect_types import FusedAffect
+from pepper_app.conversation import Learned
+from pepper_app.dialogue import LearnStats, PolicyContext, PolicyResponse
+from pepper_app.events import SelfReport as SelfReportEvent
 
 log = logging.getLogger(__name__)
 

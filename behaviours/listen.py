@@ -17,7 +17,7 @@ from py_trees.ports import PortInformation
 from behaviours.base import ports
 from behaviours.speech import SpeakingLeaf
 from hardware.errors import RobotError
-from hardware.events import Heard
+from pepper_app.events import Heard
 
 REPROMPT = "Sorry, I did not catch that."
 _SENTENCE_END = re.compile(r"(?<=[.!?])\s+")

@@ -1,6 +1,6 @@
 """PromptTopic: open the turn, pick its topic, and introduce the topic when it changes.
 
-Topics come from `pepper_app.topics.TOPICS`. With `strategy="adaptive"` (the
+Topics come from `pepper_app.policy.vocabulary.TOPICS`. With `strategy="adaptive"` (the
 emotion-aware condition) the robot stays longer on a topic the person reacts to
 well (mean reward above `stay_above`) and leaves one they react to badly at once;
 `strategy="sequential"` (the control) changes topic every `turns_per_topic`
@@ -21,7 +21,7 @@ from py_trees.ports import PortInformation
 from behaviours.base import ports
 from behaviours.speech import SpeakingLeaf
 from pepper_app.policy.rules import FOLLOW_UPS
-from pepper_app.topics import TOPICS
+from pepper_app.policy.vocabulary import TOPICS
 
 STRATEGIES = ("adaptive", "sequential")
 _MENTION = {

@@ -19,10 +19,11 @@ from py_trees.common import Status
 from py_trees.ports import PortInformation
 
 from behaviours.base import PepperLeaf, ports
-from behaviours.conversation import ResponseChosen
 from behaviours.worker import wait_briefly
-from pepper_app.affect.types import FusedAffect
-from pepper_app.policy.base import Policy, PolicyContext, PolicyResponse
+from pepper_app.affect_types import FusedAffect
+from pepper_app.conversation import ResponseChosen
+from pepper_app.dialogue import PolicyContext, PolicyResponse
+from pepper_app.policy.base import Policy
 
 log = logging.getLogger(__name__)
 

@@ -11,10 +11,10 @@ from py_trees.common import Status
 from py_trees.ports import PortInformation
 
 from behaviours.base import ports
-from behaviours.conversation import SelfReported
 from behaviours.speech import SpeakingLeaf
 from hardware.errors import RobotError
-from hardware.events import SelfReport as SelfReportEvent
+from pepper_app.conversation import SelfReported
+from pepper_app.events import SelfReport as SelfReportEvent
 
 SAM_URL = "pepper-app://sam"
 

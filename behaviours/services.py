@@ -10,11 +10,11 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal
 
-from behaviours.conversation import Conversation
 from behaviours.worker import PolicyWorker
 from hardware.robot import Robot
 from pepper_app.affect.base import AffectEstimator
 from pepper_app.clock import Clock
+from pepper_app.conversation import Conversation
 from pepper_app.policy.base import Policy
 from pepper_app.policy.rules import RulePolicy
 from pepper_app.policy.safety import SafetyFilter
@@ -35,6 +35,7 @@ class LeafSettings:
     self_report_weight: float = 0.5
     reaction: Literal["change", "level", "valence-change"] = "change"
     reconnect_wait_s: float = 30.0
+    person_lost_grace_s: float = 5.0
 
 
 @dataclass

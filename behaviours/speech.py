@@ -12,8 +12,8 @@ from py_trees.common import Status
 
 from behaviours.base import PepperLeaf
 from hardware.errors import RobotError
-from hardware.events import SpeechDone
 from hardware.robot import BodyLanguage
+from pepper_app.events import SpeechDone
 
 
 class SpeakingLeaf(PepperLeaf):

@@ -10,7 +10,7 @@ from py_trees.common import Status
 from py_trees.ports import PortInformation
 
 from behaviours.base import PepperLeaf, ports
-from behaviours.conversation import ANONYMOUS
+from pepper_app.conversation import ANONYMOUS
 
 
 class WaitForPerson(PepperLeaf, register=False):

@@ -31,10 +31,10 @@ from collections.abc import Callable
 
 import zenoh
 
-from hardware.events import RobotEvent
-from pepper_app.affect.observations import FaceObservation
 from pepper_app.bus import Bus, BusConfig, event_key
 from pepper_app.codec import decode, encode
+from pepper_app.events import RobotEvent
+from pepper_app.observations import FaceObservation
 
 TARGET_RATIO = 1.3
 ROBOT_ID = "bench"

@@ -22,12 +22,12 @@ import time
 
 from tqdm import tqdm  # type: ignore[import-untyped]
 
-from hardware.events import TabletInput
 from hardware.naoqi.config import NaoqiConfig
 from hardware.naoqi.emulator import NaoqiEmulator
 from hardware.naoqi.robot import NaoqiRobot
 from pepper_app.bus import Bus, BusConfig
 from pepper_app.clock import WallClock
+from pepper_app.events import TabletInput
 
 
 def _ms(values: list[float]) -> float:

@@ -61,7 +61,7 @@ from scipy import stats as scipy_stats
 
 from pepper_app.affect.config import AffectConfig
 from pepper_app.config import RewardConfig
-from pepper_app.policy.base import PolicyContext, PolicyResponse
+from pepper_app.dialogue import PolicyContext, PolicyResponse
 from pepper_app.policy.config import PolicyConfig
 
 DEADLINE_MS = 60_000.0

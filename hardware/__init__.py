@@ -11,8 +11,8 @@ from hardware.errors import (
     RobotServiceMissing,
     RobotTimeout,
 )
-from hardware.events import RobotEvent
 from hardware.robot import Robot, RobotConfig
+from pepper_app.events import RobotEvent
 
 __all__ = [
     "BackendUnavailable",

@@ -16,9 +16,9 @@ from typing import ClassVar, Literal, ParamSpec, TypeVar
 
 from hardware.capabilities import Capabilities
 from hardware.errors import RobotNotConnected
-from hardware.events import RobotEvent
 from hardware.world import WorldSnapshot
 from pepper_app.clock import Clock
+from pepper_app.events import RobotEvent
 
 BodyLanguage = Literal["contextual", "random", "disabled"]
 Gesture = Literal["hey", "explain", "yes", "no", "enthusiastic", "calm", "think", "bow"]

@@ -31,9 +31,9 @@ from typing import Literal
 
 import zenoh
 
-from hardware.events import EVENT_TYPES, RobotEvent
 from pepper_app.codec import CodecError, decode, encode
 from pepper_app.errors import ConfigError, PepperAppError
+from pepper_app.events import EVENT_TYPES, RobotEvent
 
 log = logging.getLogger(__name__)
 

@@ -1,7 +1,7 @@
 """The versioned binary wire format of robot events on the bus.
 
 Layout (little-endian), generic over the frozen dataclasses in
-`hardware.events.EVENT_TYPES`:
+`pepper_app.events.EVENT_TYPES`:
 
     b"PP" | version u8 | name length u8 | type name (ASCII) | schema u32 | body
 
@@ -31,8 +31,8 @@ import zlib
 from collections.abc import Callable
 from typing import Any, get_args, get_origin, get_type_hints
 
-from hardware.events import EVENT_TYPES, RobotEvent
 from pepper_app.errors import PepperAppError
+from pepper_app.events import EVENT_TYPES, RobotEvent
 
 CODEC_VERSION: int = 1
 MAGIC = b"PP"

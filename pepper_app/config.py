@@ -20,12 +20,12 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
 
-from behaviours.conversation import ANONYMOUS
 from hardware.factory import BACKENDS, make_config
 from hardware.robot import RobotConfig
 from pepper_app.affect.config import AffectConfig
 from pepper_app.bus import BusConfig
 from pepper_app.configfile import check_range, from_table, read_toml
+from pepper_app.conversation import ANONYMOUS
 from pepper_app.errors import ConfigError
 from pepper_app.policy.config import PolicyConfig
 
@@ -49,6 +49,12 @@ class RuntimeConfig:
     (RobotConnected RUNNING), the conversation resumes when the backend
     reconnects, and only a link down that long ends the session
     (robot_disconnected, exit 4).
+    `person_lost_grace_s` is how long the engaged person may go unseen (looking
+    away, occluded, re-detected after a robot restart) before they count as gone:
+    the running turn is stopped and the tree waits (PersonPresent RUNNING), the
+    conversation resumes with the same user when someone is perceived again, and
+    after a reconnection the grace starts afresh. 0 ends the conversation the
+    first tick nobody is seen.
     """
 
     tree: str = "session"
@@ -65,6 +71,7 @@ class RuntimeConfig:
     user_id: str = ANONYMOUS
     torch_threads: int = 0
     reconnect_wait_s: float = 30.0
+    person_lost_grace_s: float = 5.0
 
     def validate(self) -> None:
         where = "[runtime]"
@@ -83,6 +90,7 @@ class RuntimeConfig:
             raise ConfigError(where, "user_id", self.user_id, "a non-empty id")
         check_range(where, "torch_threads", self.torch_threads, 0, 256)
         check_range(where, "reconnect_wait_s", self.reconnect_wait_s, 0.0, 3600.0)
+        check_range(where, "person_lost_grace_s", self.person_lost_grace_s, 0.0, 3600.0)
 
 
 @dataclass(frozen=True)

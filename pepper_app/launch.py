@@ -19,7 +19,6 @@ from typing import TYPE_CHECKING, Any, TextIO
 
 import py_trees
 
-from behaviours.conversation import Conversation
 from behaviours.learn import Learn
 from behaviours.respond import Respond
 from behaviours.services import LeafSettings, Services
@@ -29,6 +28,7 @@ from pepper_app.affect.base import AffectEstimator
 from pepper_app.bus import Bus
 from pepper_app.clock import Clock, VirtualClock, WallClock
 from pepper_app.config import AppConfig
+from pepper_app.conversation import Conversation
 from pepper_app.policy.base import Policy
 from pepper_app.policy.factory import build_policy
 from pepper_app.policy.rules import RulePolicy
@@ -82,6 +82,7 @@ def leaf_settings(config: AppConfig) -> LeafSettings:
         self_report_weight=config.reward.self_report_weight,
         reaction=config.reward.reaction,
         reconnect_wait_s=rt.reconnect_wait_s,
+        person_lost_grace_s=rt.person_lost_grace_s,
     )
 
 

@@ -12,7 +12,7 @@ from collections import deque
 from collections.abc import Iterable
 from typing import TypeVar
 
-from hardware.events import ConnectionChanged, PersonArrived, PersonLeft, RobotEvent
+from pepper_app.events import ConnectionChanged, PersonArrived, PersonLeft, RobotEvent
 
 PERCEPTION_KEY = "/perception"
 
@@ -33,6 +33,9 @@ class Perception:
         """How many times the link went down: a drop and its reconnection can
         arrive in one tick's events, leaving `connected` True, yet the running
         turn's speech or listening was cut."""
+        self.connected_at: float | None = None
+        """When the link last came up (event time): a person unseen since before
+        it counts as unseen only from then (a restarted robot re-detects people)."""
 
     @property
     def seq(self) -> int:
@@ -63,7 +66,9 @@ class Perception:
                 self.present.pop(event.person_id, None)
             elif isinstance(event, ConnectionChanged):
                 self.connected = event.connected
-                if not event.connected:
+                if event.connected:
+                    self.connected_at = event.t
+                else:
                     self.link_losses += 1
         return count
 

@@ -31,25 +31,26 @@ from typing import Any
 import py_trees
 from py_trees.common import Access, Status
 
-from behaviours.conversation import (
+from behaviours.services import Services
+from hardware.robot import Robot
+from hardware.world import WorldSnapshot
+from pepper_app.bus import Bus
+from pepper_app.clock import Clock, VirtualClock
+from pepper_app.config import AppConfig
+from pepper_app.conversation import (
     ANONYMOUS,
     AffectEstimated,
     Conversation,
     Learned,
     Note,
+    PersonAbsence,
     ResponseChosen,
     Said,
     SelfReported,
     TurnCompleted,
     TurnDraft,
 )
-from behaviours.services import Services
-from hardware.events import ConnectionChanged, PersonArrived, PersonLeft, RobotEvent
-from hardware.robot import Robot
-from hardware.world import WorldSnapshot
-from pepper_app.bus import Bus
-from pepper_app.clock import Clock, VirtualClock
-from pepper_app.config import AppConfig
+from pepper_app.events import ConnectionChanged, PersonArrived, PersonLeft, RobotEvent
 from pepper_app.perception import PERCEPTION_KEY, Perception
 from pepper_app.store import SessionStore, TurnRecord
 from pepper_app.transcript import TranscriptPrinter
@@ -438,6 +439,13 @@ class Runtime:
                 self.self_report = {"valence": note.valence, "arousal": note.arousal}
                 self.store.add_event(self.session_id, note.t, "self_report", self.self_report)
                 self.viz.log_scalar("reward/sam_valence", float(note.valence))
+            elif isinstance(note, PersonAbsence):
+                payload = {"person": note.person, "unseen_s": round(note.unseen_s, 3)}
+                self.store.add_event(self.session_id, note.t, f"person_{note.phase}", payload)
+                self.viz.log_event(
+                    f"person {note.phase}: {note.person} ({note.unseen_s:.1f} s unseen)"
+                )
+                self.viz.log_scalar("perception/unseen_s", note.unseen_s)
             elif isinstance(note, TurnCompleted):
                 record = turn_record(note.turn)
                 self.store.add_turn(self.session_id, record)

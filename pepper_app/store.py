@@ -39,7 +39,7 @@ DEFAULT_DB_PATH = Path("runs/sessions.sqlite")
 APPLICATION_ID = 0x50505052
 """`PRAGMA application_id` of a pepper-app database ("PPPR")."""
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 EVENT_BATCH = 256
 
 _MIGRATIONS: tuple[str, ...] = (
@@ -82,6 +82,43 @@ _MIGRATIONS: tuple[str, ...] = (
         payload_json TEXT NOT NULL
     );
     CREATE INDEX events_by_session ON events (session_id, t);
+    """,
+    # 2: the user study (pepper_app.study): participants, answers, one-time tokens,
+    # and the steps of each participant's run that are done (for resuming).
+    """
+    CREATE TABLE study_participants (
+        participant TEXT PRIMARY KEY,
+        condition TEXT NOT NULL,
+        persona TEXT,
+        status TEXT NOT NULL DEFAULT 'assigned',
+        updated_at REAL NOT NULL
+    );
+    CREATE TABLE study_answers (
+        participant TEXT NOT NULL REFERENCES study_participants(participant),
+        condition TEXT NOT NULL,
+        session INTEGER NOT NULL,
+        questionnaire TEXT NOT NULL,
+        item TEXT NOT NULL,
+        value INTEGER,
+        session_id INTEGER REFERENCES sessions(id),
+        answered_at REAL NOT NULL,
+        PRIMARY KEY (participant, session, questionnaire, item)
+    );
+    CREATE TABLE study_tokens (
+        token TEXT PRIMARY KEY,
+        participant TEXT NOT NULL REFERENCES study_participants(participant),
+        session INTEGER NOT NULL,
+        questionnaire TEXT NOT NULL,
+        issued_at REAL NOT NULL,
+        used_at REAL,
+        answer_json TEXT
+    );
+    CREATE TABLE study_steps (
+        participant TEXT NOT NULL REFERENCES study_participants(participant),
+        step TEXT NOT NULL,
+        done_at REAL NOT NULL,
+        PRIMARY KEY (participant, step)
+    );
     """,
 )
 

@@ -4,10 +4,11 @@ from __future__ import annotations
 
 from typing import TextIO
 
-from behaviours.conversation import (
+from pepper_app.conversation import (
     AffectEstimated,
     Learned,
     Note,
+    PersonAbsence,
     ResponseChosen,
     Said,
     SelfReported,
@@ -53,6 +54,15 @@ class TranscriptPrinter:
             self._line(
                 f"[{note.t:7.1f} s] {user} (SAM): "
                 f"valence {note.valence}/9, arousal {note.arousal}/9"
+            )
+        elif isinstance(note, PersonAbsence):
+            who = note.person or user
+            self._line(
+                f"[{note.t:7.1f} s] {who} unseen: pausing"
+                if note.phase == "lost"
+                else f"[{note.t:7.1f} s] {who} seen again after {note.unseen_s:.1f} s: resuming"
+                if note.phase == "back"
+                else f"[{note.t:7.1f} s] {who} unseen for {note.unseen_s:.1f} s: the person left"
             )
         elif isinstance(note, TurnCompleted):
             turn = note.turn

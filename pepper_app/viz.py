@@ -33,7 +33,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from hardware.world import WorldSnapshot
-from pepper_app.affect.types import MODALITIES, FusedAffect
+from pepper_app.affect_types import MODALITIES, FusedAffect
 from pepper_app.errors import PepperAppError
 
 Status = py_trees.common.Status
@@ -261,6 +261,12 @@ class Viz:
             return
         colour = SPEAKER_COLOURS.get(speaker, (200, 200, 200))
         self._rec.log("transcript", rr.TextLog(f"{speaker}: {text}", level="INFO", color=colour))
+
+    def log_event(self, text: str) -> None:
+        """A session event (a person unseen, back, gone) on the `events` text log."""
+        if self._rec is None:
+            return
+        self._rec.log("events", rr.TextLog(text, level="WARN"))
 
     def log_world(self, snapshot: WorldSnapshot) -> None:
         """The room: walls (when they change), the robot and people with headings."""

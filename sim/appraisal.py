@@ -34,7 +34,7 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 
-from pepper_app.topics import STYLES, TOPICS
+from pepper_app.policy.vocabulary import STYLES, TOPICS
 from sim.personas import Persona
 
 STYLE_GAIN = 0.12

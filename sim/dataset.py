@@ -25,10 +25,10 @@ import numpy as np
 
 from pepper_app.affect.base import TurnObservations
 from pepper_app.affect.circumplex import CIRCUMPLEX
-from pepper_app.affect.observations import BodyObservation, FaceObservation, VoiceObservation
-from pepper_app.affect.types import EMOTIONS, Affect
+from pepper_app.affect_types import EMOTIONS, Affect
 from pepper_app.errors import UsageError
-from pepper_app.topics import TOPICS
+from pepper_app.observations import BodyObservation, FaceObservation, VoiceObservation
+from pepper_app.policy.vocabulary import TOPICS
 from sim.expression import nearest_emotion
 from sim.human import SimHuman
 from sim.personas import PERSONAS

@@ -14,9 +14,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hardware.events import RobotAffect, SelfReport
-from pepper_app.affect.observations import BodyObservation, FaceObservation, VoiceObservation
-from pepper_app.topics import TOPICS
+from pepper_app.events import RobotAffect, SelfReport
+from pepper_app.observations import BodyObservation, FaceObservation, VoiceObservation
+from pepper_app.policy.vocabulary import TOPICS
 from sim import expression
 from sim.appraisal import appraise_features, features
 from sim.personas import Persona

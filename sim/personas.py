@@ -3,7 +3,7 @@ to be talked to.
 
 Preferences are in [-1, 1] (dislike .. like). `style_prefs` weigh the style
 features `sim.appraisal` reads off each robot utterance, over
-`pepper_app.topics.STYLES`; `topic_prefs` cover every topic in `TOPICS`.
+`pepper_app.policy.vocabulary.STYLES`; `topic_prefs` cover every topic in `TOPICS`.
 Baselines are the resting affect the person decays back to; `volatility` scales
 how noisy their affect is. The face/voice baselines are the persona's typical
 neutral face (`FACE_FEATURES` values) and voice (mean pitch, loudness in dBFS,
@@ -17,7 +17,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from pepper_app.topics import STYLES, TOPICS
+from pepper_app.policy.vocabulary import STYLES, TOPICS
 
 
 @dataclass(frozen=True)

@@ -30,14 +30,6 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from hardware.capabilities import Capabilities
-from hardware.events import (
-    ConnectionChanged,
-    Heard,
-    PersonArrived,
-    PersonLeft,
-    RobotEvent,
-    SpeechDone,
-)
 from hardware.robot import (
     GESTURES,
     LED_GROUPS,
@@ -48,6 +40,14 @@ from hardware.robot import (
 )
 from hardware.world import WorldSnapshot
 from pepper_app.clock import Clock
+from pepper_app.events import (
+    ConnectionChanged,
+    Heard,
+    PersonArrived,
+    PersonLeft,
+    RobotEvent,
+    SpeechDone,
+)
 from sim.config import SimRobotConfig
 from sim.human import Reply, SimHuman
 from sim.personas import PERSONAS

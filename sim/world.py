@@ -78,6 +78,7 @@ class World:
         self.walls: list[tuple[float, float, float, float]] = []
         self.visitors: dict[str, Visitor] = {}
         self._moving: list[Visitor] = []
+        self._hidden_until: dict[str, float] = {}
         door_lo, door_hi = DOOR_Y_M
         for a, b in (
             ((0.0, 0.0), (ROOM_W_M, 0.0)),
@@ -187,9 +188,16 @@ class World:
         target = self.visitors[person_id].position
         return self.space.segment_query_first(ROBOT_XY, target, 0.0, _WALLS_ONLY) is None
 
+    def hide(self, person_id: str, duration_s: float) -> None:
+        """Keep the person out of the robot's perception for `duration_s` from now
+        (looking away, someone walking between them), wherever they stand."""
+        self._hidden_until[person_id] = self.t + duration_s
+
     def perceives(self, person_id: str) -> bool:
         v = self.visitors[person_id]
         if v.phase in (Phase.OUTSIDE, Phase.GONE):
+            return False
+        if self._hidden_until.get(person_id, -math.inf) > self.t:
             return False
         return self.distance(person_id) <= PERCEPTION_RANGE_M and self.line_of_sight(person_id)
 

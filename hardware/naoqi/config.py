@@ -14,7 +14,7 @@ from urllib.parse import urlsplit
 from hardware.robot import BodyLanguage, RobotConfig
 from pepper_app.configfile import check_range
 from pepper_app.errors import ConfigError
-from pepper_app.topics import TOPICS
+from pepper_app.policy.vocabulary import TOPICS
 
 QiLogLevel = Literal["silent", "fatal", "error", "warning", "info", "verbose", "debug"]
 LifeState = Literal["keep", "disabled", "solitary", "interactive", "safeguard"]

@@ -20,17 +20,17 @@ from typing import Any
 import numpy as np
 
 from hardware.errors import RobotError
-from hardware.events import (
+from hardware.naoqi.emulator import NaoqiEmulator
+from pepper_app.affect_types import EMOTIONS, Affect
+from pepper_app.clock import VirtualClock
+from pepper_app.events import (
     Heard,
     PersonArrived,
     PersonLeft,
     RobotAffect,
     SelfReport,
 )
-from hardware.naoqi.emulator import NaoqiEmulator
-from pepper_app.affect.observations import FaceObservation
-from pepper_app.affect.types import EMOTIONS, Affect
-from pepper_app.clock import VirtualClock
+from pepper_app.observations import FaceObservation
 
 STEP_S = 0.02
 
@@ -39,7 +39,7 @@ def expression_properties(face: FaceObservation) -> list[float]:
     """Geometric face features -> ALFaceCharacteristics' [neutral, happy, surprised, angry, sad].
 
     Each score is how far a feature moved from its neutral value toward the
-    expression it signals (ranges of `pepper_app.affect.observations`).
+    expression it signals (ranges of `pepper_app.observations`).
     """
     happy = np.clip(face.lip_corner / 0.12, 0.0, 1.0)
     sad = (

@@ -19,7 +19,14 @@ from typing import Any
 
 from hardware.capabilities import Capabilities
 from hardware.errors import RobotError, RobotServiceMissing
-from hardware.events import (
+from hardware.naoqi.audio import FRONT_CHANNEL, SERVICE_NAME, FrameQueue, RemoteAudioSink
+from hardware.naoqi.config import NaoqiConfig
+from hardware.naoqi.connection import Connection
+from hardware.naoqi.memory_events import SUBSCRIBER, PerceptionTracker
+from hardware.naoqi.stt import SpeechToText, build_stt
+from hardware.robot import GESTURES, LED_GROUPS, BodyLanguage, Robot, requires_connection
+from pepper_app.clock import Clock
+from pepper_app.events import (
     ConnectionChanged,
     Heard,
     RobotEvent,
@@ -27,13 +34,6 @@ from hardware.events import (
     SpeechDone,
     TabletInput,
 )
-from hardware.naoqi.audio import FRONT_CHANNEL, SERVICE_NAME, FrameQueue, RemoteAudioSink
-from hardware.naoqi.config import NaoqiConfig
-from hardware.naoqi.connection import Connection
-from hardware.naoqi.perception import SUBSCRIBER, PerceptionTracker
-from hardware.naoqi.stt import SpeechToText, build_stt
-from hardware.robot import GESTURES, LED_GROUPS, BodyLanguage, Robot, requires_connection
-from pepper_app.clock import Clock
 
 log = logging.getLogger(__name__)
 

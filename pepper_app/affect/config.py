@@ -6,7 +6,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
-from pepper_app.affect.types import MODALITIES
+from pepper_app.affect_types import MODALITIES
 from pepper_app.configfile import check_range
 from pepper_app.errors import ConfigError
 

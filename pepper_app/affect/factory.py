@@ -21,8 +21,8 @@ from pepper_app.affect.config import AffectConfig
 from pepper_app.affect.face import FaceAffectEstimator
 from pepper_app.affect.fusion import DecisionFusion, Fusion, build_fusion, usable
 from pepper_app.affect.modality import ModalityEstimator, ModalityReading, make_affect
-from pepper_app.affect.types import Affect, FusedAffect
 from pepper_app.affect.voice import VoiceAffectEstimator
+from pepper_app.affect_types import Affect, FusedAffect
 from pepper_app.errors import PepperAppError
 
 log = logging.getLogger(__name__)

@@ -18,7 +18,7 @@ Three strategies, chosen by `AffectConfig.fusion`:
 The learned two read `modality_input` vectors: a modality's normalised features
 followed by its own estimate (probabilities, valence, arousal, confidence), so
 they start from what each modality already knows. Their weights are trained on
-simulator data by `pepper_app.affect.fusion_train` and ship in
+simulator data by `pepper_app.training.fusion_train` and ship in
 `pepper_app/affect/models/fusion/`.
 
 A reading that is not a proper estimate (NaN or negative probabilities, values
@@ -43,7 +43,7 @@ from safetensors.torch import load_file, save_file
 from torch import nn
 
 from pepper_app.affect.modality import AFFECT_DIM, ModalityReading, affect_vector, make_affect
-from pepper_app.affect.types import EMOTIONS, MODALITIES, Affect
+from pepper_app.affect_types import EMOTIONS, MODALITIES, Affect
 from pepper_app.errors import DataError
 
 log = logging.getLogger(__name__)
@@ -359,7 +359,7 @@ class LearnedFusion(Fusion):
         if not weights.is_file() or not meta.is_file():
             raise DataError(
                 f"{directory}: no trained {kind}-level fusion ({weights.name} + {meta.name}); "
-                "train one with `python -m pepper_app.affect.fusion_train`"
+                "train one with `python -m pepper_app.training.fusion_train`"
             )
         try:
             info = json.loads(meta.read_text(encoding="utf-8"))

@@ -18,7 +18,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from pepper_app.affect.types import EMOTIONS
+from pepper_app.affect_types import EMOTIONS
 from pepper_app.errors import DataError
 
 COLUMNS: tuple[str, ...] = (

@@ -17,7 +17,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from pepper_app.affect.circumplex import CIRCUMPLEX
-from pepper_app.affect.types import EMOTIONS, Affect
+from pepper_app.affect_types import EMOTIONS, Affect
 from pepper_app.errors import PepperAppError
 
 log = logging.getLogger(__name__)

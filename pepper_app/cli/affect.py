@@ -161,8 +161,8 @@ def _train_command(args: argparse.Namespace) -> str:
 def run_train(args: argparse.Namespace) -> int:
     from pepper_app.affect.meld import load_meld, split_path
     from pepper_app.affect.text import PACKAGED_ENCODER, TextAffectModel
-    from pepper_app.affect.text_train import TrainConfig, train_text_model, with_metrics
     from pepper_app.cli.output import emit_json
+    from pepper_app.training.text_train import TrainConfig, train_text_model, with_metrics
 
     train_path = split_path(args.meld, "train")
     dev_path = split_path(args.meld, "dev")
@@ -234,7 +234,7 @@ def run_train(args: argparse.Namespace) -> int:
 
 
 def _model_card(config: Any, report: Any) -> str:
-    from pepper_app.affect.types import EMOTIONS
+    from pepper_app.affect_types import EMOTIONS
 
     t = config.training
     tuned = (
@@ -322,7 +322,7 @@ def _evaluate(model: Any, utterances: Any, *, progress: bool) -> Any:
 def run_eval(args: argparse.Namespace) -> int:
     from pepper_app.affect.meld import load_meld, split_path
     from pepper_app.affect.metrics import plot_confusion
-    from pepper_app.affect.types import EMOTIONS
+    from pepper_app.affect_types import EMOTIONS
     from pepper_app.cli.output import emit_json
 
     confusion = args.confusion or Path(f"meld_{args.split}_confusion.png")
@@ -356,7 +356,7 @@ def run_eval(args: argparse.Namespace) -> int:
 
 def run_text(args: argparse.Namespace) -> int:
     from pepper_app.affect.circumplex import affect_reward
-    from pepper_app.affect.types import EMOTIONS
+    from pepper_app.affect_types import EMOTIONS
     from pepper_app.cli.output import emit_json
 
     text = args.text.strip()

@@ -46,7 +46,7 @@ def run(args: argparse.Namespace) -> int:
     from pepper_app.cli.output import emit_json
     from pepper_app.errors import UsageError
     from pepper_app.policy.corpus import default_corpus_path
-    from pepper_app.policy.pretrain import PretrainConfig, pretrain
+    from pepper_app.training.pretrain import PretrainConfig, pretrain
 
     config = PretrainConfig(seed=args.seed)
     if args.tiny:

@@ -113,7 +113,7 @@ def parse_contexts(spec: str) -> tuple[str, Path | None]:
 
 def load_contexts(spec: str, *, held_out: bool) -> list[str]:
     """Prompts in the corpus format: the training split, or the held-out one for eval."""
-    from pepper_app.policy.base import DialogueTurn
+    from pepper_app.dialogue import DialogueTurn
     from pepper_app.policy.prompting import format_prompt
 
     kind, directory = parse_contexts(spec)

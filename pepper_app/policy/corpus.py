@@ -25,11 +25,11 @@ from pathlib import Path
 from typing import Any
 
 from pepper_app.affect.circumplex import CIRCUMPLEX
-from pepper_app.affect.types import EMOTIONS, Affect, FusedAffect
+from pepper_app.affect_types import EMOTIONS, Affect, FusedAffect
+from pepper_app.dialogue import DialogueTurn, PolicyContext
 from pepper_app.errors import DataError
-from pepper_app.policy.base import DialogueTurn, PolicyContext
 from pepper_app.policy.prompting import format_prompt
-from pepper_app.topics import STYLES, TOPICS
+from pepper_app.policy.vocabulary import STYLES, TOPICS
 
 DATA_DIR = Path(__file__).parent / "data"
 SPLITS: tuple[str, ...] = ("train", "held_out")

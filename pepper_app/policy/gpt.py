@@ -29,7 +29,8 @@ from typing import TYPE_CHECKING, Any
 
 import torch
 
-from pepper_app.policy.base import LearnStats, Policy, PolicyContext, PolicyResponse
+from pepper_app.dialogue import LearnStats, PolicyContext, PolicyResponse
+from pepper_app.policy.base import Policy
 from pepper_app.policy.config import PolicyConfig
 from pepper_app.policy.lm import LoadedLM, default_lm_dir, load_lm, parameter_count
 from pepper_app.policy.preference import Embedder, PreferenceModel

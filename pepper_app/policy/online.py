@@ -31,8 +31,8 @@ from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 from torch import nn
 
+from pepper_app.dialogue import LearnStats
 from pepper_app.errors import ConfigError, DataError
-from pepper_app.policy.base import LearnStats
 from pepper_app.policy.lm import parameter_count
 from pepper_app.policy.ppo import PPOConfig, PPOTrainer, Rollout
 

@@ -24,7 +24,7 @@ from safetensors.torch import load_file, save_file
 from torch import nn
 
 from pepper_app.affect.circumplex import expected_reward, va
-from pepper_app.affect.types import EMOTIONS
+from pepper_app.affect_types import EMOTIONS
 from pepper_app.errors import DataError
 
 if TYPE_CHECKING:

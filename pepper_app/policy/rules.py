@@ -13,8 +13,9 @@ import re
 import time
 from collections import deque
 
-from pepper_app.policy.base import Policy, PolicyContext, PolicyResponse
-from pepper_app.topics import TOPICS
+from pepper_app.dialogue import PolicyContext, PolicyResponse
+from pepper_app.policy.base import Policy
+from pepper_app.policy.vocabulary import TOPICS
 
 FOLLOW_UPS: dict[str, tuple[str, ...]] = {
     "travel": (

@@ -15,10 +15,16 @@ import py_trees
 import pytest
 from py_trees.common import Access, Status
 
-from behaviours.conversation import Conversation, Note
 from behaviours.services import LeafSettings, Services
 from hardware.capabilities import Capabilities
-from hardware.events import (
+from hardware.robot import BodyLanguage, Robot, RobotConfig, requires_connection
+from pepper_app.affect.base import AffectEstimator
+from pepper_app.affect.config import AffectConfig
+from pepper_app.affect.factory import build_estimator
+from pepper_app.affect_types import Affect
+from pepper_app.clock import VirtualClock
+from pepper_app.conversation import Conversation, Note
+from pepper_app.events import (
     ConnectionChanged,
     Heard,
     PersonArrived,
@@ -28,12 +34,6 @@ from hardware.events import (
     SelfReport,
     SpeechDone,
 )
-from hardware.robot import BodyLanguage, Robot, RobotConfig, requires_connection
-from pepper_app.affect.base import AffectEstimator
-from pepper_app.affect.config import AffectConfig
-from pepper_app.affect.factory import build_estimator
-from pepper_app.affect.types import Affect
-from pepper_app.clock import VirtualClock
 from pepper_app.perception import PERCEPTION_KEY, Perception
 from pepper_app.policy.base import Policy
 from pepper_app.policy.rules import RulePolicy

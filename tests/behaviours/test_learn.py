@@ -9,8 +9,9 @@ from py_trees.ports import NoDataAvailable
 from behaviours.learn import sam_reward
 from behaviours.services import LeafSettings
 from pepper_app.affect.circumplex import affect_reward
-from pepper_app.affect.types import Affect
-from pepper_app.policy.base import LearnStats, Policy, PolicyContext, PolicyResponse
+from pepper_app.affect_types import Affect
+from pepper_app.dialogue import LearnStats, PolicyContext, PolicyResponse
+from pepper_app.policy.base import Policy
 
 from .conftest import ScriptedRobot
 

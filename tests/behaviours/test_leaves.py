@@ -4,11 +4,11 @@ from __future__ import annotations
 
 from py_trees.common import Status
 
-from behaviours.conversation import ANONYMOUS
 from behaviours.express import colour_of
 from behaviours.prompt_topic import mentioned_topics
 from behaviours.services import LeafSettings
-from pepper_app.affect.types import Affect
+from pepper_app.affect_types import Affect
+from pepper_app.conversation import ANONYMOUS
 
 from .conftest import ScriptedRobot
 

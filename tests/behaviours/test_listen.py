@@ -6,9 +6,9 @@ from collections.abc import Callable
 
 from py_trees.common import Status
 
-from behaviours.conversation import Said
 from behaviours.listen import REPROMPT
 from behaviours.services import LeafSettings
+from pepper_app.conversation import Said
 
 from .conftest import Harness, ScriptedRobot
 

@@ -12,13 +12,13 @@ from collections.abc import Callable, Iterator
 import pytest
 import zenoh
 
-from hardware.events import Heard, PersonArrived, PersonLeft, RobotAffect, SpeechDone
-from pepper_app.affect.observations import FaceObservation
-from pepper_app.affect.types import Affect
+from pepper_app.affect_types import Affect
 from pepper_app.bus import Bus, BusConfig, BusError, event_key
 from pepper_app.codec import CodecError, encode
 from pepper_app.configfile import from_table
 from pepper_app.errors import ConfigError
+from pepper_app.events import Heard, PersonArrived, PersonLeft, RobotAffect, SpeechDone
+from pepper_app.observations import FaceObservation
 
 
 def wait_until(predicate: Callable[[], bool], timeout_s: float = 10.0) -> bool:
@@ -100,7 +100,7 @@ def test_other_robot_ids_are_not_received(bus: Bus) -> None:
 def test_a_second_process_joins_through_the_endpoint(bus: Bus) -> None:
     script = (
         "import sys, time\n"
-        "from hardware.events import Heard\n"
+        "from pepper_app.events import Heard\n"
         "from pepper_app.bus import Bus, BusConfig\n"
         "with Bus(BusConfig(listen=(), connect=(sys.argv[1],)), 'pepper1') as b:\n"
         "    assert b.wait_for_peers(timeout_s=30.0)\n"

@@ -8,7 +8,9 @@ import zlib
 
 import pytest
 
-from hardware.events import (
+from pepper_app.affect_types import Affect
+from pepper_app.codec import CODEC_VERSION, CodecError, decode, encode
+from pepper_app.events import (
     EVENT_TYPES,
     ConnectionChanged,
     Heard,
@@ -19,9 +21,7 @@ from hardware.events import (
     SpeechDone,
     TabletInput,
 )
-from pepper_app.affect.observations import BodyObservation, FaceObservation, VoiceObservation
-from pepper_app.affect.types import Affect
-from pepper_app.codec import CODEC_VERSION, CodecError, decode, encode
+from pepper_app.observations import BodyObservation, FaceObservation, VoiceObservation
 
 SAMPLES = {
     "PersonArrived": PersonArrived(1.5, "p1", 2.25),

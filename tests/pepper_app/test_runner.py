@@ -21,8 +21,9 @@ from pepper_app.affect.base import AffectEstimator
 from pepper_app.affect.config import AffectConfig
 from pepper_app.affect.factory import TextModel, build_estimator, load_text_model
 from pepper_app.config import AppConfig, RuntimeConfig
+from pepper_app.dialogue import PolicyContext, PolicyResponse
 from pepper_app.launch import NO_RECORD, LaunchOptions, run_session
-from pepper_app.policy.base import Policy, PolicyContext, PolicyResponse
+from pepper_app.policy.base import Policy
 from pepper_app.policy.config import PolicyConfig
 from pepper_app.runner import Runtime, SessionSummary
 from pepper_app.store import SessionStore

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from hardware.events import ConnectionChanged, Heard, PersonArrived, PersonLeft, SpeechDone
+from pepper_app.events import ConnectionChanged, Heard, PersonArrived, PersonLeft, SpeechDone
 from pepper_app.perception import Perception
 
 

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from pepper_app.affect.types import Affect
+from pepper_app.affect_types import Affect
 from pepper_app.store import (
     APPLICATION_ID,
     EVENT_BATCH,

@@ -12,7 +12,7 @@ import pytest
 import rerun.chunk as rc
 
 from hardware.world import PersonPose, WorldSnapshot
-from pepper_app.affect.types import Affect, FusedAffect
+from pepper_app.affect_types import Affect, FusedAffect
 from pepper_app.viz import AFFECT_SOURCES, Viz, VizError
 
 Status = py_trees.common.Status

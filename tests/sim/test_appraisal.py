@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 
-from pepper_app.topics import STYLES
+from pepper_app.policy.vocabulary import STYLES
 from sim.appraisal import appraise, detect_topics, features, repetition
 from sim.personas import PERSONAS
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pepper_app.affect.types import EMOTIONS
+from pepper_app.affect_types import EMOTIONS
 from pepper_app.errors import UsageError
 from sim.dataset import MultimodalSample, generate_samples
 from sim.expression import nearest_emotion

@@ -8,7 +8,9 @@ from collections.abc import Callable
 import pytest
 
 from hardware.errors import RobotNotConnected
-from hardware.events import (
+from hardware.factory import make_robot
+from pepper_app.clock import VirtualClock
+from pepper_app.events import (
     ConnectionChanged,
     Heard,
     PersonArrived,
@@ -18,9 +20,7 @@ from hardware.events import (
     SelfReport,
     SpeechDone,
 )
-from hardware.factory import make_robot
-from pepper_app.affect.observations import BodyObservation, FaceObservation, VoiceObservation
-from pepper_app.clock import VirtualClock
+from pepper_app.observations import BodyObservation, FaceObservation, VoiceObservation
 from sim.config import SimRobotConfig
 from sim.robot import SimRobot
 

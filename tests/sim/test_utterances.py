@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pepper_app.affect.types import EMOTIONS
+from pepper_app.affect_types import EMOTIONS
 from pepper_app.errors import DataError
-from pepper_app.topics import TOPICS
+from pepper_app.policy.vocabulary import TOPICS
 from sim.utterances import UtteranceBank
 
 

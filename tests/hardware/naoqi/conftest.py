@@ -8,11 +8,11 @@ from dataclasses import replace
 
 import pytest
 
-from hardware.events import RobotEvent
 from hardware.naoqi.config import NaoqiConfig
 from hardware.naoqi.emulator import NaoqiEmulator
 from hardware.naoqi.robot import NaoqiRobot
 from pepper_app.clock import WallClock
+from pepper_app.events import RobotEvent
 
 # Generous upper bounds for waiting on real sockets and threads; never asserted as speed.
 WAIT_S = 10.0

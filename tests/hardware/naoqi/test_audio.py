@@ -8,13 +8,13 @@ from typing import Any
 import numpy as np
 import pytest
 
-from hardware.events import Heard
 from hardware.naoqi.audio import FrameQueue
 from hardware.naoqi.emulator import NaoqiEmulator
 from hardware.naoqi.robot import NaoqiRobot
 from hardware.naoqi.stt import SpeechToText, Transcript, VoskSpeechToText, build_stt
 from pepper_app.clock import WallClock
 from pepper_app.errors import ConfigError
+from pepper_app.events import Heard
 
 
 class LoudnessSpeechToText(SpeechToText):

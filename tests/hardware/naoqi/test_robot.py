@@ -8,7 +8,10 @@ from typing import Any
 import pytest
 
 from hardware.errors import RobotNotConnected, RobotServiceMissing
-from hardware.events import (
+from hardware.naoqi.emulator import NaoqiEmulator
+from hardware.naoqi.robot import NaoqiRobot
+from pepper_app.clock import WallClock
+from pepper_app.events import (
     ConnectionChanged,
     Heard,
     PersonArrived,
@@ -18,9 +21,6 @@ from hardware.events import (
     SpeechDone,
     TabletInput,
 )
-from hardware.naoqi.emulator import NaoqiEmulator
-from hardware.naoqi.robot import NaoqiRobot
-from pepper_app.clock import WallClock
 
 
 def test_a_whole_conversation_turns_into_typed_events(

@@ -11,9 +11,9 @@ from typing import Any
 
 import pytest
 
-from hardware.events import ConnectionChanged, PersonArrived, SpeechDone
 from hardware.naoqi.robot import NaoqiRobot
 from pepper_app.clock import WallClock
+from pepper_app.events import ConnectionChanged, PersonArrived, SpeechDone
 
 CLI = [sys.executable, "-m", "pepper_app.cli.main", "emulate"]
 

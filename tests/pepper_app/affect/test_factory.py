@@ -10,15 +10,15 @@ from typing import ClassVar
 import numpy as np
 import pytest
 
+from hardware.naoqi.payloads import from_expression_properties
 from pepper_app.affect.base import AffectEstimator, TurnObservations
 from pepper_app.affect.circumplex import expected_va
 from pepper_app.affect.config import AffectConfig
 from pepper_app.affect.factory import build_estimator
-from pepper_app.affect.observations import BodyObservation, FaceObservation, VoiceObservation
-from pepper_app.affect.robot_affect import from_expression_properties
-from pepper_app.affect.types import EMOTIONS, Affect
+from pepper_app.affect_types import EMOTIONS, Affect
 from pepper_app.configfile import from_table
 from pepper_app.errors import ConfigError
+from pepper_app.observations import BodyObservation, FaceObservation, VoiceObservation
 
 
 class LexiconTextModel:

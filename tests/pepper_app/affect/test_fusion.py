@@ -20,10 +20,10 @@ from pepper_app.affect.fusion import (
     build_fusion,
     encode,
 )
-from pepper_app.affect.fusion_train import Targets, fit_decision, fit_trust, scores, train_fusion
 from pepper_app.affect.modality import ModalityReading, make_affect
-from pepper_app.affect.types import EMOTIONS, Affect
+from pepper_app.affect_types import EMOTIONS, Affect
 from pepper_app.errors import DataError
+from pepper_app.training.fusion_train import Targets, fit_decision, fit_trust, scores, train_fusion
 
 
 def reading(
@@ -259,7 +259,7 @@ def test_training_run_writes_weights_card_plot_and_recording(tmp_path: Path) -> 
         from sim.dataset import generate_samples
     except ImportError as exc:
         pytest.skip(f"the simulator's dataset is not available: {exc}")
-    from pepper_app.affect.fusion_train import run
+    from pepper_app.training.fusion_train import run
 
     threads = torch.get_num_threads()
     torch.set_num_threads(1)

@@ -17,9 +17,9 @@ from pepper_app.affect.text import (
     default_model_dir,
     packaged_encoder_dir,
 )
-from pepper_app.affect.text_train import TrainConfig, class_weights, train_text_model
-from pepper_app.affect.types import EMOTIONS
+from pepper_app.affect_types import EMOTIONS
 from pepper_app.errors import ConfigError, DataError
+from pepper_app.training.text_train import TrainConfig, class_weights, train_text_model
 
 SENTENCES = {
     "neutral": ["The meeting is at three.", "I put the keys on the table.", "It is Tuesday."],

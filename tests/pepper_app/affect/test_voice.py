@@ -11,9 +11,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pepper_app.affect.observations import VoiceObservation
 from pepper_app.affect.voice import VoiceAffectEstimator, prosody, read_wav
 from pepper_app.errors import DataError
+from pepper_app.observations import VoiceObservation
 
 SR = 16000
 

@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pytest
 
+from pepper_app.dialogue import DialogueTurn
 from pepper_app.errors import DataError
-from pepper_app.policy.base import DialogueTurn
 from pepper_app.policy.corpus import (
     default_corpus_path,
     generate_corpus,
@@ -18,7 +18,7 @@ from pepper_app.policy.corpus import (
     write_corpus,
 )
 from pepper_app.policy.prompting import ROBOT, format_prompt, prompt_for_context
-from pepper_app.topics import STYLES, TOPICS
+from pepper_app.policy.vocabulary import STYLES, TOPICS
 
 
 def test_shipped_corpus_covers_every_topic_and_style() -> None:

@@ -11,15 +11,15 @@ import numpy as np
 import pytest
 import torch
 
-from pepper_app.affect.types import EMOTIONS, Affect, FusedAffect
-from pepper_app.policy.base import DialogueTurn, PolicyContext
+from pepper_app.affect_types import EMOTIONS, Affect, FusedAffect
+from pepper_app.dialogue import DialogueTurn, PolicyContext
 from pepper_app.policy.config import PolicyConfig
 from pepper_app.policy.corpus import generate_corpus, load_corpus, write_corpus
 from pepper_app.policy.gpt import GptPolicy, user_slug
 from pepper_app.policy.lm import LMLoadError, load_lm
 from pepper_app.policy.preference import PREFERENCE_FILE
-from pepper_app.policy.pretrain import PretrainConfig, pretrain
 from pepper_app.policy.prompting import ROBOT, emotion_tag, truncate_response
+from pepper_app.training.pretrain import PretrainConfig, pretrain
 
 TINY = PretrainConfig(
     steps=40,

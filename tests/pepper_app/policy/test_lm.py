@@ -18,7 +18,7 @@ from pepper_app.policy.lm import (
     fuse_activations,
     load_lm,
 )
-from pepper_app.policy.pretrain import EOS, train_tokenizer
+from pepper_app.training.pretrain import EOS, train_tokenizer
 
 _TEXT = ["[topic: pets] [mood: joy]\nUser: My cat is lovely.\nRobot: How nice! What is her name?"]
 

@@ -13,7 +13,7 @@ from pepper_app.cli.main import main
 from pepper_app.errors import DataError, UsageError
 from pepper_app.policy.corpus import generate_corpus, write_corpus
 from pepper_app.policy.lm import default_lm_dir
-from pepper_app.policy.pretrain import PAD, PretrainConfig, pretrain
+from pepper_app.training.pretrain import PAD, PretrainConfig, pretrain
 
 TINY = PretrainConfig(
     steps=25,

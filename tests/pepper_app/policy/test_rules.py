@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import pytest
 
-from pepper_app.policy.base import DialogueTurn, PolicyContext
+from pepper_app.dialogue import DialogueTurn, PolicyContext
 from pepper_app.policy.config import PolicyConfig
 from pepper_app.policy.factory import build_policy
 from pepper_app.policy.rules import ACKS, FOLLOW_UPS, RulePolicy, classify
-from pepper_app.topics import TOPICS
+from pepper_app.policy.vocabulary import TOPICS
 
 
 @pytest.mark.parametrize(

@@ -12,8 +12,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal
 
-from pepper_app.affect.types import FusedAffect
-from pepper_app.policy.base import DialogueTurn, LearnStats, PolicyResponse
+from pepper_app.affect_types import FusedAffect
+from pepper_app.dialogue import DialogueTurn, LearnStats, PolicyResponse
 
 
 @dataclass
@@ -78,7 +78,23 @@ class TurnCompleted:
     turn: TurnDraft
 
 
-Note = Said | AffectEstimated | Learned | ResponseChosen | SelfReported | TurnCompleted
+@dataclass(frozen=True)
+class PersonAbsence:
+    """The engaged person went unseen ("lost"), was perceived again ("back", as
+    `person`) or stayed unseen past the grace ("gone"); `unseen_s` so far."""
+
+    t: float
+    phase: Literal["lost", "back", "gone"]
+    person: str
+    unseen_s: float
+
+
+Note = (
+    Said | AffectEstimated | Learned | ResponseChosen | SelfReported | TurnCompleted | PersonAbsence
+)
+
+PERSON_LEFT = "person left"
+"""The end reason once the engaged person stayed unseen past `person_lost_grace_s`."""
 
 
 ROBOT_DISCONNECTED = "robot disconnected"

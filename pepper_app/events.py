@@ -8,8 +8,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from pepper_app.affect.observations import BodyObservation, FaceObservation, VoiceObservation
-from pepper_app.affect.types import Affect
+from pepper_app.affect_types import Affect
+from pepper_app.observations import BodyObservation, FaceObservation, VoiceObservation
 
 
 @dataclass(frozen=True)

@@ -30,7 +30,7 @@ import numpy as np
 
 from pepper_app.affect.circumplex import expected_va
 from pepper_app.affect.modality import make_affect
-from pepper_app.affect.types import EMOTIONS, Affect
+from pepper_app.affect_types import EMOTIONS, Affect
 from pepper_app.errors import DataError
 
 SOURCE = "pepper"

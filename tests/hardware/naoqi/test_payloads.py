@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from pepper_app.affect.robot_affect import (
+from hardware.naoqi.payloads import (
     RobotAffectError,
     attention_of,
     from_expression_properties,

@@ -1,6 +1,6 @@
 """Train and evaluate the feature- and model-level fusion on simulator data.
 
-    python -m pepper_app.affect.fusion_train --out pepper_app/affect/models/fusion
+    python -m pepper_app.training.fusion_train --out pepper_app/affect/models/fusion
 
 Samples come from the simulator's generator (`sim.dataset.generate_samples`,
 imported only by `main`, the one place this module touches the simulator): a
@@ -43,7 +43,7 @@ from pepper_app.affect.fusion import (
     encode,
 )
 from pepper_app.affect.modality import ModalityReading
-from pepper_app.affect.types import EMOTIONS, Affect
+from pepper_app.affect_types import EMOTIONS, Affect
 
 log = logging.getLogger(__name__)
 
@@ -398,7 +398,7 @@ def _card(
     )
     text = f"""# Affect fusion (decision-, feature- and model-level)
 
-Trained by `pepper_app.affect.fusion_train` on the simulator's multimodal samples.
+Trained by `pepper_app.training.fusion_train` on the simulator's multimodal samples.
 
 - Command: `{summary["command"]}`
 - Data: `sim.dataset.generate_samples` - {summary["n_train"]} training samples (seed
@@ -538,7 +538,7 @@ def run(
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
-        prog="python -m pepper_app.affect.fusion_train", description=__doc__
+        prog="python -m pepper_app.training.fusion_train", description=__doc__
     )
     parser.add_argument("--out", type=Path, default=DEFAULT_MODEL_DIR)
     parser.add_argument("--n-per-persona", type=int, default=800)
@@ -556,7 +556,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from sim.personas import PERSONAS
 
     modalities = ["face", "body", "voice"] if args.no_text else ["text", "face", "body", "voice"]
-    command = "python -m pepper_app.affect.fusion_train " + " ".join(
+    command = "python -m pepper_app.training.fusion_train " + " ".join(
         sys.argv[1:] if argv is None else argv
     )
     report = run(

@@ -4,7 +4,7 @@ ALPeoplePerception raises `PeoplePerception/JustArrived` / `JustLeft` with a
 person id; ALFaceCharacteristics keeps `.../ExpressionProperties` up to date once
 asked to analyse a face; ALMood summarises the person in front; and
 ALVoiceEmotionAnalysis raises `EmotionRecognized`. Payloads are converted by
-`pepper_app.affect.robot_affect`. Calls to the robot never run inside a libqi
+`hardware.naoqi.payloads`. Calls to the robot never run inside a libqi
 signal callback: callbacks only queue work for this tracker's thread.
 """
 
@@ -18,10 +18,10 @@ from collections.abc import Callable
 from typing import Any
 
 from hardware.errors import RobotError
-from hardware.events import PersonArrived, PersonLeft, RobotAffect, RobotEvent
+from hardware.naoqi import payloads as robot_affect
 from hardware.naoqi.connection import Connection
-from pepper_app.affect import robot_affect
 from pepper_app.clock import Clock
+from pepper_app.events import PersonArrived, PersonLeft, RobotAffect, RobotEvent
 
 log = logging.getLogger(__name__)
 

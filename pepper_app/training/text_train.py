@@ -34,7 +34,7 @@ from pepper_app.affect.text import (
     mean_pool,
     resolve_encoder,
 )
-from pepper_app.affect.types import EMOTIONS
+from pepper_app.affect_types import EMOTIONS
 from pepper_app.errors import ConfigError
 
 
