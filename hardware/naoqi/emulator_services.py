@@ -14,12 +14,11 @@ import re
 import threading
 import time
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import qi  # type: ignore[import-untyped]
 
-if TYPE_CHECKING:
-    from hardware.naoqi.emulator import NaoqiEmulator as EmulatorCore
+from hardware.naoqi.emulator_core import EmulatorCore
 
 ANNOTATION = re.compile(r"\^\w+\(([^)]*)\)")
 WORD = re.compile(r"[A-Za-z0-9']+")

@@ -1,0 +1,162 @@
+"""The people in front of the emulated robot: scripted arrivals, speech, faces, moods.
+
+`PeopleScript` is mixed into `NaoqiEmulator`; each method turns what a person does
+into the ALMemory keys and events NAOqi's people perception raises, with NAOqi's
+payload shapes (`hardware.naoqi.payloads` reads the same shapes back). Thread-safe:
+every method takes the emulator's lock around the state it changes.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+from hardware.naoqi.payloads import EXPRESSION_PROPERTIES, VOICE_EMOTIONS
+
+
+@dataclass
+class EmulatedPerson:
+    """One person the emulated robot perceives, with what its ALMemory keys report."""
+
+    person_id: int
+    distance: float
+    expression: tuple[float, ...] = (1.0, 0.0, 0.0, 0.0, 0.0)
+    valence: float | None = None
+    attention: float = 0.5
+    speaking_until: float = 0.0
+
+
+class _Host(Protocol):
+    _lock: threading.RLock
+    people: dict[int, EmulatedPerson]
+    voice_subscribers: set[str]
+    words_per_s: float
+    speed: float
+
+    def insert_data(self, key: str, value: Any) -> None: ...
+
+    def raise_event(self, key: str, value: Any) -> None: ...
+
+    def asr_running(self) -> bool: ...
+
+    def recognise(self, text: str) -> list[Any] | None: ...
+
+    def visible_people(self) -> list[int]: ...
+
+
+class PeopleScript:
+    """What the people do, as ALMemory sees it (mixed into `NaoqiEmulator`)."""
+
+    def person_arrives(self: _Host, person_id: int, distance: float = 1.0) -> None:
+        with self._lock:
+            self.people[person_id] = EmulatedPerson(person_id, distance)
+        base = f"PeoplePerception/Person/{person_id}"
+        self.insert_data(f"{base}/Distance", float(distance))
+        self.insert_data(f"{base}/ExpressionProperties", list(self.people[person_id].expression))
+        self.insert_data("PeoplePerception/PeopleList", self.visible_people())
+        self.raise_event("PeoplePerception/JustArrived", person_id)
+
+    def person_leaves(self: _Host, person_id: int) -> None:
+        with self._lock:
+            self.people.pop(person_id, None)
+        self.insert_data("PeoplePerception/PeopleList", self.visible_people())
+        self.raise_event("PeoplePerception/JustLeft", person_id)
+
+    def person_says(
+        self: _Host, text: str, confidence: float = 0.8, person_id: int | None = None
+    ) -> bool:
+        """A person speaks: SpeechDetected, then WordRecognized if the ASR catches it.
+
+        Returns whether a WordRecognized event was raised.
+        """
+        words = max(1, len(text.split()))
+        with self._lock:
+            person = self.people.get(person_id) if person_id is not None else None
+            if person is None and self.people:
+                person = next(iter(self.people.values()))
+            if person is not None:
+                person.speaking_until = time.monotonic() + words / self.words_per_s / self.speed
+        self.raise_event("SpeechDetected", 1)
+        result = self.recognise(text) if self.asr_running() else None
+        if result is not None:
+            result[1] = float(confidence) * result[1]
+            self.raise_event("WordRecognized", result)
+        self.raise_event("SpeechDetected", 0)
+        return result is not None
+
+    def set_expression(self: _Host, person_id: int, expression: Sequence[float]) -> None:
+        """ExpressionProperties [neutral, happy, surprised, angry, sad] of one person."""
+        values = [float(v) for v in expression]
+        if len(values) != len(EXPRESSION_PROPERTIES):
+            raise ValueError(
+                f"expression needs {len(EXPRESSION_PROPERTIES)} values {EXPRESSION_PROPERTIES}"
+            )
+        with self._lock:
+            if person_id in self.people:
+                self.people[person_id].expression = tuple(values)
+        self.insert_data(f"PeoplePerception/Person/{person_id}/ExpressionProperties", values)
+
+    def set_mood(self: _Host, person_id: int, valence: float, attention: float = 0.5) -> None:
+        with self._lock:
+            if person_id in self.people:
+                self.people[person_id].valence = valence
+                self.people[person_id].attention = attention
+
+    def voice_emotion(self: _Host, levels: Sequence[int], excitement: int = 0) -> None:
+        """Raise ALVoiceEmotionAnalysis/EmotionRecognized (levels 0..10, NAOqi >= 2.5).
+
+        Payload: [[matched index (0 unknown, 1 calm, 2 anger, 3 joy, 4 sorrow),
+        matched level], [calm, anger, joy, sorrow, laughter], excitement].
+        """
+        values = [int(v) for v in levels]
+        if len(values) != len(VOICE_EMOTIONS) or not all(0 <= v <= 10 for v in values):
+            raise ValueError(
+                f"levels need {len(VOICE_EMOTIONS)} integers in 0..10 {VOICE_EMOTIONS}"
+            )
+        best = max(range(4), key=values.__getitem__)
+        matched = [best + 1, values[best]] if values[best] > 0 else [0, 0]
+        with self._lock:
+            listening = bool(self.voice_subscribers)
+        if listening:
+            payload = [matched, values, int(excitement)]
+            self.raise_event("ALVoiceEmotionAnalysis/EmotionRecognized", payload)
+
+    def visible_people(self: _Host) -> list[int]:
+        with self._lock:
+            return sorted(self.people)
+
+    def person_state(self: _Host) -> dict[str, Any]:
+        """ALMood.currentPersonState() for the person nearest the robot."""
+        with self._lock:
+            person = min(self.people.values(), key=lambda p: p.distance, default=None)
+        if person is None:
+            zero = {"value": 0.0, "confidence": 0.0}
+            return {"valence": zero, "attention": zero, "expressions": {}}
+        neutral, happy, surprised, angry, sad = person.expression
+        valence = person.valence
+        if valence is None:
+            valence = max(-1.0, min(1.0, happy - angry - sad))
+        confidence = 0.8
+
+        def v(x: float) -> dict[str, float]:
+            return {"value": float(x), "confidence": confidence}
+
+        return {
+            "personId": person.person_id,
+            "valence": v(valence),
+            "attention": v(person.attention),
+            "bodyLanguageState": {"ease": {"level": 0.5, "confidence": confidence}},
+            "smile": v(happy),
+            "expressions": {
+                "calm": v(neutral),
+                "anger": v(angry),
+                "joy": v(happy),
+                "sorrow": v(sad),
+                "laughter": v(0.0),
+                "excitement": v(surprised),
+                "surprise": v(surprised),
+            },
+        }
