@@ -8,7 +8,7 @@ from behaviours.express import colour_of
 from behaviours.prompt_topic import mentioned_topics
 from behaviours.services import LeafSettings
 from pepper_app.affect_types import Affect
-from pepper_app.conversation import ANONYMOUS
+from pepper_app.conversation import ANONYMOUS, PersonAbsence
 
 from .conftest import ScriptedRobot
 
@@ -71,7 +71,7 @@ def test_guards_preempt_and_record_why(harness, clock) -> None:
     )
     robot = ScriptedRobot(clock, words_per_s=1.0)
     robot.arrive()
-    h = harness(body, robot=robot)
+    h = harness(body, robot=robot, settings=LeafSettings(person_lost_grace_s=0.0))
     for _ in range(5):
         assert h.tick() == Status.RUNNING
     robot.leave()
@@ -79,6 +79,30 @@ def test_guards_preempt_and_record_why(harness, clock) -> None:
     assert h.node("greet").status == Status.INVALID
     assert robot.calls[-1] == "stop"
     assert h.services.conversation.end_reason == "person left"
+
+
+def test_person_present_pauses_within_the_grace_then_gives_up(harness, clock) -> None:
+    body = (
+        '<Sequence name="s" memory="false"><PersonPresent name="present"/>'
+        '<Greet name="greet" text="a b c d e f g h i j k l m n o p q r s t"/></Sequence>'
+    )
+    robot = ScriptedRobot(clock, words_per_s=1.0)
+    robot.arrive()
+    h = harness(body, robot=robot, settings=LeafSettings(person_lost_grace_s=1.0))
+    assert h.tick() == Status.RUNNING
+    robot.leave()
+    assert h.tick() == Status.RUNNING  # paused: the greeting is stopped, nobody is prompted
+    assert h.node("greet").status == Status.INVALID and robot.calls[-1] == "stop"
+    assert "unseen" in h.node("present").feedback_message
+    robot.arrive()
+    assert h.tick() == Status.RUNNING and h.node("greet").status == Status.RUNNING
+    assert h.services.conversation.end_reason is None
+    robot.leave()
+    assert h.run() == Status.FAILURE
+    assert 10 <= h.ticks <= 15
+    assert h.services.conversation.end_reason == "person left"
+    phases = [n.phase for n in h.notes if isinstance(n, PersonAbsence)]
+    assert phases == ["lost", "back", "lost", "gone"]
 
 
 WINDOW = LeafSettings(listen_timeout_s=3.0, reconnect_wait_s=1.0)
