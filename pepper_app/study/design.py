@@ -1,0 +1,241 @@
+"""A study's design: `study.toml`, the balanced random assignment, the codebook.
+
+`study.toml` holds the conditions (name and tree: `test` runs the emotion-aware
+`session` tree, `control` the rule-based `baseline` tree), the questionnaires
+given before the first session (`pre`), after every session (`per_session`) and
+after the last (`post`), turns per session, sessions per participant, the seed
+and the participant ids. The assignment is block randomisation: each block of
+`len(conditions) * block_repeats` consecutive participants holds every condition
+equally often, in an order shuffled by the seed, so the groups stay balanced
+whenever a block completes (and differ by at most one block's imbalance).
+"""
+
+from __future__ import annotations
+
+import csv
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pepper_app.errors import DataError, UsageError
+from pepper_app.study.questionnaires import Questionnaire, load_questionnaires
+
+STUDY_FILE = "study.toml"
+ASSIGNMENT_FILE = "assignment.csv"
+DB_FILE = "study.sqlite"
+QUESTIONNAIRE_DIR = "questionnaires"
+
+DEFAULT_CONDITIONS: tuple[tuple[str, str], ...] = (("test", "session"), ("control", "baseline"))
+TEST, CONTROL = "test", "control"
+
+
+@dataclass(frozen=True)
+class Condition:
+    name: str
+    tree: str
+
+
+@dataclass(frozen=True)
+class Assignment:
+    participant: str
+    condition: str
+    block: int
+
+
+@dataclass(frozen=True)
+class Study:
+    """A loaded study folder (its design; answers live in its database)."""
+
+    root: Path
+    name: str
+    seed: int
+    turns: int
+    sessions: int
+    policy: str
+    conditions: tuple[Condition, ...]
+    pre: tuple[str, ...]
+    per_session: tuple[str, ...]
+    post: tuple[str, ...]
+    assignment: tuple[Assignment, ...]
+    questionnaires: dict[str, Questionnaire]
+
+    @property
+    def db_path(self) -> Path:
+        return self.root / DB_FILE
+
+    def condition_of(self, participant: str) -> Condition:
+        for a in self.assignment:
+            if a.participant == participant:
+                return next(c for c in self.conditions if c.name == a.condition)
+        known = ", ".join(a.participant for a in self.assignment[:3])
+        raise UsageError(
+            f"participant {participant!r} is not in {self.root / ASSIGNMENT_FILE} "
+            f"(ids look like {known}, ...)"
+        )
+
+    @property
+    def used_questionnaires(self) -> tuple[Questionnaire, ...]:
+        order = dict.fromkeys((*self.pre, *self.per_session, *self.post))
+        return tuple(self.questionnaires[q] for q in order)
+
+
+def participant_ids(n: int) -> list[str]:
+    width = max(2, len(str(n)))
+    return [f"P{i:0{width}d}" for i in range(1, n + 1)]
+
+
+def block_randomise(
+    participants: list[str], conditions: list[str], seed: int, block_repeats: int = 2
+) -> list[Assignment]:
+    """Balanced blocks of `len(conditions) * block_repeats`, each shuffled by `seed`."""
+    rng = np.random.default_rng(seed)
+    size = len(conditions) * block_repeats
+    out: list[Assignment] = []
+    for start in range(0, len(participants), size):
+        block = [c for c in conditions for _ in range(block_repeats)]
+        order = rng.permutation(len(block))
+        for offset, pid in enumerate(participants[start : start + size]):
+            out.append(Assignment(pid, block[int(order[offset])], start // size + 1))
+    return out
+
+
+def _toml_list(values: tuple[str, ...] | list[str]) -> str:
+    return "[" + ", ".join(f'"{v}"' for v in values) + "]"
+
+
+def write_study(
+    root: Path,
+    *,
+    participants: int,
+    seed: int,
+    turns: int = 8,
+    sessions: int = 1,
+    policy: str = "gpt",
+    name: str | None = None,
+    force: bool = False,
+) -> Study:
+    """Create a study folder: study.toml, assignment.csv, codebook.csv/.md.
+
+    Raises:
+        UsageError: the folder already holds a study (unless `force`), or bad counts.
+    """
+    from pepper_app.study.codebook import write_codebook
+
+    if participants < 2:
+        raise UsageError(f"--participants {participants}: a two-group study needs at least 2")
+    if (root / STUDY_FILE).exists() and not force:
+        raise UsageError(f"{root / STUDY_FILE} already exists: pick another folder")
+    if (root / DB_FILE).exists():
+        raise UsageError(f"{root / DB_FILE} already holds answers: pick another folder")
+    root.mkdir(parents=True, exist_ok=True)
+    ids = participant_ids(participants)
+    assignment = block_randomise(ids, [c for c, _ in DEFAULT_CONDITIONS], seed)
+    conditions = "\n".join(
+        f'[[conditions]]\nname = "{c}"\ntree = "{t}"\n' for c, t in DEFAULT_CONDITIONS
+    )
+    text = (
+        "# A pepper-app study (pepper-app study init). Edit before the first participant.\n"
+        "[study]\n"
+        f'name = "{name or root.name}"\n'
+        f"seed = {seed}\n"
+        f"turns = {turns}            # turns per session\n"
+        f"sessions = {sessions}         # sessions per participant\n"
+        f'policy = "{policy}"        # the test condition\'s policy (gpt or rules)\n\n'
+        "[questionnaires]\n"
+        f"pre = {_toml_list(['nars'])}          # before the first session\n"
+        f"per_session = {_toml_list(['sam'])}   # after every session\n"
+        f"post = {_toml_list(['ues_sf'])}       # after the last session\n\n"
+        f"{conditions}"
+    )
+    (root / STUDY_FILE).write_text(text, encoding="utf-8")
+    with (root / ASSIGNMENT_FILE).open("w", newline="", encoding="utf-8") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(["participant", "condition", "block"])
+        for a in assignment:
+            writer.writerow([a.participant, a.condition, a.block])
+    study = load_study(root)
+    write_codebook(study)
+    return study
+
+
+def _strings(table: dict[str, Any], key: str, where: str) -> tuple[str, ...]:
+    value = table.get(key, [])
+    if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+        raise DataError(f"{where}: '{key}' = {value!r}: expected a list of questionnaire ids")
+    return tuple(value)
+
+
+def load_study(root: Path) -> Study:
+    """Read and check a study folder.
+
+    Raises:
+        UsageError: no study.toml there.
+        DataError: malformed study.toml or assignment.csv, unknown questionnaire or tree.
+    """
+    path = root / STUDY_FILE
+    if not path.is_file():
+        raise UsageError(f"{root}: no {STUDY_FILE} (create one with `pepper-app study init`)")
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except (OSError, tomllib.TOMLDecodeError) as exc:
+        raise DataError(f"{path}: cannot read ({exc})") from exc
+    head = data.get("study", {})
+    where = f"{path} [study]"
+    for key in ("seed", "turns", "sessions"):
+        value = head.get(key)
+        if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+            raise DataError(f"{where}: '{key}' = {value!r}: expected a whole number >= 0")
+    if head["turns"] < 1 or head["sessions"] < 1:
+        raise DataError(f"{where}: turns and sessions must be at least 1")
+    policy = head.get("policy", "gpt")
+    if policy not in ("gpt", "rules"):
+        raise DataError(f"{where}: 'policy' = {policy!r}: expected 'gpt' or 'rules'")
+    qs = load_questionnaires([root / QUESTIONNAIRE_DIR])
+    qtable = data.get("questionnaires", {})
+    qwhere = f"{path} [questionnaires]"
+    pre, per, post = (_strings(qtable, k, qwhere) for k in ("pre", "per_session", "post"))
+    for qid in (*pre, *per, *post):
+        if qid not in qs:
+            raise DataError(f"{qwhere}: unknown questionnaire {qid!r} (known: {sorted(qs)})")
+    raw_conditions = data.get("conditions", [])
+    conditions = tuple(
+        Condition(str(c.get("name")), str(c.get("tree")))
+        for c in raw_conditions
+        if isinstance(c, dict)
+    )
+    if {c.name for c in conditions} != {TEST, CONTROL} or len(conditions) != 2:
+        raise DataError(f"{path}: expected two [[conditions]] named '{TEST}' and '{CONTROL}'")
+    assignment = _read_assignment(root / ASSIGNMENT_FILE, {c.name for c in conditions})
+    return Study(
+        root=root,
+        name=str(head.get("name", root.name)),
+        seed=head["seed"],
+        turns=head["turns"],
+        sessions=head["sessions"],
+        policy=policy,
+        conditions=conditions,
+        pre=pre,
+        per_session=per,
+        post=post,
+        assignment=tuple(assignment),
+        questionnaires=qs,
+    )
+
+
+def _read_assignment(path: Path, conditions: set[str]) -> list[Assignment]:
+    try:
+        with path.open(newline="", encoding="utf-8") as fh:
+            rows = list(csv.DictReader(fh))
+    except OSError as exc:
+        raise DataError(f"{path}: cannot read the assignment ({exc})") from exc
+    out: list[Assignment] = []
+    for n, row in enumerate(rows, 2):
+        if row.get("condition") not in conditions or not row.get("participant"):
+            raise DataError(f"{path} line {n}: expected participant,condition,block")
+        out.append(Assignment(row["participant"], row["condition"], int(row.get("block") or 0)))
+    if len({a.participant for a in out}) != len(out) or not out:
+        raise DataError(f"{path}: participant ids must be unique and there must be some")
+    return out
