@@ -15,7 +15,7 @@ from collections.abc import Sequence
 
 from pepper_app.errors import PepperAppError
 
-VERBS: tuple[str, ...] = ("run", "tree", "sessions", "affect", "emulate", "policy")
+VERBS: tuple[str, ...] = ("run", "tree", "sessions", "affect", "emulate", "policy", "study")
 
 
 class _Parser(argparse.ArgumentParser):
