@@ -93,7 +93,7 @@ def test_sam_is_nine_points_with_pleasant_and_excited_high() -> None:
     assert sam.item_ids == ("sam_valence", "sam_arousal")
     assert sam.anchors_of(sam.item("sam_valence"))[9] == "Pleasant"
     assert sam.anchors_of(sam.item("sam_arousal"))[9] == "Excited"
-    with pytest.raises(ValueError, match="outside 1..9"):
+    with pytest.raises(ValueError, match=r"outside 1\.\.9"):
         sam.check_value("sam_valence", 10)
     with pytest.raises(ValueError, match="whole number"):
         sam.check_value("sam_valence", True)

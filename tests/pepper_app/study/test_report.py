@@ -145,7 +145,7 @@ def test_report_figures_equal_independent_computations(fixed_study: Path, tmp_pa
             if any(v is None for v in vals):
                 return None
             return float(
-                sum(6 - v if i in NARS_REVERSED else v for i, v in zip(items, vals))  # type: ignore[operator]
+                sum(6 - v if i in NARS_REVERSED else v for i, v in zip(items, vals, strict=True))  # type: ignore[operator]
             )
 
         return f
