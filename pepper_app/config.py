@@ -6,6 +6,8 @@
     [bus]            pepper_app.bus.BusConfig
     [affect]         pepper_app.affect.config.AffectConfig
     [policy]         pepper_app.policy.config.PolicyConfig
+    [listen]         pepper_app.speech.config.ListenConfig: the speech-to-text engine
+    [remote]         pepper_app.remote.config.RemoteConfig: TLS and limits for served models
     [robot]          backend = "sim" | "naoqi", plus one table per backend:
     [robot.sim]      sim.config.SimRobotConfig        (validated by hardware.factory)
     [robot.naoqi]    hardware.naoqi.config.NaoqiConfig
@@ -28,8 +30,20 @@ from pepper_app.configfile import check_range, from_table, read_toml
 from pepper_app.conversation import ANONYMOUS
 from pepper_app.errors import ConfigError
 from pepper_app.policy.config import PolicyConfig
+from pepper_app.remote.config import RemoteConfig
+from pepper_app.speech.config import ListenConfig
 
-SECTIONS: tuple[str, ...] = ("runtime", "reward", "output", "bus", "affect", "policy", "robot")
+SECTIONS: tuple[str, ...] = (
+    "runtime",
+    "reward",
+    "output",
+    "bus",
+    "affect",
+    "policy",
+    "remote",
+    "listen",
+    "robot",
+)
 
 
 @dataclass(frozen=True)
@@ -133,6 +147,8 @@ class AppConfig:
     bus: BusConfig = field(default_factory=BusConfig)
     affect: AffectConfig = field(default_factory=AffectConfig)
     policy: PolicyConfig = field(default_factory=PolicyConfig)
+    listen: ListenConfig = field(default_factory=ListenConfig)
+    remote: RemoteConfig = field(default_factory=RemoteConfig)
     backend: str = "sim"
     robot_tables: dict[str, dict[str, Any]] = field(default_factory=dict)
     source: Path | None = None
@@ -202,6 +218,8 @@ def _load(path: Path) -> AppConfig:
         bus=table("bus", BusConfig),
         affect=table("affect", AffectConfig),
         policy=table("policy", PolicyConfig),
+        listen=table("listen", ListenConfig),
+        remote=table("remote", RemoteConfig),
         backend=backend,
         robot_tables=robot,
         source=path,

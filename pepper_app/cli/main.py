@@ -15,7 +15,16 @@ from collections.abc import Sequence
 
 from pepper_app.errors import PepperAppError
 
-VERBS: tuple[str, ...] = ("run", "tree", "sessions", "affect", "emulate", "policy", "study")
+VERBS: tuple[str, ...] = (
+    "run",
+    "tree",
+    "sessions",
+    "affect",
+    "emulate",
+    "policy",
+    "study",
+    "listen",
+)
 
 
 class _Parser(argparse.ArgumentParser):

@@ -1,0 +1,165 @@
+"""Voice activity detection and end-pointing in front of a recogniser.
+
+`StreamListener.feed` takes PCM chunks of any size as they arrive, cuts them
+into the endpointer's frames, starts an utterance where pocketsphinx's
+`Endpointer` hears speech begin, streams the speech into the recogniser and ends
+the utterance where the endpointer hears it stop (or at `max_utterance_s`). It
+returns what happened in that chunk: a `Partial` when speech starts and each
+time the running hypothesis changes (at most every `partial_every_s` of audio),
+a `Final` at each utterance end. Utterances shorter than `min_speech_s` are
+dropped as noise (a cough, a door). Times are seconds of audio since the
+listener was built or reset, so the same code runs on a live stream, a file and
+a benchmark.
+
+One thread owns a listener (for the robot, its listening thread): nothing here
+is thread-safe.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+from pepper_app.speech.config import ListenConfig
+from pepper_app.speech.sphinx import import_pocketsphinx
+from pepper_app.speech.types import BYTES_PER_SAMPLE, SAMPLE_RATE, Recogniser, Transcript
+
+
+@dataclass(frozen=True)
+class Partial:
+    """The person is speaking; `text` is the hypothesis so far ("" at speech start)."""
+
+    text: str
+    start_s: float
+
+
+@dataclass(frozen=True)
+class Final:
+    """One end-pointed utterance.
+
+    `audio` is its PCM (for the voice prosody estimator); `endpoint_delay_s` is
+    how much audio after the end of speech the endpointer needed to be sure;
+    `decode_s` the wall time `finish()` took once it was.
+    """
+
+    transcript: Transcript
+    start_s: float
+    end_s: float
+    audio: bytes
+    endpoint_delay_s: float
+    decode_s: float
+
+
+Event = Partial | Final
+
+
+class StreamListener:
+    """Endpointer + recogniser over a PCM stream (see the module docstring).
+
+    Raises:
+        ConfigError: pocketsphinx (whose endpointer is used for every engine) is
+            not installed.
+    """
+
+    def __init__(self, recogniser: Recogniser, config: ListenConfig) -> None:
+        self._ps = import_pocketsphinx()
+        self.recogniser = recogniser
+        self.config = config
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget any half-heard utterance and restart the clock at 0 (listening resumed)."""
+        self._endpointer = self._ps.Endpointer(
+            window=self.config.vad_window_s, ratio=self.config.vad_ratio, sample_rate=SAMPLE_RATE
+        )
+        self._frame_bytes = int(self._endpointer.frame_bytes)
+        self._pending = b""
+        self._samples = 0
+        self._in_speech = False
+        self._utterance: list[bytes] = []
+        self._start_s = 0.0
+        self._last_partial_s = 0.0
+        self._last_partial = ""
+        self.utterances = 0
+        self.dropped_short = 0
+
+    @property
+    def in_speech(self) -> bool:
+        return self._in_speech
+
+    @property
+    def position_s(self) -> float:
+        """Seconds of audio consumed so far."""
+        return self._samples / SAMPLE_RATE
+
+    def feed(self, pcm: bytes) -> list[Event]:
+        """Consume a chunk (a whole number of 16-bit samples) and report what it finished."""
+        if len(pcm) % BYTES_PER_SAMPLE:
+            raise ValueError(f"PCM chunk of {len(pcm)} bytes: expected whole 16-bit samples")
+        events: list[Event] = []
+        data = self._pending + pcm
+        whole = len(data) - len(data) % self._frame_bytes
+        for offset in range(0, whole, self._frame_bytes):
+            self._frame(data[offset : offset + self._frame_bytes], events)
+        self._pending = data[whole:]
+        return events
+
+    def flush(self) -> list[Event]:
+        """End of the stream: finish an utterance still open."""
+        events: list[Event] = []
+        if self._in_speech:
+            tail = self._endpointer.end_stream(self._pending)
+            if tail:
+                self._speech(tail, events)
+            self._end(events, self.position_s, delay_s=0.0)
+        self._pending = b""
+        return events
+
+    def _frame(self, frame: bytes, events: list[Event]) -> None:
+        self._samples += len(frame) // BYTES_PER_SAMPLE
+        speech = self._endpointer.process(frame)
+        if speech is None:
+            return
+        if not self._in_speech:
+            self._in_speech = True
+            self._start_s = float(self._endpointer.speech_start)
+            self._utterance = []
+            self._last_partial, self._last_partial_s = "", self._start_s
+            self.recogniser.start()
+            events.append(Partial("", self._start_s))
+        self._speech(speech, events)
+        now = self.position_s
+        if not self._endpointer.in_speech:
+            end = float(self._endpointer.speech_end)
+            self._end(events, end, delay_s=max(0.0, now - end))
+        elif now - self._start_s >= self.config.max_utterance_s:
+            self._end(events, now, delay_s=0.0)
+            self._endpointer = self._ps.Endpointer(
+                window=self.config.vad_window_s,
+                ratio=self.config.vad_ratio,
+                sample_rate=SAMPLE_RATE,
+            )
+
+    def _speech(self, pcm: bytes, events: list[Event]) -> None:
+        self._utterance.append(pcm)
+        self.recogniser.feed(pcm)
+        now = self.position_s
+        if now - self._last_partial_s >= self.config.partial_every_s:
+            self._last_partial_s = now
+            text = self.recogniser.partial()
+            if text and text != self._last_partial:
+                self._last_partial = text
+                events.append(Partial(text, self._start_s))
+
+    def _end(self, events: list[Event], end_s: float, delay_s: float) -> None:
+        self._in_speech = False
+        audio = b"".join(self._utterance)
+        self._utterance = []
+        began = time.perf_counter()
+        transcript = self.recogniser.finish()
+        decode_s = time.perf_counter() - began
+        if end_s - self._start_s < self.config.min_speech_s:
+            self.dropped_short += 1
+            return
+        self.utterances += 1
+        events.append(Final(transcript, self._start_s, end_s, audio, delay_s, decode_s))

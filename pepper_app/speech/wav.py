@@ -1,0 +1,89 @@
+"""Audio files and arrays -> the 16 kHz 16-bit mono PCM every engine takes.
+
+Any sample rate and channel count is accepted: channels are averaged and the
+rate converted with scipy's polyphase resampler (`resample_poly`, which filters
+before decimating, so 48 kHz speech does not alias). Integer PCM of 16 or 32
+bits and float WAVs are read; 8-bit WAVs (unsigned, telephone quality) are
+refused with a message, as are empty and truncated files.
+"""
+
+from __future__ import annotations
+
+import math
+import wave
+from pathlib import Path
+
+import numpy as np
+from scipy.io import wavfile
+from scipy.signal import resample_poly
+
+from pepper_app.errors import DataError
+from pepper_app.speech.types import SAMPLE_RATE
+
+
+def to_pcm16(audio: np.ndarray, rate: int) -> bytes:
+    """Samples (n,) or (n, channels), integer or float in [-1, 1], at `rate` -> 16 kHz PCM.
+
+    Raises:
+        ValueError: the rate is not positive or the array is not 1-D/2-D.
+    """
+    if rate <= 0:
+        raise ValueError(f"sample rate must be positive, got {rate}")
+    data = np.asarray(audio)
+    if data.ndim not in (1, 2):
+        raise ValueError(f"audio must be (n,) or (n, channels), got shape {data.shape}")
+    if data.dtype.kind in "iu":
+        info = np.iinfo(data.dtype)
+        floats = (data.astype(np.float64) - (info.max + info.min + 1) / 2) / (info.max + 1)
+    else:
+        floats = data.astype(np.float64)
+    if floats.ndim == 2:
+        floats = floats.mean(axis=1)
+    if rate != SAMPLE_RATE and floats.size:
+        g = math.gcd(SAMPLE_RATE, rate)
+        floats = resample_poly(floats, SAMPLE_RATE // g, rate // g)
+    return np.clip(np.round(floats * 32768.0), -32768, 32767).astype("<i2").tobytes()
+
+
+def read_speech_wav(path: Path) -> bytes:
+    """A WAV file as 16 kHz mono PCM.
+
+    Raises:
+        DataError: missing, empty, not a WAV, 8-bit, truncated, or no samples.
+    """
+    if not path.is_file():
+        raise DataError(f"{path}: no such file")
+    if path.stat().st_size == 0:
+        raise DataError(f"{path}: the file is empty; expected a WAV recording")
+    with path.open("rb") as f:
+        head = f.read(12)
+    if head[:4] not in (b"RIFF", b"RIFX") or head[8:12] != b"WAVE":
+        raise DataError(f"{path}: not a WAV file (no RIFF/WAVE header)")
+    _check_complete(path)
+    try:
+        rate, data = wavfile.read(path)
+    except (OSError, ValueError) as exc:
+        raise DataError(f"{path}: cannot read as a PCM WAV ({exc})") from exc
+    if data.dtype == np.uint8:
+        raise DataError(
+            f"{path}: 8-bit audio is too coarse for speech recognition; "
+            "record 16-bit PCM (e.g. sox in.wav -b 16 out.wav)"
+        )
+    if data.shape[0] == 0:
+        raise DataError(f"{path}: the WAV holds no samples")
+    return to_pcm16(data, int(rate))
+
+
+def _check_complete(path: Path) -> None:
+    """A data chunk shorter than its header says (a cut-off recording) is an error."""
+    try:
+        with wave.open(str(path), "rb") as w:
+            declared = w.getnframes() * w.getnchannels() * w.getsampwidth()
+            actual = len(w.readframes(w.getnframes()))
+    except (wave.Error, EOFError):
+        return  # not plain PCM (e.g. float): scipy decides
+    if actual < declared:
+        raise DataError(
+            f"{path}: truncated WAV: the header promises {declared} bytes of audio, "
+            f"the file holds {actual}"
+        )
