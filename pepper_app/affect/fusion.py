@@ -44,6 +44,7 @@ from torch import nn
 
 from pepper_app.affect.modality import AFFECT_DIM, ModalityReading, affect_vector, make_affect
 from pepper_app.affect_types import EMOTIONS, MODALITIES, Affect
+from pepper_app.atomic import atomic_path, write_text
 from pepper_app.errors import DataError
 
 log = logging.getLogger(__name__)
@@ -175,9 +176,10 @@ class DecisionFusion(Fusion):
                 for m, net in self.calibration.items()
                 for k, v in net.state_dict().items()
             }
-            save_file(tensors, str(directory / "decision.safetensors"))
-        (directory / "decision.json").write_text(
-            json.dumps({**body, **(info or {})}, indent=2) + "\n"
+            with atomic_path(directory / "decision.safetensors") as tmp:
+                save_file(tensors, str(tmp))
+        write_text(
+            directory / "decision.json", json.dumps({**body, **(info or {})}, indent=2) + "\n"
         )
 
     def calibrated(self, modality: str, reading: ModalityReading) -> ModalityReading:
@@ -348,8 +350,9 @@ class LearnedFusion(Fusion):
     def save(self, directory: Path) -> None:
         directory.mkdir(parents=True, exist_ok=True)
         tensors = {k: v.detach().contiguous() for k, v in self.net.state_dict().items()}
-        save_file(tensors, str(directory / f"{self.kind}.safetensors"))
-        (directory / f"{self.kind}.json").write_text(json.dumps(self.info, indent=2) + "\n")
+        with atomic_path(directory / f"{self.kind}.safetensors") as tmp:
+            save_file(tensors, str(tmp))
+        write_text(directory / f"{self.kind}.json", json.dumps(self.info, indent=2) + "\n")
 
     @classmethod
     def load(cls, directory: Path, kind: str) -> LearnedFusion:

@@ -326,6 +326,8 @@ class TextAffectModel:
         """Write config.json and model.safetensors (tuned encoder layers in float16)."""
         from safetensors.torch import save_file
 
+        from pepper_app.atomic import atomic_path, write_text
+
         model_dir.mkdir(parents=True, exist_ok=True)
         tensors = {f"head.{k}": v.detach().clone() for k, v in self.head.state_dict().items()}
         if self.config.tuned_layers:
@@ -333,8 +335,9 @@ class TextAffectModel:
             for i in range(start, len(self.encoder.layers)):
                 for k, v in self.encoder.layers[i].state_dict().items():
                     tensors[f"encoder.encoder.layer.{i}.{k}"] = v.detach().to(torch.float16)
-        save_file({k: v.contiguous() for k, v in tensors.items()}, str(model_dir / WEIGHTS_FILE))
-        (model_dir / CONFIG_FILE).write_text(self.config.to_json(), encoding="utf-8")
+        with atomic_path(model_dir / WEIGHTS_FILE) as tmp:
+            save_file({k: v.contiguous() for k, v in tensors.items()}, str(tmp))
+        write_text(model_dir / CONFIG_FILE, self.config.to_json())
 
     def embed(self, texts: Sequence[str]) -> np.ndarray:
         """The model's 384-d, L2-normalised sentence embeddings (no context)."""

@@ -16,14 +16,13 @@ all of the above makes `--resume` take exactly the step the run would have taken
 from __future__ import annotations
 
 import json
-import os
-import shutil
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import torch
 
+from pepper_app.atomic import atomic_dir, atomic_path, recover_dir, write_text
 from pepper_app.errors import DataError
 from pepper_app.policy.ppo import PPOTrainer
 
@@ -49,36 +48,33 @@ class Checkpoint:
 
 
 def save_checkpoint(trainer: PPOTrainer, path: Path, meta: dict[str, Any]) -> None:
-    """Write `trainer`'s full state into `path`, leaving the directory's other files alone."""
+    """Write `trainer`'s full state into `path`, leaving the directory's other files alone.
+
+    Each part is replaced whole (`pepper_app.atomic`): the policy directory,
+    then the trainer state, then the metadata last; a kill between two parts
+    leaves a state and metadata whose steps disagree, which `read_checkpoint`
+    refuses as an interrupted save instead of loading a mix.
+    """
     path = Path(path)
     path.mkdir(parents=True, exist_ok=True)
-    policy_tmp = path / (POLICY_DIR + ".saving")
-    policy_old = path / (POLICY_DIR + ".old")
-    for stale in (policy_tmp, policy_old):
-        if stale.exists():
-            shutil.rmtree(stale)
-    trainer.model.save_pretrained(policy_tmp)
-    trainer.tokenizer.save_pretrained(policy_tmp)
-    torch.save(trainer.state_dict(), path / (STATE_FILE + ".saving"))
+    with atomic_dir(path / POLICY_DIR, keep=False) as policy_tmp:
+        trainer.model.save_pretrained(policy_tmp)
+        trainer.tokenizer.save_pretrained(policy_tmp)
+    with atomic_path(path / STATE_FILE) as tmp:
+        torch.save(trainer.state_dict(), tmp)
     full_meta = {
         **meta,
         "version": CHECKPOINT_VERSION,
         "step": trainer.global_step,
         "config": trainer.config.to_dict(),
     }
-    (path / (META_FILE + ".saving")).write_text(json.dumps(full_meta, indent=1, sort_keys=True))
-    if (path / POLICY_DIR).exists():
-        (path / POLICY_DIR).rename(policy_old)
-    policy_tmp.rename(path / POLICY_DIR)
-    os.replace(path / (STATE_FILE + ".saving"), path / STATE_FILE)
-    os.replace(path / (META_FILE + ".saving"), path / META_FILE)
-    if policy_old.exists():
-        shutil.rmtree(policy_old)
+    write_text(path / META_FILE, json.dumps(full_meta, indent=1, sort_keys=True))
 
 
 def read_checkpoint(path: Path) -> Checkpoint:
     """Read a checkpoint; DataError names the directory and what is missing or wrong."""
     path = Path(path)
+    recover_dir(path / POLICY_DIR)
     meta_file = path / META_FILE
     if not meta_file.is_file():
         raise DataError(f"{path}: not a PPO checkpoint (no {META_FILE}); expected a --out DIR")

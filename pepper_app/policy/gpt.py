@@ -29,6 +29,7 @@ from typing import TYPE_CHECKING, Any
 
 import torch
 
+from pepper_app.atomic import atomic_dir, recover_dir
 from pepper_app.dialogue import LearnStats, PolicyContext, PolicyResponse
 from pepper_app.policy.base import Policy
 from pepper_app.policy.config import PolicyConfig
@@ -306,6 +307,7 @@ class GptPolicy(Policy):
         """Back to the base model for `user_id`, then to what was saved for them, if anything."""
         self._user = user_id
         path = self.user_path(user_id)
+        recover_dir(path)
         if self._learner is not None:
             self._learner.reset()
         if self.preference is not None:
@@ -335,10 +337,16 @@ class GptPolicy(Policy):
         with self._lock:
             if self._user != user_id:
                 return
-            if self._learner is not None:
-                self._learner.save(self.user_path(user_id))
-            if self.preference is not None and self.preference.n > 0:
-                self.preference.save(self.user_path(user_id))
+            preference = self.preference if self.preference and self.preference.n > 0 else None
+            if self._learner is None and preference is None:
+                return
+            # The adapter's files and the preference model change as one: a kill
+            # mid-save leaves the user's previous directory whole.
+            with atomic_dir(self.user_path(user_id)) as tmp:
+                if self._learner is not None:
+                    self._learner.save(tmp)
+                if preference is not None:
+                    preference.save(tmp)
 
     def load_user(self, user_id: str) -> None:
         with self._lock:

@@ -31,6 +31,7 @@ from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 from torch import nn
 
+from pepper_app.atomic import atomic_path, write_text
 from pepper_app.dialogue import LearnStats
 from pepper_app.errors import ConfigError, DataError
 from pepper_app.policy.lm import parameter_count
@@ -192,18 +193,22 @@ class OnlineLearner:
         self.buffer.clear()
 
     def save(self, path: Path) -> None:
-        """Write this user's adapter to directory `path`."""
+        """Write this user's adapter to directory `path`, each file replaced whole
+        (`pepper_app.atomic`; callers that need the three files to change as one
+        write into an `atomic_dir`)."""
         path = Path(path)
         path.mkdir(parents=True, exist_ok=True)
         weights = {n: p.detach().contiguous() for n, p in self._trainable().items()}
-        save_file(weights, str(path / WEIGHTS_FILE))
-        torch.save(self.trainer.state_dict(), path / STATE_FILE)
+        with atomic_path(path / WEIGHTS_FILE) as tmp:
+            save_file(weights, str(tmp))
+        with atomic_path(path / STATE_FILE) as tmp:
+            torch.save(self.trainer.state_dict(), tmp)
         meta = {
             "version": ADAPTER_VERSION,
             "mode": self.mode,
             "buffer": [list(t) for t in self.buffer],
         }
-        (path / META_FILE).write_text(json.dumps(meta))
+        write_text(path / META_FILE, json.dumps(meta))
 
     def load(self, path: Path) -> None:
         """Restore a user's adapter saved by `save`; DataError if absent or incompatible."""

@@ -36,6 +36,7 @@ import numpy as np
 from safetensors import SafetensorError
 from safetensors.numpy import load_file, save_file
 
+from pepper_app.atomic import atomic_path
 from pepper_app.errors import ConfigError, DataError
 
 Embedder = Callable[[Sequence[str]], np.ndarray]
@@ -133,7 +134,8 @@ class PreferenceModel:
         if self._xx is not None:
             assert self._sum_x is not None and self._xy is not None
             tensors.update({"sum_x": self._sum_x, "xx": self._xx, "xy": self._xy})
-        save_file(tensors, str(directory / PREFERENCE_FILE))
+        with atomic_path(directory / PREFERENCE_FILE) as tmp:
+            save_file(tensors, str(tmp))
 
     def load(self, directory: Path) -> bool:
         """Restore what `save` wrote; False (and reset) when `directory` holds none."""

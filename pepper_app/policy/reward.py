@@ -25,6 +25,7 @@ from torch import nn
 
 from pepper_app.affect.circumplex import expected_reward, va
 from pepper_app.affect_types import EMOTIONS
+from pepper_app.atomic import atomic_path, write_text
 from pepper_app.errors import DataError
 
 if TYPE_CHECKING:
@@ -218,7 +219,8 @@ class LMRewardModel:
         path = Path(path)
         path.mkdir(parents=True, exist_ok=True)
         state = {k: v.detach().cpu().contiguous() for k, v in self.head.state_dict().items()}
-        save_file(state, str(path / HEAD_FILE))
+        with atomic_path(path / HEAD_FILE) as tmp:
+            save_file(state, str(tmp))
         meta: dict[str, Any] = {
             "lm": lm_name,
             "hidden_size": self._hidden_size(self.lm),
@@ -227,7 +229,7 @@ class LMRewardModel:
         }
         if report is not None:
             meta["fit"] = report.__dict__
-        (path / META_FILE).write_text(json.dumps(meta, indent=1))
+        write_text(path / META_FILE, json.dumps(meta, indent=1))
 
     @classmethod
     def load(cls, path: Path, lm: nn.Module, tokenizer: Any) -> LMRewardModel:

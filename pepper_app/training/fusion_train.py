@@ -44,6 +44,7 @@ from pepper_app.affect.fusion import (
 )
 from pepper_app.affect.modality import ModalityReading
 from pepper_app.affect_types import EMOTIONS, Affect
+from pepper_app.atomic import write_text
 
 log = logging.getLogger(__name__)
 
@@ -441,7 +442,7 @@ Simulated people only: the simulator's generative model decides how informative 
 modality is, so these figures say the fusion works as designed, not how it does on real
 people. Retrain when the text model or a feature extractor changes (its inputs shift).
 """
-    (out / "MODEL_CARD.md").write_text(text, encoding="utf-8")
+    write_text(out / "MODEL_CARD.md", text)
 
 
 def run(
@@ -526,8 +527,9 @@ def run(
         "best_single_va": best_single(results, "va_mae", lower=True),
         "best_single_acc": best_single(results, "accuracy", lower=False),
     }
-    (out / "metrics.json").write_text(
-        json.dumps({"summary": summary, "results": results, "history": histories}, indent=1) + "\n"
+    write_text(
+        out / "metrics.json",
+        json.dumps({"summary": summary, "results": results, "history": histories}, indent=1) + "\n",
     )
     plot(results, out / "fusion_eval.png")
     _card(out, summary, results)

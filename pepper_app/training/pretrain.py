@@ -23,6 +23,7 @@ from tokenizers import Tokenizer, decoders, models, pre_tokenizers, processors, 
 from tqdm import tqdm
 from transformers import GPT2Config, GPT2LMHeadModel, PreTrainedTokenizerFast
 
+from pepper_app.atomic import atomic_dir, write_text
 from pepper_app.errors import DataError, UsageError
 from pepper_app.policy.corpus import Exchange, load_corpus
 from pepper_app.policy.prompting import training_text
@@ -283,10 +284,10 @@ def pretrain(
     model.generation_config.pad_token_id = pad_id
     model.generation_config.eos_token_id = tokenizer.eos_token_id
     model.generation_config.bos_token_id = tokenizer.eos_token_id
-    out_dir.mkdir(parents=True, exist_ok=True)
-    model.save_pretrained(out_dir)
     tokenizer.padding_side = "left"
-    tokenizer.save_pretrained(out_dir)
+    with atomic_dir(out_dir) as tmp:
+        model.save_pretrained(tmp)
+        tokenizer.save_pretrained(tmp)
     weights = out_dir / "model.safetensors"
     tail = losses[-min(20, len(losses)) :]
     result = PretrainResult(
@@ -303,12 +304,10 @@ def pretrain(
         seconds=time.perf_counter() - start,
         cpu_seconds=time.process_time() - cpu_start,
     )
-    (out_dir / "MODEL_CARD.md").write_text(
-        _model_card(result, config, corpus, command), encoding="utf-8"
-    )
-    (out_dir / "training_log.json").write_text(
+    write_text(out_dir / "MODEL_CARD.md", _model_card(result, config, corpus, command))
+    write_text(
+        out_dir / "training_log.json",
         json.dumps({"config": asdict(config), "losses": losses, **result.summary()}, indent=1),
-        encoding="utf-8",
     )
     _plot(losses, held_loss, out_dir / "loss.png")
     return result

@@ -35,6 +35,7 @@ from pepper_app.affect.text import (
     resolve_encoder,
 )
 from pepper_app.affect_types import EMOTIONS
+from pepper_app.atomic import atomic_path
 from pepper_app.errors import ConfigError
 
 
@@ -176,8 +177,8 @@ def _save_cache(cache: Path | None, data: dict[str, object]) -> None:
     if cache is None:
         return
     try:
-        cache.parent.mkdir(parents=True, exist_ok=True)
-        torch.save(data, cache)
+        with atomic_path(cache) as tmp:
+            torch.save(data, tmp)
     except OSError:
         pass
 
