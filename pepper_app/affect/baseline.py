@@ -22,7 +22,8 @@ def weighted_median(values: np.ndarray, weights: np.ndarray) -> np.ndarray:
     cumulative = np.cumsum(weights[order], axis=0)
     half = cumulative[-1] / 2.0
     index = np.argmax(cumulative >= half, axis=0)
-    return sorted_values[index, np.arange(values.shape[1])]
+    result: np.ndarray = sorted_values[index, np.arange(values.shape[1])]
+    return result
 
 
 class NeutralBaseline:

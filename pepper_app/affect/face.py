@@ -88,7 +88,8 @@ _BONUS = np.array([_NEUTRAL_BONUS if e == "neutral" else 0.0 for e in EMOTIONS])
 
 def _point(landmarks: np.ndarray, index: int | Sequence[int]) -> np.ndarray:
     idx = [index] if isinstance(index, int) else list(index)
-    return landmarks[idx, :2].mean(axis=0)
+    result: np.ndarray = landmarks[idx, :2].mean(axis=0)
+    return result
 
 
 def face_features(landmarks: np.ndarray) -> tuple[float, ...]:

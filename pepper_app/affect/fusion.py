@@ -269,7 +269,9 @@ class FeatureFusionNet(nn.Module):
         self, inputs: Mapping[str, torch.Tensor], mask: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor]:
         parts = [inputs[m] * mask[:, j : j + 1] for j, m in enumerate(self.modalities)]
-        return self.heads(self.body(torch.cat([*parts, mask], dim=1)))
+        joined = torch.cat([*parts, mask], dim=1)
+        result: tuple[torch.Tensor, torch.Tensor] = self.heads(self.body(joined))
+        return result
 
 
 class ModelFusionNet(nn.Module):
@@ -304,7 +306,8 @@ class ModelFusionNet(nn.Module):
         sequence = torch.cat([summary, tokens], dim=1)
         present = torch.cat([torch.ones_like(mask[:, :1]), mask], dim=1)
         hidden = self.encoder(sequence, src_key_padding_mask=present < 0.5)
-        return self.heads(self.norm(hidden[:, 0]))
+        result: tuple[torch.Tensor, torch.Tensor] = self.heads(self.norm(hidden[:, 0]))
+        return result
 
 
 NETS: dict[str, type[nn.Module]] = {"feature": FeatureFusionNet, "model": ModelFusionNet}

@@ -122,7 +122,8 @@ def turn_confidence(confidences: np.ndarray, saturation_frames: float = 3.0) -> 
 def softmax(logits: np.ndarray) -> np.ndarray:
     shifted = logits - np.max(logits)
     e = np.exp(shifted)
-    return e / e.sum()
+    result: np.ndarray = e / e.sum()
+    return result
 
 
 _CIRCUMPLEX_VA = np.array([CIRCUMPLEX[e] for e in EMOTIONS], dtype=np.float64)

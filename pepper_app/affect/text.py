@@ -136,7 +136,8 @@ class SentenceEncoder:
         inputs = {k: v for k, v in enc.items() if k != "segment_mask"}
         with torch.inference_mode():
             out = self.model(**inputs, output_hidden_states=True)
-        return out.hidden_states[layer].clone()
+        result: torch.Tensor = out.hidden_states[layer].clone()
+        return result
 
     def run_top(
         self, hidden: torch.Tensor, attention_mask: torch.Tensor, start: int

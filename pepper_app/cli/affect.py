@@ -300,7 +300,7 @@ not use for decisions about people.
 
 def _evaluate(model: Any, utterances: Any, *, progress: bool) -> Any:
     import numpy as np
-    from tqdm import tqdm  # type: ignore[import-untyped]
+    from tqdm import tqdm
 
     from pepper_app.affect.meld import dialogue_contexts
     from pepper_app.affect.metrics import classification_report

@@ -88,7 +88,7 @@ def _wrap_lora(model: nn.Module) -> nn.Module:
         r=8, lora_alpha=16, lora_dropout=0.0, task_type="CAUSAL_LM", fan_in_fan_out=transposed
     )
     try:
-        return get_peft_model(model, config)  # type: ignore[arg-type]
+        return get_peft_model(model, config)
     except ValueError as exc:
         raise ConfigError(
             "OnlineLearner",
@@ -139,7 +139,8 @@ class OnlineLearner:
     @property
     def model(self) -> nn.Module:
         """The model to generate with (it carries the current user's updates)."""
-        return self.trainer.model
+        model: nn.Module = self.trainer.model
+        return model
 
     def _trainable(self) -> dict[str, nn.Parameter]:
         return {n: p for n, p in self.trainer.model.named_parameters() if p.requires_grad}

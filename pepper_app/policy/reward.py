@@ -72,7 +72,8 @@ class RewardHead(nn.Module):
         self.linear = nn.Linear(hidden_size, N_OUT)
 
     def forward(self, features: torch.Tensor) -> torch.Tensor:
-        return self.linear((features - self.mean) / self.std)
+        result: torch.Tensor = self.linear((features - self.mean) / self.std)
+        return result
 
 
 @dataclass(frozen=True)

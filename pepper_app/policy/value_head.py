@@ -19,4 +19,5 @@ class ValueHead(nn.Module):
 
     def forward(self, hidden: torch.Tensor) -> torch.Tensor:
         """(batch, seq, hidden) trunk states -> (batch, seq) values."""
-        return self.linear(hidden.to(self.linear.weight.dtype)).squeeze(-1)
+        result: torch.Tensor = self.linear(hidden.to(self.linear.weight.dtype)).squeeze(-1)
+        return result

@@ -263,7 +263,8 @@ def train_fusion(
     def loss_of(
         logits: torch.Tensor, pred_va: torch.Tensor, yy: torch.Tensor, vv: torch.Tensor
     ) -> torch.Tensor:
-        return ce(logits, yy) + 2.0 * mse(pred_va, vv)
+        result: torch.Tensor = ce(logits, yy) + 2.0 * mse(pred_va, vv)
+        return result
 
     best: tuple[float, dict[str, torch.Tensor]] = (float("inf"), {})
     history = []

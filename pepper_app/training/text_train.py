@@ -134,7 +134,7 @@ def _prepare(
     cache_dir: Path | None,
     desc: str,
 ) -> _Split:
-    from tqdm import tqdm  # type: ignore[import-untyped]
+    from tqdm import tqdm
 
     labels = torch.tensor([u.label for u in utterances])
     targets = torch.tensor([va(u.emotion, u.sentiment) for u in utterances], dtype=torch.float32)
@@ -246,7 +246,7 @@ def train_text_model(
     log: Callable[[str], None] = print,
 ) -> TrainResult:
     """Fit on `train`, keep the epoch with the best dev weighted-F1."""
-    from tqdm import tqdm  # type: ignore[import-untyped]
+    from tqdm import tqdm
 
     config.validate()
     t0 = time.perf_counter()
@@ -286,7 +286,7 @@ def train_text_model(
     groups: list[dict[str, object]] = [{"params": list(head.parameters()), "lr": config.lr_head}]
     if tuned:
         groups.append({"params": tuned, "lr": config.lr_encoder})
-    optimizer = torch.optim.AdamW(groups, weight_decay=config.weight_decay)  # type: ignore[arg-type]
+    optimizer = torch.optim.AdamW(groups, weight_decay=config.weight_decay)
     steps_per_epoch = math.ceil(len(train) / config.batch_size)
     total = steps_per_epoch * config.epochs
     warmup = max(1, total // 10)
