@@ -176,17 +176,29 @@ def open_session(
     import torch
 
     torch.set_num_threads(torch_threads(config, uses_configured_policy(tree.root), backend))
+    remote_links: list[Any] = []
     if estimator is None:
-        from pepper_app.affect.factory import build_estimator
+        if config.affect.remote is not None:
+            from pepper_app.remote.factory import remote_estimator
 
-        estimator = build_estimator(config.affect)
+            estimator = remote_estimator(config.affect, config.remote)
+            remote_links.append(getattr(estimator, "text_model", None))
+        else:
+            from pepper_app.affect.factory import build_estimator
+
+            estimator = build_estimator(config.affect)
     if policy is None:
-        if uses_configured_policy(tree.root):
+        from pepper_app.remote.factory import remote_policy, uses_remote_policy
+
+        if not uses_configured_policy(tree.root):
+            policy = RulePolicy(seed=rt.seed)
+        elif uses_remote_policy(config.policy):
+            policy = remote_policy(config.policy, config.remote, rt.user_id)
+            remote_links.append(policy)
+        else:
             policy = build_policy(
                 config.policy, seed=rt.seed, user_id=rt.user_id, text_model=_text_model(estimator)
             )
-        else:
-            policy = RulePolicy(seed=rt.seed)
     # After the slow parts, so a wall clock's session time starts near zero.
     clock = clock or make_clock(config, backend)
     if options.record == NO_RECORD:
@@ -196,6 +208,8 @@ def open_session(
         record = record or default_record_path(config, tree.name, persona)
     db = options.db or config.output.db or config.output.runs_dir / DEFAULT_DB_PATH.name
     with ExitStack() as stack:
+        for link in remote_links:
+            stack.callback(link.close)
         worker = PolicyWorker()
         stack.callback(worker.close, False)
         store = stack.enter_context(SessionStore(db))

@@ -109,6 +109,8 @@ class SessionSummary:
     bus_dropped: int
     self_report: dict[str, int] | None = None
     wall_s: float = 0.0
+    # A served policy's counts (pepper_app.remote.client.RemotePolicy.remote_stats).
+    remote: dict[str, int] | None = None
 
     @property
     def exit_code(self) -> int:
@@ -369,6 +371,7 @@ class Runtime:
             bus_dropped=self.bus.dropped,
             self_report=self.self_report,
             wall_s=time.perf_counter() - self._wall_started,
+            remote=self._remote_stats(),
         )
         self.store.end_session(
             self.session_id,
@@ -377,6 +380,10 @@ class Runtime:
             summary=summary.to_dict(),
         )
         return summary
+
+    def _remote_stats(self) -> dict[str, int] | None:
+        stats = getattr(self.services.policy, "remote_stats", None)
+        return dict(stats()) if callable(stats) else None
 
     def _log_world(self) -> None:
         """Log the room when someone moved or their mood changed (logging costs ~ms)."""

@@ -19,6 +19,8 @@ class AffectConfig:
     min_confidence: float = 0.05
     fusion_model: Path | None = None
     baseline_frames: int = 60
+    # A served text model (`pepper-app serve affect`): its zenoh endpoint.
+    remote: str | None = None
 
     def validate(self) -> None:
         check_range("[affect]", "min_confidence", self.min_confidence, 0.0, 1.0)

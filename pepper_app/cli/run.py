@@ -7,6 +7,7 @@ Examples:
   pepper-app run --tree session --participant P07 --db runs/study.sqlite
   pepper-app run --tree my_tree.xml --record runs/demo.rrd --viewer
   pepper-app run --backend sim --lm pepper_app/policy/models/tiny-gpt
+  pepper-app run --backend sim --policy remote --remote tcp/127.0.0.1:7447
   pepper-app run --backend naoqi --url tcps://192.168.1.10:9503 --user nao --token SECRET
 
 The transcript streams as the session runs (who said what, the estimated affect,
@@ -82,7 +83,19 @@ def add_parser(sub: Any) -> None:
     parser.add_argument("--viewer", action="store_true", help="spawn the rerun viewer")
     parser.add_argument("--json", action="store_true", help="print a one-line JSON summary last")
     parser.add_argument(
-        "--policy", choices=("gpt", "rules"), help="response policy (default: [policy] kind)"
+        "--policy",
+        choices=("gpt", "rules", "remote"),
+        help="response policy (default: [policy] kind); remote: a `pepper-app serve policy`",
+    )
+    parser.add_argument(
+        "--remote",
+        metavar="ENDPOINT",
+        help="served policy endpoint, e.g. tcp/127.0.0.1:7447 (implies --policy remote)",
+    )
+    parser.add_argument(
+        "--insecure",
+        action="store_true",
+        help="accept a non-loopback --remote endpoint without TLS",
     )
     parser.add_argument(
         "--lm", metavar="ID_OR_DIR", help="language model for the GPT policy (implies gpt)"
@@ -105,6 +118,10 @@ def _check_args(args: argparse.Namespace, backend: str) -> None:
         raise UsageError(f"--db {args.db}: not a file (expected an SQLite database file)")
     if args.lm is not None and args.policy == "rules":
         raise UsageError("--lm chooses the GPT policy: it cannot be combined with --policy rules")
+    if args.remote is not None and args.policy not in (None, "remote"):
+        raise UsageError(f"--remote chooses the served policy: not --policy {args.policy}")
+    if args.remote is not None and args.lm is not None:
+        raise UsageError("--lm is for an in-process GPT policy; a served one has its own")
     if backend != "sim" and args.persona is not None:
         raise UsageError(f"--persona is for the sim backend (this run uses {backend})")
     for flag in ("url", "user", "token"):
@@ -138,8 +155,13 @@ def run(args: argparse.Namespace) -> int:
     policy = config.policy
     if args.lm is not None:
         policy = replace(policy, kind="gpt", lm=args.lm)
+    elif args.remote is not None:
+        policy = replace(policy, kind="remote", remote=args.remote)
     elif args.policy is not None:
-        policy = replace(policy, kind=args.policy)
+        remote = policy.remote if args.policy == "remote" else None
+        policy = replace(policy, kind=args.policy, remote=remote)
+    if args.insecure:
+        config = replace(config, remote=replace(config.remote, insecure=True))
     policy.validate()
     config = replace(config, policy=policy)
 
@@ -167,6 +189,16 @@ def run(args: argparse.Namespace) -> int:
         f"{summary.duration_s:.1f} s session time, {summary.wall_s:.2f} s wall",
         f"  turns: {summary.turns}   mean valence: {mv}   mean reward: {mr}"
         + (f"   fallbacks: {summary.fallbacks}" if summary.fallbacks else ""),
+        *(
+            [
+                f"  served policy: {summary.remote['calls']} calls, {summary.remote['failures']}"
+                f" failed, lost {summary.remote['server_losses']}x; learn calls queued"
+                f" {summary.remote['learn_queued']}, replayed {summary.remote['learn_replayed']},"
+                f" dropped {summary.remote['learn_dropped']}"
+            ]
+            if summary.remote
+            else []
+        ),
         f"  record: {summary.record} (open it with `rerun {summary.record}`)"
         if summary.record
         else "  record: none",

@@ -11,7 +11,7 @@ from pepper_app.configfile import check_range
 
 @dataclass(frozen=True)
 class PolicyConfig:
-    kind: Literal["gpt", "rules"] = "gpt"
+    kind: Literal["gpt", "rules", "remote"] = "gpt"
     lm: str | None = None
     deadline_ms: float = 300.0
     candidates: int = 4
@@ -19,6 +19,8 @@ class PolicyConfig:
     device: Literal["auto", "cpu", "cuda"] = "auto"
     # Where per-user adapters live; None keeps them for the process lifetime only.
     users_dir: Path | None = None
+    # A served policy (`pepper-app serve policy`): its zenoh endpoint; implies kind "remote".
+    remote: str | None = None
 
     def validate(self) -> None:
         check_range("[policy]", "deadline_ms", self.deadline_ms, 1.0, 60_000.0)

@@ -28,6 +28,11 @@ def build_policy(
     """
     if config.kind == "rules":
         return RulePolicy(seed=seed)
+    if config.kind == "remote" or config.remote is not None:
+        raise PolicyUnavailable(
+            "[policy] kind = 'remote' is a served policy: the runtime reaches it through"
+            " pepper_app.remote (pepper-app run), not build_policy"
+        )
     try:
         from pepper_app.policy.gpt import GptPolicy
     except ImportError as exc:

@@ -1,0 +1,37 @@
+"""The robot side's `[remote]` table: how it reaches model servers."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from pepper_app.configfile import check_range
+from pepper_app.remote.link import TlsFiles
+
+
+@dataclass(frozen=True)
+class RemoteConfig:
+    """TLS files and limits for `[policy] remote` / `[affect] remote`.
+
+    `ca` verifies the server (or router); `cert`/`key` are this robot's identity,
+    whose common name the router's access control matches. `insecure` accepts a
+    non-loopback endpoint without TLS. `learn_queue` bounds the learn calls kept
+    while the policy server is away (the oldest is dropped, and counted, beyond it).
+    `timeout_s` bounds calls without a deadline of their own (learn, load, save).
+    """
+
+    ca: Path | None = None
+    cert: Path | None = None
+    key: Path | None = None
+    insecure: bool = False
+    learn_queue: int = 256
+    timeout_s: float = 10.0
+
+    def validate(self) -> None:
+        check_range("[remote]", "learn_queue", self.learn_queue, 0, 100_000)
+        check_range("[remote]", "timeout_s", self.timeout_s, 0.01, 600.0)
+        self.tls.validate("[remote]")
+
+    @property
+    def tls(self) -> TlsFiles:
+        return TlsFiles(ca=self.ca, cert=self.cert, key=self.key)

@@ -1,0 +1,65 @@
+"""`pepper-app serve status`: which servers and robots are alive, from their liveliness tokens.
+
+Servers declare `pepper/servers/<service>/<zid>`; every robot's bus declares
+`pepper/<robot_id>/buses/<zid>`. Each live server is then asked for
+`pepper/<service>/status` (its requests per second, the users it holds).
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import zenoh
+
+from pepper_app.remote import wire
+from pepper_app.remote.link import session_config
+from pepper_app.serve.config import ServeConfig
+
+TIMEOUT_S = 2.0
+
+
+def fleet_status(endpoints: tuple[str, ...], config: ServeConfig) -> dict[str, Any]:
+    """{"servers": [status...], "robots": [robot_id...]} seen through `endpoints`."""
+    from pepper_app.remote.link import check_endpoints
+
+    check_endpoints("[serve]", "connect", endpoints, tls=config.tls, insecure=config.serve.insecure)
+    session = zenoh.open(session_config(mode="peer", connect=endpoints, tls=config.tls))
+    try:
+        _wait_connected(session)
+        servers: list[dict[str, Any]] = []
+        services = set()
+        for reply in session.liveliness().get("pepper/servers/*/*", timeout=TIMEOUT_S):
+            if reply.ok is not None:
+                _, _, service, zid = str(reply.ok.key_expr).split("/")
+                services.add(service)
+                servers.append({"service": service, "zid": zid})
+        statuses: dict[str, dict[str, Any]] = {}
+        for service in sorted(services):
+            for reply in session.get(f"pepper/{service}/status", timeout=TIMEOUT_S):
+                if reply.ok is not None:
+                    try:
+                        body = wire.decode(reply.ok.payload.to_bytes())
+                    except wire.WireError:
+                        continue
+                    statuses[str(body.get("zid"))] = body
+        robots = set()
+        for reply in session.liveliness().get("pepper/*/buses/*", timeout=TIMEOUT_S):
+            if reply.ok is not None:
+                robots.add(str(reply.ok.key_expr).split("/")[1])
+    finally:
+        session.close()
+    merged = [{**s, **statuses.get(s["zid"], {})} for s in servers]
+    return {
+        "servers": sorted(merged, key=lambda s: (s["service"], s["zid"])),
+        "robots": sorted(robots),
+    }
+
+
+def _wait_connected(session: zenoh.Session, timeout_s: float = 3.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if list(session.info.peers_zid()) or list(session.info.routers_zid()):
+            time.sleep(0.2)  # the peer's declarations follow its connection
+            return
+        time.sleep(0.02)
