@@ -1,4 +1,4 @@
-"""`pepper-app policy pretrain|train|eval`: build, tune and evaluate the GPT policy.
+"""`pepper-app policy pretrain|train|eval|respond`: build, tune, evaluate and try the policy.
 
 Each sub-verb lives in its own module `pepper_app.cli.policy_<sub>` with
 `add_parser(subparsers)` and `run(args)`.
@@ -10,7 +10,7 @@ import argparse
 import importlib
 from typing import Any
 
-SUBVERBS: tuple[str, ...] = ("pretrain", "train", "eval")
+SUBVERBS: tuple[str, ...] = ("pretrain", "train", "eval", "respond")
 
 
 def add_parser(sub: Any) -> None:

@@ -35,10 +35,16 @@ from pepper_app.policy.base import Policy
 from pepper_app.policy.config import PolicyConfig
 from pepper_app.policy.lm import LoadedLM, default_lm_dir, load_lm, parameter_count
 from pepper_app.policy.preference import Embedder, PreferenceModel
-from pepper_app.policy.prompting import MAX_TURNS, prompt_for_context, truncate_response
+from pepper_app.policy.prompting import (
+    MAX_TURNS,
+    emotion_tag,
+    prompt_for_context,
+    truncate_response,
+)
 
 if TYPE_CHECKING:
     from pepper_app.affect.text import TextAffectModel
+    from pepper_app.policy.coherence import CoherenceTerm
 
 Scorer = Callable[[Sequence[str]], Sequence[float]]
 MAX_NEW_TOKENS = 24
@@ -62,6 +68,47 @@ def _use_one_thread() -> None:
         torch.set_num_threads(1)
 
 
+def _coherence_term(config: PolicyConfig, reading: _SharedReading | None) -> CoherenceTerm | None:
+    """The `[policy]` coherence ranking term (None when both weights are 0 or one candidate)."""
+    if config.candidates < 2 or (config.relevance_weight == 0 and config.congruence_weight == 0):
+        return None
+    from pepper_app.policy.coherence import CoherenceTerm
+
+    return CoherenceTerm(
+        relevance_weight=config.relevance_weight,
+        congruence_weight=config.congruence_weight,
+        emotions=None if reading is None else reading.probabilities,
+    )
+
+
+class _SharedReading:
+    """One text-model pass per set of candidates, read by both the MiniLM reward (r of
+    each candidate, as `MiniLMRewardModel.score`) and the coherence term (its emotion
+    probabilities), where a second pass would cost as much as the first. Thread-safe."""
+
+    def __init__(self, model: TextAffectModel) -> None:
+        self.model = model
+        self.lock = threading.Lock()
+        self.last: tuple[tuple[str, ...], list[Any]] = ((), [])
+
+    def read(self, texts: Sequence[str]) -> list[Any]:
+        key = tuple(texts)
+        with self.lock:
+            if self.last[0] != key:
+                self.last = (key, self.model.predict(list(key)))
+            return self.last[1]
+
+    def reward(self, texts: Sequence[str]) -> list[float]:
+        from pepper_app.affect.circumplex import affect_reward
+
+        return [affect_reward(a) for a in self.read(texts)]
+
+    def probabilities(self, texts: Sequence[str]) -> Any:
+        import numpy as np
+
+        return np.asarray([a.probs for a in self.read(texts)])
+
+
 def user_slug(user_id: str) -> str:
     """A file-safe, collision-free name for a user id."""
     digest = hashlib.sha1(user_id.encode("utf-8")).hexdigest()[:8]
@@ -82,6 +129,7 @@ class GptPolicy(Policy):
         personalise: bool = True,
         users_dir: Path | None = None,
         embed: Embedder | None = None,
+        coherence: CoherenceTerm | None = None,
     ) -> None:
         if candidates < 1:
             raise ValueError(f"candidates must be >= 1, got {candidates}")
@@ -104,6 +152,7 @@ class GptPolicy(Policy):
         self._learner: Any = None
         self._user: str | None = None
         # Ranking by a user's taste needs candidates to choose from and an embedder.
+        self.coherence = coherence if coherence is not None and coherence.active else None
         self.preference = (
             PreferenceModel(embed) if personalise and embed is not None and candidates > 1 else None
         )
@@ -125,11 +174,13 @@ class GptPolicy(Policy):
         """
         lm = load_lm(config.lm if config.lm else default_lm_dir(), device=config.device)
         embed: Embedder | None = None
+        reading: _SharedReading | None = None
         if scorer is None and config.candidates > 1:
             from pepper_app.policy.reward import MiniLMRewardModel
 
             reward = MiniLMRewardModel(text_model)
-            scorer, embed = reward.score, reward.model.embed
+            reading = _SharedReading(reward.model)
+            scorer, embed = reading.reward, reward.model.embed
         policy = cls(
             lm,
             seed=seed,
@@ -138,6 +189,7 @@ class GptPolicy(Policy):
             personalise=config.personalise,
             users_dir=config.users_dir,
             embed=embed,
+            coherence=_coherence_term(config, reading),
         )
         if lm.device.type == "cpu" and parameter_count(lm.model) <= SINGLE_THREAD_PARAMS:
             _use_one_thread()
@@ -154,6 +206,8 @@ class GptPolicy(Policy):
             self.scorer(["Hello there.", "Nice to meet you!"])
         if self.preference is not None:
             self.preference.features(["Hello there."])
+        if self.coherence is not None:
+            self.coherence.warm_up()
 
     def _stop_table(self) -> torch.Tensor:
         """Tokens that end a response: eos and anything containing a line break."""
@@ -253,7 +307,14 @@ class GptPolicy(Policy):
         elif self.scorer is not None:
             scores = [float(s) for s in self.scorer(texts)]
         order = list(range(len(texts)))
-        if scores is not None:
+        if self.coherence is not None and len(texts) > 1:
+            bonus = self.coherence.bonus(ctx.user_text, emotion_tag(ctx.affect), texts)
+            base = scores if scores is not None else [0.0] * len(texts)
+            ranking = [b + s for b, s in zip(bonus, base, strict=True)]
+            order.sort(key=lambda i: -ranking[i])
+            choice = order[0]
+            predicted = None if scores is None else scores[choice]
+        elif scores is not None:
             order.sort(key=lambda i: -scores[i])
             choice = order[0]
             predicted = scores[choice]
