@@ -141,7 +141,7 @@ def write_report(study: Study, out: Path) -> dict[str, Any]:
     counts = {
         cond: sum(1 for c in data.participants.values() if c == cond) for cond in (TEST, CONTROL)
     }
-    report = _clean(
+    report: dict[str, Any] = _clean(
         {
             "study": study.name,
             "conditions": {c.name: c.tree for c in study.conditions},

@@ -1,0 +1,238 @@
+"""The tablet web server: questionnaire pages out, answers in, over plain HTTP.
+
+Standard library only (`http.server.ThreadingHTTPServer` on a daemon thread):
+the load is one tablet a few requests a minute, the pages are static files and
+one template, and Pepper's tablet needs nothing beyond HTTP/1.1 GET and POST,
+so a dependency would add nothing but weight.
+
+Routes:
+- `GET /q/<questionnaire>?token=T`: the page (403 page for an unknown or used token);
+- `GET /static/app.js|style.css`, `GET /thanks`, `GET /health`;
+- `POST /answer`: JSON `{"token": T, "answers": {item: int | null, ...}}` naming
+  every item of the token's questionnaire. 200 `{"ok": true, "stored": bool}`
+  (`stored` false for an identical repeat: idempotent); 403 `{"error"}` for an
+  unknown token or one already used with other answers; 400 `{"error"}` for a
+  body that is not JSON, wrong types, unknown or missing items, or a value out
+  of the scale (nothing stored); 413 for a body over `MAX_BODY` bytes.
+
+Tokens are one-time and bound to (participant, session, questionnaire) in the
+study database, so another device on the network cannot inject or overwrite
+answers without the token the robot showed. `on_answer(token, values)` is
+called on the request thread after a new answer set is committed.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+from collections.abc import Callable
+from http import HTTPStatus
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from types import TracebackType
+from typing import Any
+from urllib.parse import parse_qs, quote, urlsplit
+
+from pepper_app.study.db import StudyDB, Token, TokenError, canonical_json
+from pepper_app.study.pages import STATIC_FILES, page_file, render_error, render_questionnaire
+from pepper_app.study.questionnaires import Questionnaire
+
+MAX_BODY = 64 * 1024
+"""Largest POST body accepted (an answer set is well under 1 KiB)."""
+DRAIN_LIMIT = 4 * 1024 * 1024
+
+AnswerCallback = Callable[[Token, dict[str, int | None]], None]
+
+
+class AnswerError(ValueError):
+    """A submitted answer set is malformed (HTTP 400)."""
+
+
+def parse_answers(q: Questionnaire, body: object) -> dict[str, int | None]:
+    """The `answers` of a decoded POST body, checked against `q`.
+
+    Raises:
+        AnswerError: not an object of every item to an integer in range or null.
+    """
+    if not isinstance(body, dict):
+        raise AnswerError("expected a JSON object with 'token' and 'answers'")
+    answers = body.get("answers")
+    if not isinstance(answers, dict):
+        raise AnswerError("'answers' must be an object of item -> value")
+    unknown = sorted(set(answers) - set(q.item_ids))
+    if unknown:
+        raise AnswerError(f"unknown item(s) for {q.id}: {', '.join(unknown)}")
+    missing = [i for i in q.item_ids if i not in answers]
+    if missing:
+        raise AnswerError(f"missing item(s): {', '.join(missing)}")
+    out: dict[str, int | None] = {}
+    for item in q.item_ids:
+        value = answers[item]
+        if value is None:
+            out[item] = None
+            continue
+        try:
+            out[item] = q.check_value(item, value)
+        except ValueError as exc:
+            raise AnswerError(str(exc)) from None
+    return out
+
+
+class TabletServer:
+    """Serves a study's tablet pages on `host:port` (0 = a free port) until closed."""
+
+    def __init__(
+        self,
+        db: StudyDB,
+        questionnaires: dict[str, Questionnaire],
+        *,
+        host: str = "127.0.0.1",
+        port: int = 0,
+        on_answer: AnswerCallback | None = None,
+    ) -> None:
+        self.db = db
+        self.questionnaires = questionnaires
+        self.on_answer = on_answer
+        handler = type("Handler", (_Handler,), {"app": self})
+        self._httpd = ThreadingHTTPServer((host, port), handler)
+        self._httpd.daemon_threads = True
+        self._thread = threading.Thread(
+            target=self._httpd.serve_forever, name="tablet-server", daemon=True
+        )
+        self._thread.start()
+
+    @property
+    def port(self) -> int:
+        return int(self._httpd.server_address[1])
+
+    @property
+    def base_url(self) -> str:
+        host = str(self._httpd.server_address[0])
+        return f"http://{host}:{self.port}"
+
+    def page_url(self, token: str, questionnaire: str, host: str | None = None) -> str:
+        """The URL the tablet opens for one token (`host` overrides the bound address)."""
+        base = f"http://{host}:{self.port}" if host else self.base_url
+        return f"{base}/q/{questionnaire}?token={quote(token)}"
+
+    def issue(self, participant: str, session: int, questionnaire: str) -> tuple[str, str]:
+        """A new token for one questionnaire and the page URL that carries it."""
+        token = self.db.issue_token(participant, session, questionnaire)
+        return token, self.page_url(token, questionnaire)
+
+    def close(self) -> None:
+        self._httpd.shutdown()
+        self._httpd.server_close()
+        self._thread.join(timeout=5.0)
+
+    def __enter__(self) -> TabletServer:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+
+class _Handler(BaseHTTPRequestHandler):
+    app: TabletServer
+    server_version = "pepper-app-tablet"
+
+    def log_message(self, format: str, *args: Any) -> None:
+        """Quiet: the study runner prints what matters."""
+
+    def _send(self, status: int, body: bytes, content_type: str) -> None:
+        self.send_response(status)
+        self.send_header("Content-Type", content_type)
+        self.send_header("Content-Length", str(len(body)))
+        self.send_header("Cache-Control", "no-store")
+        self.end_headers()
+        self.wfile.write(body)
+
+    def _html(self, status: int, text: str) -> None:
+        self._send(status, text.encode("utf-8"), "text/html; charset=utf-8")
+
+    def _json(self, status: int, value: dict[str, Any]) -> None:
+        self._send(status, json.dumps(value).encode("utf-8"), "application/json")
+
+    def do_GET(self) -> None:
+        url = urlsplit(self.path)
+        path = url.path
+        if path == "/health":
+            self._json(HTTPStatus.OK, {"ok": True})
+        elif path == "/thanks":
+            self._html(HTTPStatus.OK, page_file("thanks.html"))
+        elif path.startswith("/static/") and path[len("/static/") :] in STATIC_FILES:
+            name = path[len("/static/") :]
+            self._send(HTTPStatus.OK, page_file(name).encode("utf-8"), STATIC_FILES[name])
+        elif path.startswith("/q/"):
+            self._questionnaire(path[len("/q/") :], parse_qs(url.query).get("token", [""])[0])
+        else:
+            self._html(HTTPStatus.NOT_FOUND, render_error("no such page"))
+
+    def _questionnaire(self, qid: str, token: str) -> None:
+        try:
+            record = self.app.db.token(token)
+        except TokenError:
+            self._html(HTTPStatus.FORBIDDEN, render_error("this link is not valid"))
+            return
+        if record.questionnaire != qid or qid not in self.app.questionnaires:
+            self._html(HTTPStatus.FORBIDDEN, render_error("this link is not valid"))
+            return
+        if record.used:
+            self._html(HTTPStatus.FORBIDDEN, render_error("this page was already answered"))
+            return
+        self._html(HTTPStatus.OK, render_questionnaire(self.app.questionnaires[qid], token))
+
+    def do_POST(self) -> None:
+        if urlsplit(self.path).path != "/answer":
+            self._json(HTTPStatus.NOT_FOUND, {"error": "no such endpoint"})
+            return
+        try:
+            length = int(self.headers.get("Content-Length", ""))
+        except ValueError:
+            self._json(HTTPStatus.LENGTH_REQUIRED, {"error": "Content-Length required"})
+            return
+        if length > MAX_BODY or length < 0:
+            # Read (and drop) a moderately large body so the client sees the reply
+            # rather than a reset; beyond DRAIN_LIMIT just close.
+            if 0 < length <= DRAIN_LIMIT:
+                while length > 0:
+                    length -= len(self.rfile.read(min(length, 65536)) or b"x" * length)
+            self.close_connection = True
+            self._json(HTTPStatus.REQUEST_ENTITY_TOO_LARGE, {"error": "answer too large"})
+            return
+        raw = self.rfile.read(length)
+        try:
+            body = json.loads(raw.decode("utf-8"))
+        except (UnicodeDecodeError, json.JSONDecodeError):
+            self._json(HTTPStatus.BAD_REQUEST, {"error": "the answer is not valid JSON"})
+            return
+        token = body.get("token") if isinstance(body, dict) else None
+        if not isinstance(token, str):
+            self._json(HTTPStatus.BAD_REQUEST, {"error": "'token' must be a string"})
+            return
+        try:
+            record = self.app.db.token(token)
+        except TokenError as exc:
+            self._json(HTTPStatus.FORBIDDEN, {"error": str(exc)})
+            return
+        q = self.app.questionnaires.get(record.questionnaire)
+        if q is None:
+            self._json(HTTPStatus.FORBIDDEN, {"error": "unknown questionnaire"})
+            return
+        try:
+            values = parse_answers(q, body)
+        except AnswerError as exc:
+            self._json(HTTPStatus.BAD_REQUEST, {"error": str(exc)})
+            return
+        try:
+            stored = self.app.db.redeem(token, values, canonical_json(values))
+        except TokenError as exc:
+            self._json(HTTPStatus.FORBIDDEN, {"error": str(exc)})
+            return
+        if stored and self.app.on_answer is not None:
+            self.app.on_answer(record, values)
+        self._json(HTTPStatus.OK, {"ok": True, "stored": stored})
