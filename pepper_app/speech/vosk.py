@@ -25,7 +25,10 @@ class VoskRecogniser(Recogniser):
     def __init__(self, model_dir: Path) -> None:
         if not model_dir.is_dir() or not (model_dir / "conf").is_dir():
             raise ConfigError(
-                WHERE, "model", str(model_dir), "an unpacked Vosk model directory (with conf/)"
+                WHERE,
+                "model",
+                str(model_dir),
+                "for engine 'vosk' an unpacked Vosk model directory (with conf/)",
             )
         try:
             import vosk

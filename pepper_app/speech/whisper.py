@@ -47,15 +47,18 @@ class WhisperRecogniser(Recogniser):
                 WHERE,
                 "model",
                 str(model_dir),
-                "a local Whisper checkpoint directory (config.json, weights, processor files), "
-                "e.g. saved with WhisperForConditionalGeneration.save_pretrained",
+                "for engine 'whisper' a local Whisper checkpoint directory (config.json, weights, "
+                "processor files, as save_pretrained writes them; nothing is downloaded)",
             )
         try:
             import torch
             from transformers import WhisperForConditionalGeneration, WhisperProcessor
         except ImportError as exc:
             raise ConfigError(
-                WHERE, "engine", "whisper", "torch and transformers (pip install transformers)"
+                WHERE,
+                "engine",
+                "whisper",
+                "torch and transformers for engine 'whisper' (pip install transformers)",
             ) from exc
         try:
             self._processor: Any = WhisperProcessor.from_pretrained(model_dir)
@@ -66,7 +69,7 @@ class WhisperRecogniser(Recogniser):
                 WHERE,
                 "model",
                 str(model_dir),
-                f"a loadable Whisper checkpoint and processor ({exc})",
+                f"for engine 'whisper' a loadable Whisper checkpoint and processor ({exc})",
             ) from exc
         self._model.eval()
         self._torch = torch

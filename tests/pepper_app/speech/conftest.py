@@ -1,0 +1,90 @@
+"""Fixtures: espeak-ng renderings, the domain language model, a tiny random Whisper."""
+
+from __future__ import annotations
+
+import json
+import string
+from pathlib import Path
+
+import pytest
+
+from pepper_app.speech import synth
+
+SENTENCES = (
+    "I went to the coast last summer.",
+    "My parents live in the countryside.",
+    "My colleagues threw me a surprise party, it was great!",
+)
+
+
+def needs_espeak() -> None:
+    if not synth.available():
+        pytest.skip("espeak-ng is not installed (apt-get install espeak-ng)")
+
+
+@pytest.fixture(scope="session")
+def speech() -> dict[str, bytes]:
+    """Each of SENTENCES rendered by the default voice, padded with 0.5 s of silence."""
+    needs_espeak()
+    pad = bytes(16000)
+    return {s: pad + synth.render(s) + pad for s in SENTENCES}
+
+
+@pytest.fixture(scope="session")
+def domain_lm(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    from pepper_app.cli.listen import domain_texts
+    from pepper_app.speech.lm import build_lm
+
+    out = tmp_path_factory.mktemp("lm")
+    build_lm(domain_texts(), out)
+    return out
+
+
+@pytest.fixture(scope="session")
+def tiny_whisper(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A randomly initialised two-layer Whisper and its processor, saved locally."""
+    import torch
+    from transformers import (
+        WhisperConfig,
+        WhisperFeatureExtractor,
+        WhisperForConditionalGeneration,
+        WhisperProcessor,
+        WhisperTokenizer,
+    )
+
+    out = tmp_path_factory.mktemp("whisper")
+    letters = list(string.ascii_lowercase)
+    specials = [
+        "<|endoftext|>",
+        "<|startoftranscript|>",
+        "<|en|>",
+        "<|transcribe|>",
+        "<|notimestamps|>",
+    ]
+    vocab = {t: i for i, t in enumerate([*letters, *("Ġ" + c for c in letters), *specials])}
+    (out / "vocab.json").write_text(json.dumps(vocab))
+    (out / "merges.txt").write_text("#version: 0.2\n")
+    tokenizer = WhisperTokenizer(
+        str(out / "vocab.json"), str(out / "merges.txt"), additional_special_tokens=specials[1:]
+    )
+    ids = tokenizer.convert_tokens_to_ids
+    config = WhisperConfig(
+        vocab_size=len(tokenizer),
+        num_mel_bins=80,
+        d_model=32,
+        encoder_layers=1,
+        decoder_layers=1,
+        encoder_attention_heads=2,
+        decoder_attention_heads=2,
+        encoder_ffn_dim=64,
+        decoder_ffn_dim=64,
+        max_target_positions=64,
+        decoder_start_token_id=ids("<|startoftranscript|>"),
+        eos_token_id=ids("<|endoftext|>"),
+        pad_token_id=ids("<|endoftext|>"),
+        bos_token_id=ids("<|endoftext|>"),
+    )
+    torch.manual_seed(0)
+    WhisperForConditionalGeneration(config).save_pretrained(out)
+    WhisperProcessor(WhisperFeatureExtractor(feature_size=80), tokenizer).save_pretrained(out)
+    return out

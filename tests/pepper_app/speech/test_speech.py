@@ -1,0 +1,182 @@
+"""Speech-to-text engines, end-pointing, WAV input and `pepper-app listen` on real audio."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import wave
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pepper_app.cli.main import main
+from pepper_app.config import load_config
+from pepper_app.errors import ConfigError
+from pepper_app.speech.config import ListenConfig
+from pepper_app.speech.factory import build_recogniser
+from pepper_app.speech.sphinx import PocketsphinxRecogniser
+from pepper_app.speech.stream import Final, Partial, StreamListener
+from pepper_app.speech.vosk import VoskRecogniser
+from pepper_app.speech.wer import word_error_rate, word_errors
+from pepper_app.speech.whisper import WhisperRecogniser
+
+# Bound on the word error rate of the default engine with the domain LM on the
+# default espeak-ng voice (synthetic speech: a person in a room does worse).
+WER_BOUND = 0.35
+
+
+def write_wav(path: Path, pcm: bytes, rate: int = 16000, channels: int = 1, width: int = 2) -> Path:
+    with wave.open(str(path), "wb") as w:
+        w.setnchannels(channels)
+        w.setsampwidth(width)
+        w.setframerate(rate)
+        w.writeframes(pcm)
+    return path
+
+
+def test_word_errors_count_edits_against_the_reference() -> None:
+    assert word_errors("I went to the coast.", "i went to coast") == (1, 5)
+    assert word_errors("yes", "was(2) yes") == (1, 1)
+    assert word_error_rate([("a b", "a b"), ("c d", "x")]) == 0.5
+
+
+def test_pocketsphinx_with_the_domain_lm_gets_most_words_right(
+    speech: dict[str, bytes], domain_lm: Path
+) -> None:
+    recogniser = build_recogniser(ListenConfig(lm_dir=domain_lm))
+    assert isinstance(recogniser, PocketsphinxRecogniser) and recogniser.domain_lm is not None
+    pairs = []
+    for sentence, pcm in speech.items():
+        transcript = recogniser.transcribe(pcm)
+        assert transcript.engine == "pocketsphinx" and 0.0 <= transcript.confidence <= 1.0
+        pairs.append((sentence, transcript.text))
+    assert word_error_rate(pairs) <= WER_BOUND, pairs
+
+
+def test_the_endpointer_finds_the_utterance_and_reports_partials(
+    speech: dict[str, bytes], domain_lm: Path
+) -> None:
+    sentence = "My colleagues threw me a surprise party, it was great!"
+    pcm = bytes(32000) + speech[sentence] + bytes(32000)
+    recogniser = build_recogniser(ListenConfig(lm_dir=domain_lm))
+    assert recogniser is not None
+    listener = StreamListener(recogniser, ListenConfig(vad_window_s=0.6))
+    events = []
+    for offset in range(0, len(pcm), 5440):  # 170 ms, the robot's buffer size
+        events += listener.feed(pcm[offset : offset + 5440])
+    events += listener.flush()
+    finals = [e for e in events if isinstance(e, Final)]
+    assert len(finals) == 1 and isinstance(events[0], Partial) and events[0].text == ""
+    assert any(isinstance(e, Partial) and e.text for e in events)
+    final = finals[0]
+    speech_s = (len(speech[sentence]) - 64000) / 32000
+    assert 1.0 < final.start_s < 2.0 and abs((final.end_s - final.start_s) - speech_s) < 1.0
+    assert len(final.audio) >= 0.8 * speech_s * 32000
+    assert word_error_rate([(sentence, final.transcript.text)]) <= WER_BOUND
+
+
+def test_a_click_shorter_than_min_speech_is_not_an_utterance() -> None:
+    rng = np.random.default_rng(0)
+    click = (rng.normal(0, 8000, 1600)).astype("<i2").tobytes()  # 0.1 s of noise
+    recogniser = build_recogniser(ListenConfig(domain_lm=False))
+    assert recogniser is not None
+    listener = StreamListener(recogniser, ListenConfig(min_speech_s=0.5))
+    events = listener.feed(bytes(16000) + click + bytes(32000)) + listener.flush()
+    assert not [e for e in events if isinstance(e, Final)]
+
+
+def test_the_tiny_random_whisper_runs_through_transformers(
+    tiny_whisper: Path, speech: dict[str, bytes]
+) -> None:
+    recogniser = build_recogniser(ListenConfig(engine="whisper", model=tiny_whisper))
+    assert isinstance(recogniser, WhisperRecogniser)
+    transcript = recogniser.transcribe(next(iter(speech.values())))
+    assert transcript.engine == "whisper" and isinstance(transcript.text, str)
+    assert 0.0 <= transcript.confidence <= 1.0
+    assert recogniser.transcribe(b"").text == ""
+
+
+def test_a_missing_model_or_package_is_a_config_error_naming_the_engine(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="whisper"):
+        build_recogniser(ListenConfig(engine="whisper", model=tmp_path / "nowhere"))
+    with pytest.raises(ConfigError, match="Vosk model"):
+        VoskRecogniser(tmp_path / "nowhere")
+    (tmp_path / "vosk" / "conf").mkdir(parents=True)
+    with pytest.raises(ConfigError, match="pip install vosk"):
+        VoskRecogniser(tmp_path / "vosk")
+    toml = tmp_path / "app.toml"
+    toml.write_text('[listen]\nengine = "whisper"\n')
+    with pytest.raises(ConfigError, match=r"\[listen\].*model"):
+        load_config(toml)
+    toml.write_text('[listen]\nengine = "kaldi"\n')
+    with pytest.raises(ConfigError, match="engine"):
+        load_config(toml)
+
+
+def test_transcribe_verb_resamples_48k_stereo_and_prints_json_last(
+    tmp_path: Path, speech: dict[str, bytes], domain_lm: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    sentence = "I went to the coast last summer."
+    mono = tmp_path / "mono.wav"
+    write_wav(mono, speech[sentence])
+    stereo = tmp_path / "stereo48k.wav"
+    subprocess.run(["sox", str(mono), "-r", "48000", "-c", "2", str(stereo)], check=True)
+    assert main(["listen", "transcribe", str(stereo), "--lm-dir", str(domain_lm), "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert summary["engine"] == "pocketsphinx" and summary["seconds"] > 0
+    assert abs(summary["audio_s"] - len(speech[sentence]) / 32000) < 0.01
+    assert word_error_rate([(sentence, summary["text"])]) <= WER_BOUND
+
+
+def test_transcribe_verb_runs_the_whisper_engine(
+    tmp_path: Path, tiny_whisper: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    wav = write_wav(tmp_path / "noise.wav", np.zeros(16000, "<i2").tobytes())
+    args = ["listen", "transcribe", str(wav), "--engine", "whisper", "--model", str(tiny_whisper)]
+    assert main([*args, "--json"]) == 0
+    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["engine"] == "whisper"
+
+
+@pytest.mark.parametrize(
+    ("name", "content", "message"),
+    [
+        ("empty.wav", b"", "empty"),
+        ("text.wav", b"this is not audio at all", "not a WAV"),
+        ("eight.wav", None, "8-bit"),
+        ("cut.wav", None, "truncated"),
+        ("missing.wav", "absent", "no such file"),
+    ],
+)
+def test_bad_audio_is_a_one_line_error_with_exit_3(
+    tmp_path: Path,
+    name: str,
+    content: bytes | str | None,
+    message: str,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    path = tmp_path / name
+    if name == "eight.wav":
+        write_wav(path, bytes(range(256)) * 20, width=1)
+    elif name == "cut.wav":
+        write_wav(path, bytes(64000))
+        path.write_bytes(path.read_bytes()[:20000])
+    elif isinstance(content, bytes):
+        path.write_bytes(content)
+    assert main(["listen", "transcribe", str(path)]) == 3
+    err = capsys.readouterr().err.strip()
+    assert message in err and len(err.splitlines()) == 1
+
+
+def test_build_lm_verb_writes_arpa_binary_and_dictionary(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "lm"
+    assert main(["listen", "build-lm", "--out", str(out), "--general-words", "200", "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert summary["binary"] and summary["vocabulary"] > 1000
+    arpa = (out / "domain.lm").read_text()
+    assert arpa.startswith("\\data\\") and "\\3-grams:" in arpa and "surprise party" in arpa
+    words = {line.split()[0] for line in (out / "domain.dict").read_text().splitlines()}
+    assert {"colleagues", "countryside", "summer"} <= words
+    assert (out / "domain.lm.bin").stat().st_size > 0
