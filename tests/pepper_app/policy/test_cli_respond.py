@@ -30,7 +30,7 @@ def test_respond_answers_every_line_of_a_file_with_the_embedded_model(
         "My favourite cafe closed down.",
     ]
     for answer in answers:
-        assert FIELDS <= set(answer)
+        assert set(answer) >= FIELDS
         assert answer["response"].strip()
         assert answer["source"] in ("gpt", "safe-line") or answer["source"].startswith("fallback")
         assert answer["latency_ms"] > 0

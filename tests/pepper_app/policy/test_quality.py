@@ -85,9 +85,7 @@ def test_replies_unrelated_to_their_utterances_have_no_margin() -> None:
 
 
 def _uniform_lm(tokenizer: PreTrainedTokenizerFast) -> GPT2LMHeadModel:
-    config = GPT2Config(
-        n_layer=1, n_embd=16, n_head=2, n_positions=128, vocab_size=len(tokenizer)
-    )
+    config = GPT2Config(n_layer=1, n_embd=16, n_head=2, n_positions=128, vocab_size=len(tokenizer))
     model = GPT2LMHeadModel(config).eval()
     with torch.no_grad():
         model.lm_head.weight.zero_()  # tied to the input embeddings: every logit is 0
