@@ -23,7 +23,7 @@ from py_trees.ports import BehaviourWithPorts, NoDataAvailable, PortInformation
 
 from behaviours.services import Services
 from hardware.errors import RobotError, RobotNotConnected
-from pepper_app.conversation import ROBOT_DISCONNECTED
+from pepper_app.conversation import EndReason
 from pepper_app.perception import PERCEPTION_KEY, Perception
 
 
@@ -104,7 +104,7 @@ class PepperLeaf(BehaviourWithPorts):
             return self._wait_for_link()
         except RobotError as exc:
             self.feedback_message = f"robot error: {exc}"
-            self.services.conversation.end(f"robot error: {exc}")
+            self.services.conversation.end(EndReason.ROBOT_ERROR, str(exc))
             return Status.FAILURE
         self._link_lost_at = None
         return status
@@ -115,10 +115,10 @@ class PepperLeaf(BehaviourWithPorts):
         down = self.now() - self._link_lost_at
         conversation = self.services.conversation
         if down >= self.services.settings.reconnect_wait_s or (
-            conversation.end_reason == ROBOT_DISCONNECTED
+            conversation.end_reason == EndReason.ROBOT_DISCONNECTED
         ):
             self.feedback_message = f"robot disconnected for {down:.1f} s"
-            conversation.end(ROBOT_DISCONNECTED)
+            conversation.end(EndReason.ROBOT_DISCONNECTED)
             return Status.FAILURE
         self._fresh = True
         self.feedback_message = f"robot link lost {down:.1f} s ago; waiting to start over"

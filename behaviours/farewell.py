@@ -6,6 +6,7 @@ from py_trees.common import Status
 
 from behaviours.base import ports
 from behaviours.speech import SpeakingLeaf
+from pepper_app.conversation import EndReason
 
 
 class Farewell(SpeakingLeaf, register=False):
@@ -27,7 +28,7 @@ class Farewell(SpeakingLeaf, register=False):
         if not self.services.robot.is_connected:
             self.feedback_message = "robot disconnected: no goodbye"
             return Status.FAILURE
-        self.services.conversation.end("conversation complete")
+        self.services.conversation.end(EndReason.COMPLETE)
         self.start_speech(self.text, gesture=self.gesture)
         self.feedback_message = "saying goodbye"
         return None

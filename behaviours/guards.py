@@ -10,7 +10,7 @@ from typing import Any
 from py_trees.common import Status
 
 from behaviours.base import PepperLeaf, ports
-from pepper_app.conversation import PERSON_LEFT, ROBOT_DISCONNECTED, PersonAbsence
+from pepper_app.conversation import EndReason, PersonAbsence
 
 
 class PersonPresent(PepperLeaf, register=False):
@@ -48,7 +48,7 @@ class PersonPresent(PepperLeaf, register=False):
     def update(self) -> Status:
         perception = self.perception
         conversation = self.services.conversation
-        if self._gone or conversation.end_reason == PERSON_LEFT:
+        if self._gone or conversation.end_reason == EndReason.PERSON_LEFT:
             self.feedback_message = "the person left"
             return Status.FAILURE
         now = self.now()
@@ -74,7 +74,7 @@ class PersonPresent(PepperLeaf, register=False):
         if unseen >= grace:
             if grace > 0:
                 conversation.note(PersonAbsence(now, "gone", self._missed, now - self._missed_at))
-            conversation.end(PERSON_LEFT)
+            conversation.end(EndReason.PERSON_LEFT)
             self._gone = True
             self.feedback_message = "the person left"
             return Status.FAILURE
@@ -130,8 +130,8 @@ class RobotConnected(PepperLeaf, register=False):
             self._lost_at = now
         down = now - self._lost_at
         conversation = self.services.conversation
-        if down >= self.window_s or conversation.end_reason == ROBOT_DISCONNECTED:
-            conversation.end(ROBOT_DISCONNECTED)
+        if down >= self.window_s or conversation.end_reason == EndReason.ROBOT_DISCONNECTED:
+            conversation.end(EndReason.ROBOT_DISCONNECTED)
             self.feedback_message = f"robot disconnected for {down:.1f} s"
             return Status.FAILURE
         self.feedback_message = f"link lost {down:.1f} s ago; waiting up to {self.window_s:g} s"
@@ -149,6 +149,6 @@ class TurnBudget(PepperLeaf, register=False):
         if conversation.turns_left > 0:
             self.feedback_message = f"{conversation.turns_left} of {conversation.budget} turns left"
             return Status.SUCCESS
-        conversation.end("turn budget reached")
+        conversation.end(EndReason.TURN_BUDGET)
         self.feedback_message = f"all {conversation.budget} turns done"
         return Status.FAILURE

@@ -10,7 +10,7 @@ from py_trees.common import Status
 from py_trees.ports import PortInformation
 
 from behaviours.base import PepperLeaf, ports
-from pepper_app.conversation import ANONYMOUS
+from pepper_app.conversation import ANONYMOUS, EndReason
 
 
 class WaitForPerson(PepperLeaf, register=False):
@@ -39,7 +39,7 @@ class WaitForPerson(PepperLeaf, register=False):
             return Status.SUCCESS
         limit = self.services.settings.wait_for_person_s
         if waited >= limit:
-            self.services.conversation.end("nobody came")
+            self.services.conversation.end(EndReason.NOBODY_CAME)
             self.feedback_message = f"nobody came within {limit:.0f} s"
             return Status.FAILURE
         self.feedback_message = f"waiting for someone ({waited:.1f} s)"

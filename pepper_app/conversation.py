@@ -10,6 +10,7 @@ rerun and the store, so no leaf knows about any of those.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from enum import StrEnum
 from typing import Literal
 
 from pepper_app.affect_types import FusedAffect
@@ -93,12 +94,45 @@ Note = (
     Said | AffectEstimated | Learned | ResponseChosen | SelfReported | TurnCompleted | PersonAbsence
 )
 
-PERSON_LEFT = "person left"
-"""The end reason once the engaged person stayed unseen past `person_lost_grace_s`."""
+class EndReason(StrEnum):
+    """Why a conversation ended. The first reason given wins; each maps to a status.
+
+    A `StrEnum`, so the stored and printed reason is its plain text; a detail (the
+    robot error's message, the time limit) is kept beside it, not inside it.
+    """
+
+    TURN_BUDGET = "turn budget reached"
+    COMPLETE = "conversation complete"
+    PERSON_LEFT = "person left"
+    """The engaged person stayed unseen past `person_lost_grace_s`."""
+    NOBODY_CAME = "nobody came"
+    ROBOT_DISCONNECTED = "robot disconnected"
+    """A lost link was waited for in vain (later leaves then fail at once)."""
+    ROBOT_ERROR = "robot error"
+    TIME_LIMIT = "session time limit"
+    INTERRUPTED = "interrupted"
+    ERROR = "error"
+    TREE_FINISHED = "tree finished"
+    """The tree returned without any leaf saying why."""
+
+    @property
+    def status(self) -> str:
+        """The session status this reason gives (`runner.EXIT_CODES` maps it to an exit code)."""
+        return _STATUS[self]
 
 
-ROBOT_DISCONNECTED = "robot disconnected"
-"""The end reason once a lost link was waited for in vain (later leaves then fail at once)."""
+_STATUS: dict[EndReason, str] = {
+    EndReason.TURN_BUDGET: "completed",
+    EndReason.COMPLETE: "completed",
+    EndReason.PERSON_LEFT: "person_left",
+    EndReason.NOBODY_CAME: "nobody_came",
+    EndReason.ROBOT_DISCONNECTED: "robot_disconnected",
+    EndReason.ROBOT_ERROR: "robot_error",
+    EndReason.TIME_LIMIT: "timeout",
+    EndReason.INTERRUPTED: "interrupted",
+    EndReason.ERROR: "error",
+    EndReason.TREE_FINISHED: "failed",
+}
 
 ANONYMOUS = "anonymous"
 """The user id until someone is identified: then the perceived person's id is used."""
@@ -119,7 +153,8 @@ class Conversation:
         self.history: list[DialogueTurn] = []
         self.topic_rewards: dict[str, list[float]] = {}
         self.topics_used: list[str] = []
-        self.end_reason: str | None = None
+        self.end_reason: EndReason | None = None
+        self.end_detail = ""
         self.affect_mark = 0
         self.learnt: PolicyResponse | None = None
         # The last affect a Learn leaf saw and its value (reward or valence, by [reward]
@@ -160,10 +195,23 @@ class Conversation:
     def note(self, note: Note) -> None:
         self._notes.append(note)
 
-    def end(self, reason: str) -> None:
-        """Remember why the conversation ended (the first reason wins)."""
+    def end(self, reason: EndReason, detail: str = "") -> None:
+        """Remember why the conversation ended (the first reason wins).
+
+        Args:
+            reason: why it ended.
+            detail: what a person reading the summary needs beside the reason
+                (the robot error's message, the limit that was reached).
+        """
         if self.end_reason is None:
             self.end_reason = reason
+            self.end_detail = detail
+
+    @property
+    def end_text(self) -> str:
+        """The end reason as the summary prints it: `reason` or `reason: detail`."""
+        reason = self.end_reason or EndReason.TREE_FINISHED
+        return f"{reason.value}: {self.end_detail}" if self.end_detail else reason.value
 
     def drain_notes(self) -> list[Note]:
         notes, self._notes = self._notes, []

@@ -41,6 +41,7 @@ from pepper_app.conversation import (
     ANONYMOUS,
     AffectEstimated,
     Conversation,
+    EndReason,
     Learned,
     Note,
     PersonAbsence,
@@ -65,13 +66,6 @@ WORLD_LOG_HZ = 1.0
 WORLD_MOVE_M = 0.05
 WORLD_MOOD_DELTA = 0.1
 
-END_STATUS: dict[str, str] = {
-    "turn budget reached": "completed",
-    "conversation complete": "completed",
-    "person left": "person_left",
-    "robot disconnected": "robot_disconnected",
-    "nobody came": "nobody_came",
-}
 EXIT_CODES: dict[str, int] = {
     "completed": 0,
     "person_left": 0,
@@ -293,7 +287,6 @@ class Runtime:
 
     def run(self) -> SessionSummary:
         self.start()
-        status: str | None = None
         try:
             limit = self.config.runtime.max_session_s
             while True:
@@ -301,18 +294,17 @@ class Runtime:
                 if not self.tick():
                     break
                 if self.clock.now() - self._started_at >= limit:
-                    status = "timeout"
-                    self.conversation.end(f"session longer than {limit:.0f} s")
+                    self.conversation.end(EndReason.TIME_LIMIT, f"{limit:.0f} s")
                     break
                 self.sleep(wall)
         except KeyboardInterrupt:
-            self._abort("interrupted", "interrupted")
+            self._abort(EndReason.INTERRUPTED)
             raise
         except Exception as exc:
-            self._abort("error", f"error: {exc}")
+            self._abort(EndReason.ERROR, str(exc))
             raise
         self._stop_tree()
-        return self.finish(status)
+        return self.finish()
 
     def _stop_tree(self) -> None:
         """Stop whatever still runs (speech, listening) and route its last notes."""
@@ -320,9 +312,10 @@ class Runtime:
             self.tree.root.stop(Status.INVALID)
         self._route(self.conversation.drain_notes())
 
-    def _abort(self, status: str, reason: str) -> None:
+    def _abort(self, reason: EndReason, detail: str = "") -> None:
         """Close the record of a session cut short, without hiding why it was."""
-        self.conversation.end(reason)
+        self.conversation.end(reason, detail)
+        status = reason.status
         try:
             self._stop_tree()
             self.finish(status)
@@ -331,13 +324,11 @@ class Runtime:
 
     def finish(self, status: str | None = None) -> SessionSummary:
         """Close the session record and return its summary."""
-        reason = self.conversation.end_reason or "tree finished"
+        reason = self.conversation.end_reason or EndReason.TREE_FINISHED
         self._ensure_record()
         if status is None:
-            status = END_STATUS.get(reason, "failed")
-            if reason.startswith("robot error"):
-                status = "robot_error"
-            elif reason == "tree finished" and self.tree.root.status == Status.SUCCESS:
+            status = reason.status
+            if reason is EndReason.TREE_FINISHED and self.tree.root.status == Status.SUCCESS:
                 status = "completed"
         worker = self.services.worker
         try:
@@ -353,7 +344,7 @@ class Runtime:
         summary = SessionSummary(
             session_id=self.session_id,
             status=status,
-            end_reason=reason,
+            end_reason=self.conversation.end_text,
             turns=len(self.turns),
             mean_valence=fmean(valences) if valences else None,
             mean_reward=fmean(rewards) if rewards else None,
