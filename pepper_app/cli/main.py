@@ -22,6 +22,7 @@ VERBS: tuple[str, ...] = (
     "affect",
     "emulate",
     "policy",
+    "chat",
     "study",
     "listen",
 )

@@ -1,0 +1,91 @@
+"""`pepper-app chat`: talk to the robot's policy in a terminal, as the person.
+
+Example::
+
+    pepper-app chat                    # the embedded GPT policy
+    pepper-app chat --policy rules     # the control condition
+    pepper-app chat --lm gpt2 --topic travel
+
+You type what the person says; the text model reads your affect from your words
+(shown in brackets), the policy answers through the same safety cascade as a
+live turn, and the conversation so far is the policy's history. A line
+`/topic NAME` changes the topic (otherwise it is guessed from each line).
+Ctrl-D (end of input) ends the chat; `--json` then prints a one-line summary.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Any
+
+from pepper_app.cli.policy_respond import add_policy_arguments
+from pepper_app.errors import UsageError
+
+
+def add_parser(sub: Any) -> None:
+    parser = sub.add_parser(
+        "chat",
+        help="talk to the response policy in the terminal (Ctrl-D ends)",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    add_policy_arguments(parser)
+    parser.add_argument("--topic", help="the topic to keep to (default: guessed per line)")
+    parser.add_argument("--json", action="store_true", help="print a one-line JSON summary last")
+    parser.set_defaults(handler=run)
+
+
+def _read(prompt: str) -> str | None:
+    """One line typed by the person, None at end of input."""
+    try:
+        return input(prompt)
+    except EOFError:
+        return None
+
+
+def run(args: argparse.Namespace) -> int:
+    from pepper_app.cli.output import emit_json
+    from pepper_app.policy.quality import percentile
+    from pepper_app.policy.vocabulary import TOPICS
+
+    if args.topic is not None and args.topic not in TOPICS:
+        raise UsageError(f"--topic {args.topic!r}: expected one of {', '.join(TOPICS)}")
+    if sys.stdin.isatty():
+        import readline  # noqa: F401 - line editing for input()
+    sys.stdout.write("loading the policy...\n")
+    sys.stdout.flush()
+    from pepper_app.cli.policy_respond import build_responder
+
+    responder = build_responder(args, keep_history=True)
+    topic: str | None = args.topic
+    sys.stdout.write(f"chatting with the {responder.policy.name} policy; Ctrl-D ends\n")
+    latencies: list[float] = []
+    while (line := _read("you> ")) is not None:
+        text = line.strip()
+        if not text:
+            continue
+        if text.startswith("/topic"):
+            name = text.removeprefix("/topic").strip()
+            if name in TOPICS:
+                topic = name
+                sys.stdout.write(f"(topic: {topic})\n")
+            else:
+                sys.stdout.write(f"(topics: {', '.join(TOPICS)})\n")
+            continue
+        reply = responder.answer(text, topic)
+        latencies.append(reply.latency_ms)
+        sys.stdout.write(f"robot> {reply.response}   [{reply.emotion}, {reply.topic}]\n")
+        sys.stdout.flush()
+    sys.stdout.write("\n")
+    if args.json:
+        emit_json(
+            {
+                "verb": "chat",
+                "policy": responder.policy.name,
+                "turns": len(latencies),
+                "latency_p50_ms": round(percentile(latencies, 50), 2),
+                "latency_p95_ms": round(percentile(latencies, 95), 2),
+            }
+        )
+    return 0
