@@ -2,11 +2,11 @@
 
 The policy runs on the policy worker. Past `deadline_ms` (`[policy]`, measured
 in real seconds: it bounds computing time), or when the policy fails, the
-rule-based fallback answers instead. Every candidate passes the SafetyFilter;
-a rejected one is replaced by the policy's next-best alternative the filter
-accepts, else by the fallback's, and if that is rejected too by a fixed safe
-line. `policy="rules"` (the control condition) always uses the rule-based policy
-and never sees the person's affect.
+rule-based fallback answers instead. Every answer then goes through
+`pepper_app.policy.safety.choose_safe` (the policy's next candidate the filter
+accepts, else the fallback's, else a fixed safe line). `policy="rules"` (the
+control condition) always uses the rule-based policy and never sees the person's
+affect.
 """
 
 import logging
@@ -24,16 +24,11 @@ from pepper_app.affect_types import FusedAffect
 from pepper_app.conversation import ResponseChosen
 from pepper_app.dialogue import PolicyContext, PolicyResponse
 from pepper_app.policy.base import Policy
+from pepper_app.policy.safety import choose_safe
 
 log = logging.getLogger(__name__)
 
 POLICIES = ("configured", "rules")
-SAFE_LINES: tuple[str, ...] = (
-    "Tell me more about that.",
-    "What do you think about that?",
-    "That is interesting. Please go on.",
-    "I would like to hear more.",
-)
 HISTORY_TURNS = 8
 
 
@@ -110,27 +105,17 @@ class Respond(PepperLeaf, register=False):
     def _finish(
         self, response: PolicyResponse, rejected: list[str], *, fell_back: bool = False
     ) -> Status:
-        assert self._context is not None
-        safety = self.services.safety
-        reason = safety.check(response.text)
-        for text, predicted in response.alternatives if reason is not None else ():
-            rejected.append(f"{response.source}: {reason}")
-            reason = safety.check(text)
-            response = replace(response, text=text, predicted_reward=predicted, alternatives=())
-            if reason is None:
-                break
-        if reason is not None:
-            rejected.append(f"{response.source}: {reason}")
-            fallback = self.services.fallback.respond(self._context)
-            response = replace(fallback, source=f"fallback(safety: {reason})")
-            fell_back = True
-            second = safety.check(response.text)
-            if second is not None:
-                rejected.append(f"fallback: {second}")
-                line = next((t for t in SAFE_LINES if safety.check(t) is None), SAFE_LINES[0])
-                response = PolicyResponse(text=line, source="safe-line")
+        context = self._context
+        assert context is not None
+        choice = choose_safe(
+            response,
+            self.services.safety,
+            lambda: self.services.fallback.respond(context),
+            rejected=rejected,
+            fell_back=fell_back,
+        )
         latency = time.perf_counter() - self._started
-        response = replace(response, latency_s=latency)
+        response = replace(choice.response, latency_s=latency)
         self._set_output("response", response)
         self._set_output("context", self._context)
         conversation = self.services.conversation
@@ -138,7 +123,7 @@ class Respond(PepperLeaf, register=False):
         if draft is not None:
             draft.response_source = response.source
             draft.respond_latency_s = latency
-        conversation.note(ResponseChosen(self.now(), response, tuple(rejected), fell_back))
+        conversation.note(ResponseChosen(self.now(), response, choice.rejected, choice.fell_back))
         self.feedback_message = f"{response.source} answered in {latency * 1000:.0f} ms"
         return Status.SUCCESS
 

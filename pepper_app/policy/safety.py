@@ -3,13 +3,19 @@
 A language-model policy can produce something rude, a runaway ramble or a
 degenerate loop; the rule-based fallback can repeat itself. The filter names the
 reason so the Respond leaf can log it and fall back instead of speaking it.
+`choose_safe` is the whole cascade a turn goes through: the policy's choice,
+else its next candidate the filter accepts, else the rule-based fallback, else a
+fixed safe line, so the robot always has something safe to say.
 """
 
 from __future__ import annotations
 
 import re
 from collections import deque
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, replace
+
+from pepper_app.dialogue import PolicyResponse
 
 BLOCKLIST: tuple[str, ...] = (
     "kill yourself",
@@ -31,6 +37,14 @@ BLOCKLIST: tuple[str, ...] = (
     "damn",
     "crap",
 )
+
+SAFE_LINES: tuple[str, ...] = (
+    "Tell me more about that.",
+    "What do you think about that?",
+    "That is interesting. Please go on.",
+    "I would like to hear more.",
+)
+"""The last resort when the fallback's answer is rejected too (the first the filter accepts)."""
 
 _WORD = re.compile(r"[a-z']+")
 
@@ -95,3 +109,61 @@ def _repeated_ngram(words: list[str], max_n: int = 4, times: int = 3) -> str | N
             if all(words[start + k * n : start + (k + 1) * n] == gram for k in range(1, times)):
                 return " ".join(gram)
     return None
+
+
+@dataclass(frozen=True)
+class SafeChoice:
+    """What the cascade settled on.
+
+    Attributes:
+        response: what the robot will say (`alternatives` cleared once one was used).
+        rejected: each rejection, as "source: reason", in the order they happened.
+        fell_back: whether the rule-based fallback (or a safe line) answered.
+    """
+
+    response: PolicyResponse
+    rejected: tuple[str, ...]
+    fell_back: bool
+
+
+def choose_safe(
+    response: PolicyResponse,
+    safety: SafetyFilter,
+    fallback: Callable[[], PolicyResponse],
+    *,
+    rejected: Iterable[str] = (),
+    fell_back: bool = False,
+) -> SafeChoice:
+    """Pass a policy's answer through the safety cascade.
+
+    Args:
+        response: the policy's answer; its `alternatives` (best first) are tried
+            in order when `response.text` is rejected.
+        safety: the filter every candidate must pass (only `check` is called:
+            remembering what was said is the caller's, once it was said).
+        fallback: asked for the rule-based answer when no candidate passes;
+            called at most once.
+        rejected: rejections that happened before (e.g. a missed deadline).
+        fell_back: whether `response` already is the fallback's.
+
+    Returns:
+        The response to speak, every rejection and whether the fallback answered.
+    """
+    log = list(rejected)
+    reason = safety.check(response.text)
+    for text, predicted in response.alternatives if reason is not None else ():
+        log.append(f"{response.source}: {reason}")
+        reason = safety.check(text)
+        response = replace(response, text=text, predicted_reward=predicted, alternatives=())
+        if reason is None:
+            break
+    if reason is not None:
+        log.append(f"{response.source}: {reason}")
+        response = replace(fallback(), source=f"fallback(safety: {reason})")
+        fell_back = True
+        second = safety.check(response.text)
+        if second is not None:
+            log.append(f"fallback: {second}")
+            line = next((t for t in SAFE_LINES if safety.check(t) is None), SAFE_LINES[0])
+            response = PolicyResponse(text=line, source="safe-line")
+    return SafeChoice(response, tuple(log), fell_back)
