@@ -17,14 +17,30 @@ emotion label), so it judges GPT output and scripted lines the same way:
                 the conversation's current topic carries on.
 - repetition    word-set Jaccard overlap with the robot's previous utterance.
 
+Two terms read what a person notices about sense, where the hearer supplies what
+they last said and how they feel (`features(..., said=, emotion=, relate=)`):
+
+- relevance     cosine similarity of the utterance to the person's last line under
+                plain all-MiniLM-L6-v2 (`pepper_app.policy.coherence.embed`, the
+                encoder files the text model is built on: no new weights); None
+                when no line or no encoder was given.
+- incongruent   1 when the utterance's stance (sympathy, cheer, mixed; read from
+                phrases by `pepper_app.policy.quality.stance`) does not suit the
+                person's current emotion by `quality.congruent` (sympathy to joy,
+                cheer to sadness ...), else 0; None without an emotion.
+
 With the persona's style preferences p_s and topic preference p_t (all in [-1, 1]):
 
     dV = 0.12 * sum_s p_s * f_s  +  0.10 * p_t  -  0.40 * max(0, repetition - 0.3)
+         + 0.30 * (relevance - 0.20)  -  0.15 * incongruent
     dA = 0.08 * enthusiastic + 0.03 * question - 0.05 * empathetic - 0.04 * brief
          + 0.15 * |dV|
 
-so liked styles and topics please, disliked ones displease, gushing and questions
-excite, calm short or empathic remarks soothe, and any strong reaction arouses.
+so liked styles and topics please, disliked ones displease, an answer about what
+they said pleases and one about anything else (below 0.20, about where replies
+re-paired with other lines sit) displeases, sympathy for their joy or cheering at
+their sadness displeases, gushing and questions excite, calm short or empathic
+remarks soothe, and any strong reaction arouses (absent terms count 0).
 Decay toward the baseline and noise (scaled by volatility) are the person's own
 dynamics, in `sim.human`.
 """
@@ -32,15 +48,22 @@ dynamics, in `sim.human`.
 from __future__ import annotations
 
 import re
+from collections.abc import Callable
 from dataclasses import dataclass
 
+from pepper_app.policy.quality import congruent, stance
 from pepper_app.policy.vocabulary import STYLES, TOPICS
 from sim.personas import Persona
+
+Relate = Callable[[str, str], float]
 
 STYLE_GAIN = 0.12
 TOPIC_GAIN = 0.10
 REPETITION_GAIN = 0.40
 REPETITION_FREE = 0.3
+RELEVANCE_GAIN = 0.30
+RELEVANCE_PIVOT = 0.20
+CONGRUENCE_GAIN = 0.15
 
 POSITIVE_WORDS: frozenset[str] = frozenset(
     [
@@ -364,6 +387,8 @@ class UtteranceFeatures:
     topics: tuple[str, ...]
     current_topic: str | None
     repetition: float
+    relevance: float | None = None
+    incongruent: float | None = None
 
     def topic_for(self, persona: Persona) -> str | None:
         """The topic this persona hears: their favourite of those mentioned most, else
@@ -399,9 +424,33 @@ def repetition(utterance: str, previous: str | None) -> float:
     return len(a & b) / len(a | b)
 
 
+def semantic_relate(said: str, utterance: str) -> float:
+    """Cosine similarity of two lines under plain all-MiniLM-L6-v2 (loaded once)."""
+    from pepper_app.policy.coherence import embed
+
+    rows = embed([said, utterance])
+    return float(rows[0] @ rows[1])
+
+
 def features(
-    utterance: str, current_topic: str | None = None, previous: str | None = None
+    utterance: str,
+    current_topic: str | None = None,
+    previous: str | None = None,
+    *,
+    said: str | None = None,
+    emotion: str | None = None,
+    relate: Relate | None = None,
 ) -> UtteranceFeatures:
+    """What a person reads off `utterance` (the module docstring lists each feature).
+
+    Args:
+        utterance: what the robot said.
+        current_topic: the conversation's topic before it.
+        previous: the robot's previous utterance (repetition).
+        said: the person's last line, for relevance (with `relate`).
+        emotion: the person's current emotion, for congruence.
+        relate: similarity of (said, utterance), e.g. `semantic_relate`.
+    """
     text = utterance.lower()
     words = _WORD.findall(text)
     n = len(words)
@@ -420,6 +469,8 @@ def features(
         topics=detect_topics(words),
         current_topic=current_topic,
         repetition=repetition(utterance, previous),
+        relevance=relate(said, utterance) if relate is not None and said else None,
+        incongruent=None if emotion is None else float(not congruent(emotion, stance(utterance))),
     )
 
 
@@ -431,6 +482,10 @@ def appraise_features(f: UtteranceFeatures, persona: Persona) -> tuple[float, fl
         + TOPIC_GAIN * persona.topic_pref(f.topic_for(persona))
         - REPETITION_GAIN * max(0.0, f.repetition - REPETITION_FREE)
     )
+    if f.relevance is not None:
+        dv += RELEVANCE_GAIN * (f.relevance - RELEVANCE_PIVOT)
+    if f.incongruent is not None:
+        dv -= CONGRUENCE_GAIN * f.incongruent
     da = (
         0.08 * f.style["enthusiastic"]
         + 0.03 * f.style["question"]
@@ -442,10 +497,19 @@ def appraise_features(f: UtteranceFeatures, persona: Persona) -> tuple[float, fl
 
 
 def appraise(
-    utterance: str, persona: Persona, current_topic: str | None, previous: str | None = None
+    utterance: str,
+    persona: Persona,
+    current_topic: str | None,
+    previous: str | None = None,
+    *,
+    said: str | None = None,
+    emotion: str | None = None,
+    relate: Relate | None = None,
 ) -> tuple[float, float]:
     """(delta valence, delta arousal) the utterance causes in a person of `persona`.
 
-    `previous` is the robot's previous utterance, for the repetition penalty.
+    `previous` is the robot's previous utterance, for the repetition penalty;
+    `said`, `emotion` and `relate` add the relevance and congruence terms.
     """
-    return appraise_features(features(utterance, current_topic, previous), persona)
+    f = features(utterance, current_topic, previous, said=said, emotion=emotion, relate=relate)
+    return appraise_features(f, persona)

@@ -21,7 +21,9 @@ class SimRobotConfig(RobotConfig):
     `disconnect_after_s` force the person away / the link down at that time, for
     the runtime's guard tests; `reconnect_after_s` brings a lost link back that
     long after (as the NAOqi backend's connection manager does), else it stays
-    down.
+    down. `notice_sense` gives the person the appraisal's relevance term (whether
+    the robot answered what they said, by MiniLM similarity; loads the encoder
+    once per process); the congruence term needs no model and is always on.
     """
 
     persona: str = "enthusiast"
@@ -35,6 +37,7 @@ class SimRobotConfig(RobotConfig):
     observation_hz: float = 5.0
     speech_words_per_s: float = 2.5
     person_id: str = ""
+    notice_sense: bool = True
 
     def validate(self) -> None:
         if self.persona not in PERSONAS:

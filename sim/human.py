@@ -14,11 +14,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pepper_app.events import RobotAffect, SelfReport
+from pepper_app.events import RobotAffect, SamRating
 from pepper_app.observations import BodyObservation, FaceObservation, VoiceObservation
 from pepper_app.policy.vocabulary import TOPICS
 from sim import expression
-from sim.appraisal import appraise_features, features
+from sim.appraisal import Relate, appraise_features, features
 from sim.personas import Persona
 from sim.utterances import UtteranceBank
 
@@ -48,7 +48,11 @@ class Reply:
 
 
 class SimHuman:
-    """A person of one persona with a personal face/voice and an inner affect."""
+    """A person of one persona with a personal face/voice and an inner affect.
+
+    `relate` (e.g. `sim.appraisal.semantic_relate`) lets them notice whether the
+    robot answered what they said; without it the relevance term is absent.
+    """
 
     def __init__(
         self,
@@ -57,6 +61,7 @@ class SimHuman:
         bank: UtteranceBank,
         rng: np.random.Generator,
         t: float = 0.0,
+        relate: Relate | None = None,
     ) -> None:
         self.person_id = person_id
         self.persona = persona
@@ -67,6 +72,8 @@ class SimHuman:
         self.arousal = persona.baseline_arousal
         self.current_topic: str | None = None
         self.last_heard: str | None = None
+        self.last_said: str | None = None
+        self.relate = relate
         self.replies = 0
         self._t = t
         self._recent: list[str] = []
@@ -95,7 +102,14 @@ class SimHuman:
     def hear(self, utterance: str, t: float) -> tuple[float, float]:
         """Appraise one completed robot utterance; returns the (dV, dA) it caused."""
         self.settle(t)
-        f = features(utterance, self.current_topic, self.last_heard)
+        f = features(
+            utterance,
+            self.current_topic,
+            self.last_heard,
+            said=self.last_said,
+            emotion=self.emotion,
+            relate=self.relate,
+        )
         dv, da = appraise_features(f, self.persona)
         sd = NOISE_SD * self.persona.volatility
         dv += float(self.rng.normal(0.0, sd))
@@ -139,6 +153,7 @@ class SimHuman:
         words = max(1, len(text.split()))
         rate = max(2.0, self.physiognomy.rate + 1.1 * self.arousal)
         duration = SYLLABLES_PER_WORD * words / rate
+        self.last_said = text
         return Reply(text, topic, line.emotion, duration, changed)
 
     def face(self, t: float, distance_m: float) -> FaceObservation:
@@ -165,9 +180,9 @@ class SimHuman:
         affect = expression.robot_estimate(self.valence, self.arousal, self.rng)
         return RobotAffect(t, self.person_id, affect)
 
-    def self_report(self, t: float) -> SelfReport:
+    def self_report(self, t: float) -> SamRating:
         self.settle(t)
-        return SelfReport(
+        return SamRating(
             t,
             self.person_id,
             expression.sam(self.valence, self.rng),

@@ -48,6 +48,7 @@ from pepper_app.events import (
     RobotEvent,
     SpeechDone,
 )
+from sim.appraisal import semantic_relate
 from sim.config import SimRobotConfig
 from sim.human import Reply, SimHuman
 from sim.personas import PERSONAS
@@ -84,7 +85,11 @@ class SimRobot(Robot):
         self._rng = np.random.default_rng(seeds[0])
         pid = config.effective_person_id
         self._human = SimHuman(
-            pid, PERSONAS[config.persona], UtteranceBank.load(), np.random.default_rng(seeds[1])
+            pid,
+            PERSONAS[config.persona],
+            UtteranceBank.load(),
+            np.random.default_rng(seeds[1]),
+            relate=semantic_relate if config.notice_sense else None,
         )
         self.world.add_visitor(pid)
         self._perceived = False
