@@ -3,6 +3,9 @@
 The rating (valence and arousal, 1..9) is an intrinsic reward for the last
 response (a later Learn reads the `sam` port) and goes to the session record.
 Without a tablet, or without an answer in time, the leaf succeeds without one.
+In a study (`services.forms` set) the tablet shows the study's SAM form, and its
+submitted answer becomes the `SamRating` event this leaf consumes; a report the
+backend perceives itself (the simulator's person) is taken too, whichever comes first.
 """
 
 from typing import Any
@@ -12,16 +15,17 @@ from py_trees.ports import PortInformation
 
 from behaviours.base import ports
 from behaviours.speech import SpeakingLeaf
+from behaviours.tablet_forms import SAM_ITEMS, SAM_QUESTIONNAIRE, Form
 from hardware.errors import RobotError
 from pepper_app.conversation import SelfReported
-from pepper_app.events import SelfReport as SelfReportEvent
+from pepper_app.events import SamRating
 
 SAM_URL = "pepper-app://sam"
 
 
 class SelfReport(SpeakingLeaf, register=False):
     INPUT_PORTS = ports()
-    OUTPUT_PORTS = ports(sam=PortInformation(SelfReportEvent, description="the SAM rating"))
+    OUTPUT_PORTS = ports(sam=PortInformation(SamRating, description="the SAM rating"))
 
     def __init__(
         self,
@@ -36,6 +40,7 @@ class SelfReport(SpeakingLeaf, register=False):
         self._mark = 0
         self._started = 0.0
         self._shown = False
+        self._form: Form | None = None
 
     def begin(self) -> Status | None:
         robot = self.services.robot
@@ -45,13 +50,31 @@ class SelfReport(SpeakingLeaf, register=False):
         self._mark = self.perception.mark()
         self._started = self.now()
         self.start_speech(self.text)
-        robot.show_tablet(self.url)
+        forms = self.services.forms
+        self._form = None if forms is None else forms.open(SAM_QUESTIONNAIRE)
+        robot.show_tablet(self.url if self._form is None else self._form.url)
         self._shown = True
         return None
 
+    def _form_report(self) -> SamRating | None:
+        """The study form's answer as the event a perceived report would be."""
+        forms = self.services.forms
+        if self._form is None or forms is None:
+            return None
+        answers = forms.answers(self._form)
+        if answers is None:
+            return None
+        valence, arousal = answers.get(SAM_ITEMS["valence"]), answers.get(SAM_ITEMS["arousal"])
+        if valence is None or arousal is None:
+            return None
+        return SamRating(self.now(), self.perception.engaged or "", valence, arousal)
+
     def step(self) -> Status:
         self.speech_step()
-        reports = self.perception.since(self._mark, SelfReportEvent)
+        reports = self.perception.since(self._mark, SamRating)
+        answered = self._form_report()
+        if answered is not None:
+            reports = [answered]
         if reports:
             sam = reports[-1]
             self._set_output("sam", sam)

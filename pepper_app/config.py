@@ -20,8 +20,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
+from behaviours.services import LeafTiming
 from hardware.factory import BACKENDS, make_config
 from hardware.robot import RobotConfig
 from pepper_app.affect.config import AffectConfig
@@ -30,6 +31,7 @@ from pepper_app.configfile import check_range, from_table, read_toml
 from pepper_app.conversation import ANONYMOUS
 from pepper_app.errors import ConfigError
 from pepper_app.policy.config import PolicyConfig
+from pepper_app.policy.reaction import RewardConfig
 from pepper_app.remote.config import RemoteConfig
 from pepper_app.speech.config import ListenConfig
 
@@ -47,45 +49,46 @@ SECTIONS: tuple[str, ...] = (
 
 
 @dataclass(frozen=True)
-class RuntimeConfig:
-    """How the conversation runs. Times are seconds on the session clock.
+class RuntimeConfig(LeafTiming):
+    """`[runtime]`: how the conversation runs. Times are seconds on the session clock.
 
-    `user_id` is whom the policy personalises for; left "anonymous", the id of
-    the person the robot perceives is used (stable on the simulator, not on a
-    real robot: give participants an id there). `torch_threads` caps torch's
-    intra-op threads for the session's models; 0 (auto) is every core for a
-    simulated session on the virtual clock without the GPT policy, one thread
-    otherwise (threads running side by side with oversubscribed OpenMP threads
-    made one text prediction ~20x slower on a busy 2-core machine; see
-    `launch.torch_threads`).
-    `reconnect_wait_s` is how long a lost
-    robot link is waited for: the running turn is stopped and the tree waits
-    (RobotConnected RUNNING), the conversation resumes when the backend
+    The leaves' timing fields (listen timeout, re-prompts, waits, the reconnect
+    wait and the person-lost grace) come from `behaviours.services.LeafTiming`.
+
+    Attributes:
+        tree: the tree's name (in `trees/`) or an XML path.
+        turns: the turn budget.
+        tick_hz: tree ticks per second.
+        realtime: the wall clock instead of the virtual clock (a real robot always uses it).
+        seed: seeds the simulator, the policy's sampling and the fallback.
+        max_session_s: a session is ended (status timeout) after this long.
+        user_id: whom the policy personalises for; left "anonymous", the id of the
+            person the robot perceives is used (stable on the simulator, not on a
+            real robot: give participants an id there).
+        torch_threads: caps torch's intra-op threads for the session's models; 0
+            (auto) is every core for a simulated session on the virtual clock
+            without the GPT policy, one thread otherwise, because threads running
+            side by side with oversubscribed OpenMP threads slow each other down
+            many times over (see `launch.torch_threads`).
+
+    `reconnect_wait_s`: a lost robot link stops the running turn and the tree
+    waits (RobotConnected RUNNING); the conversation resumes when the backend
     reconnects, and only a link down that long ends the session
-    (robot_disconnected, exit 4).
-    `person_lost_grace_s` is how long the engaged person may go unseen (looking
-    away, occluded, re-detected after a robot restart) before they count as gone:
-    the running turn is stopped and the tree waits (PersonPresent RUNNING), the
-    conversation resumes with the same user when someone is perceived again, and
-    after a reconnection the grace starts afresh. 0 ends the conversation the
-    first tick nobody is seen.
+    (robot_disconnected, exit 4). `person_lost_grace_s`: how long the engaged
+    person may go unseen (looking away, occluded, re-detected after a robot
+    restart) before they count as gone; the turn pauses meanwhile and, after a
+    reconnection, the grace starts afresh. 0 ends the conversation the first
+    tick nobody is seen.
     """
 
     tree: str = "session"
     turns: int = 6
     tick_hz: float = 10.0
     realtime: bool = False
-    listen_timeout_s: float = 8.0
-    reprompts: int = 1
     seed: int = 0
-    wait_for_person_s: float = 60.0
-    self_report_timeout_s: float = 30.0
-    speech_timeout_s: float = 30.0
     max_session_s: float = 1800.0
     user_id: str = ANONYMOUS
     torch_threads: int = 0
-    reconnect_wait_s: float = 30.0
-    person_lost_grace_s: float = 5.0
 
     def validate(self) -> None:
         where = "[runtime]"
@@ -105,28 +108,6 @@ class RuntimeConfig:
         check_range(where, "torch_threads", self.torch_threads, 0, 256)
         check_range(where, "reconnect_wait_s", self.reconnect_wait_s, 0.0, 3600.0)
         check_range(where, "person_lost_grace_s", self.person_lost_grace_s, 0.0, 3600.0)
-
-
-@dataclass(frozen=True)
-class RewardConfig:
-    """Weights of the reward sources the Learn leaf combines into one score.
-
-    `reaction`: "change" scores a response by how much the person's affect reward
-    moved after it, "level" by the reward itself, "valence-change" by how much their
-    fused valence moved (see `behaviours.learn`).
-    """
-
-    affect_weight: float = 1.0
-    self_report_weight: float = 0.5
-    reaction: Literal["change", "level", "valence-change"] = "change"
-
-    def validate(self) -> None:
-        check_range("[reward]", "affect_weight", self.affect_weight, 0.0, 100.0)
-        check_range("[reward]", "self_report_weight", self.self_report_weight, 0.0, 100.0)
-        if self.affect_weight + self.self_report_weight <= 0:
-            raise ConfigError(
-                "[reward]", "affect_weight", self.affect_weight, "at least one weight > 0"
-            )
 
 
 @dataclass(frozen=True)

@@ -27,11 +27,23 @@ class PersonLeft:
 
 @dataclass(frozen=True)
 class Heard:
-    """Recognised speech: the phrase and the recogniser's confidence in [0, 1]."""
+    """Recognised speech: the phrase, the recogniser's confidence in [0, 1] and, for
+    free speech, the speech-to-text engine that heard it ("" for word spotting)."""
 
     t: float
     text: str
     confidence: float
+    person_id: str = ""
+    engine: str = ""
+
+
+@dataclass(frozen=True)
+class HeardPartial:
+    """The person is still speaking: the recogniser's hypothesis so far ("" as speech
+    starts). Listeners wait while these arrive; the final words come as `Heard`."""
+
+    t: float
+    text: str
     person_id: str = ""
 
 
@@ -54,7 +66,7 @@ class TabletInput:
 
 
 @dataclass(frozen=True)
-class SelfReport:
+class SamRating:
     """A SAM self-report: valence and arousal on the 1..9 manikin scales."""
 
     t: float
@@ -83,9 +95,10 @@ RobotEvent = (
     PersonArrived
     | PersonLeft
     | Heard
+    | HeardPartial
     | SpeechDone
     | TabletInput
-    | SelfReport
+    | SamRating
     | RobotAffect
     | ConnectionChanged
     | FaceObservation
@@ -99,9 +112,10 @@ EVENT_TYPES: dict[str, type] = {
         PersonArrived,
         PersonLeft,
         Heard,
+        HeardPartial,
         SpeechDone,
         TabletInput,
-        SelfReport,
+        SamRating,
         RobotAffect,
         ConnectionChanged,
         FaceObservation,

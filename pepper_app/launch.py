@@ -8,6 +8,7 @@ recording, the affect estimator and the policy, then runs a `Runtime`.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import sys
 from collections.abc import Callable, Iterator
@@ -21,7 +22,7 @@ import py_trees
 
 from behaviours.learn import Learn
 from behaviours.respond import Respond
-from behaviours.services import LeafSettings, Services
+from behaviours.services import LeafSettings, LeafTiming, Services
 from behaviours.worker import PolicyWorker
 from hardware.factory import make_robot
 from pepper_app.affect.base import AffectEstimator
@@ -69,20 +70,14 @@ def default_record_path(config: AppConfig, tree: str, persona: str | None) -> Pa
 
 
 def leaf_settings(config: AppConfig) -> LeafSettings:
+    """The leaves' settings: the `[runtime]` timing, Respond's deadline and `[reward]`."""
     rt = config.runtime
+    timing = {f.name: getattr(rt, f.name) for f in dataclasses.fields(LeafTiming)}
     return LeafSettings(
-        listen_timeout_s=rt.listen_timeout_s,
-        reprompts=rt.reprompts,
-        wait_for_person_s=rt.wait_for_person_s,
-        self_report_timeout_s=rt.self_report_timeout_s,
-        speech_timeout_s=rt.speech_timeout_s,
+        **timing,
         deadline_s=config.policy.deadline_ms / 1000.0,
         wait_slice_s=1.0 / rt.tick_hz,
-        affect_weight=config.reward.affect_weight,
-        self_report_weight=config.reward.self_report_weight,
-        reaction=config.reward.reaction,
-        reconnect_wait_s=rt.reconnect_wait_s,
-        person_lost_grace_s=rt.person_lost_grace_s,
+        reward=config.reward,
     )
 
 
@@ -173,6 +168,7 @@ def open_session(
     # previous session's keys leaks into this one.
     py_trees.blackboard.Blackboard.clear()
     tree = load_tree(rt.tree)
+    robot_options = _listening(config, backend)
     import torch
 
     torch.set_num_threads(torch_threads(config, uses_configured_policy(tree.root), backend))
@@ -221,7 +217,7 @@ def open_session(
                 spawn=options.viewer,
             )
         )
-        robot = make_robot(backend, robot_config, clock)
+        robot = make_robot(backend, robot_config, clock, **robot_options)
         stack.callback(_disconnect, robot)
         services = Services(
             robot=robot,
@@ -247,6 +243,19 @@ def open_session(
             record=record,
         )
         yield runtime
+
+
+def _listening(config: AppConfig, backend: str) -> dict[str, Any]:
+    """The NAOqi backend's `[listen]` engine, loaded now: a missing package or model
+    is a ConfigError before anything is opened or connected."""
+    if backend != "naoqi":
+        return {}
+    from hardware.naoqi.stt import build_stream
+
+    built = build_stream(config.listen)
+    if built is None:
+        return {"listen": config.listen}
+    return {"listen": config.listen, "stt": built[0], "stt_engine": built[1]}
 
 
 def _disconnect(robot: Any) -> None:

@@ -4,7 +4,9 @@ A `sim.robot.SimRobot` runs on its own `VirtualClock`, advanced by a thread at
 `speed` times real time. What the robot does over NAOqi (speech, listening, the
 tablet) is forwarded to the sim; what the sim's person does comes back as NAOqi
 would report it: ALPeoplePerception arrivals and departures, the person's words
-through ALSpeechRecognition (which spots words of the backend's vocabulary),
+through ALSpeechRecognition (which spots words of the backend's vocabulary)
+and, while a client streams the microphone, spoken by espeak-ng in the persona's
+voice (rate and pitch from the person's arousal),
 face expressions as ALFaceCharacteristics ExpressionProperties, the robot's own
 affect reading as ALMood's person state, voice emotion after each reply, and
 SAM self-reports as a `PepperApp/SelfReport` event.
@@ -28,9 +30,10 @@ from pepper_app.events import (
     PersonArrived,
     PersonLeft,
     RobotAffect,
-    SelfReport,
+    SamRating,
 )
 from pepper_app.observations import FaceObservation
+from pepper_app.speech.synth import voice_for
 
 STEP_S = 0.02
 
@@ -155,7 +158,10 @@ class SimBacking:
             emulator.person_leaves(self._id(event.person_id))
         elif isinstance(event, Heard):
             self.heard.append(event.text)
-            emulator.person_says(event.text, event.confidence, self._id(event.person_id))
+            humans = self._sim.humans
+            arousal = humans[0].arousal if humans else 0.0
+            voice = voice_for(self.config.persona, arousal)
+            emulator.person_says(event.text, event.confidence, self._id(event.person_id), voice)
             if self._last_affect is not None:
                 levels, excitement = voice_levels(self._last_affect)
                 emulator.voice_emotion(levels, excitement)
@@ -164,7 +170,7 @@ class SimBacking:
         elif isinstance(event, RobotAffect):
             self._last_affect = event.affect
             emulator.set_mood(self._id(event.person_id), event.affect.valence)
-        elif isinstance(event, SelfReport):
+        elif isinstance(event, SamRating):
             emulator.raise_event(
                 "PepperApp/SelfReport",
                 [str(self._id(event.person_id)), event.valence, event.arousal],

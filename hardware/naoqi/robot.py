@@ -23,22 +23,25 @@ from hardware.naoqi.audio import FRONT_CHANNEL, SERVICE_NAME, FrameQueue, Remote
 from hardware.naoqi.config import NaoqiConfig
 from hardware.naoqi.connection import Connection
 from hardware.naoqi.memory_events import SUBSCRIBER, PerceptionTracker
-from hardware.naoqi.stt import SpeechToText, build_stt
+from hardware.naoqi.stt import Hearing, SelfHearingGate, SpeechStream, build_stream
 from hardware.robot import GESTURES, LED_GROUPS, BodyLanguage, Robot, requires_connection
 from pepper_app.clock import Clock
 from pepper_app.events import (
     ConnectionChanged,
     Heard,
     RobotEvent,
-    SelfReport,
+    SamRating,
     SpeechDone,
     TabletInput,
 )
+from pepper_app.speech.config import ListenConfig
 
 log = logging.getLogger(__name__)
 
 WORD_RECOGNIZED = "WordRecognized"
 TABLET_INPUT = "PepperApp/TabletInput"
+TEXT_STARTED = "ALTextToSpeech/TextStarted"
+TEXT_DONE = "ALTextToSpeech/TextDone"
 SELF_REPORT = "PepperApp/SelfReport"
 
 # Gestures are played as animation annotations of ALAnimatedSpeech.
@@ -66,11 +69,28 @@ class NaoqiRobot(Robot):
     backend = "naoqi"
 
     def __init__(
-        self, config: NaoqiConfig, clock: Clock, *, stt: SpeechToText | None = None
+        self,
+        config: NaoqiConfig,
+        clock: Clock,
+        *,
+        listen: ListenConfig | None = None,
+        stt: SpeechStream | None = None,
+        stt_engine: str = "custom",
     ) -> None:
+        """Args:
+            listen: `[listen]`; its engine (loaded here, before any connection)
+                hears free speech. None, or engine "wordspot": word spotting only.
+            stt: a ready speech stream instead of `listen`'s engine (tests).
+            stt_engine: the name stored with `stt`'s transcripts.
+
+        Raises:
+            ConfigError: the `[listen]` engine's package or model is missing.
+        """
         super().__init__(config, clock)
         self.config: NaoqiConfig = config
-        self._stt = stt if stt is not None else build_stt(config)
+        self._listen = listen if listen is not None else ListenConfig(engine="wordspot")
+        built = (stt, stt_engine) if stt is not None else build_stream(listen)
+        self._stt = built[0] if built is not None else None
         self._conn = Connection(config)
         self._conn.on_state(self._state_changed)
         self._conn.on_session(self._prepare_session)
@@ -88,9 +108,19 @@ class NaoqiRobot(Robot):
             remote_audio=self._stt is not None,
         )
         self.frames = FrameQueue(config.audio_queue_frames)
-        self._sink = RemoteAudioSink(self.frames)
-        self._stt_stop = threading.Event()
-        self._stt_thread: threading.Thread | None = None
+        self.gate = SelfHearingGate(self._listen.self_hearing_tail_s, self.is_speaking)
+        self._sink = RemoteAudioSink(self.frames, self.gate.muted)
+        self.hearing: Hearing | None = None
+        if built is not None:
+            self.hearing = Hearing(
+                self.frames,
+                built[0],
+                built[1],
+                self._push,
+                clock,
+                self._speaker,
+                config.min_confidence,
+            )
         self._perception = PerceptionTracker(self._conn, clock, self._push, config.perception_hz)
         self._subscribed = False
         self._asr_subscribed = False
@@ -134,6 +164,9 @@ class NaoqiRobot(Robot):
             self._conn.subscribe(WORD_RECOGNIZED, self._word_recognized)
             self._conn.subscribe(TABLET_INPUT, self._tablet_input)
             self._conn.subscribe(SELF_REPORT, self._self_report)
+            if self.hearing is not None:
+                self._conn.subscribe(TEXT_STARTED, lambda v: self.gate.tts(bool(v)))
+                self._conn.subscribe(TEXT_DONE, lambda v: self.gate.tts(not v))
             self._perception.subscribe()
             self._subscribed = True
         self._conn.connect(timeout_s)
@@ -262,6 +295,7 @@ class NaoqiRobot(Robot):
             if utterance not in self._speech:
                 return
             self._speech.remove(utterance)
+        self.gate.own_speech_ended()
         self._finish(utterance, interrupted=utterance.interrupted or future.hasError())
 
     def _finish(self, utterance: _Utterance, *, interrupted: bool) -> None:
@@ -410,31 +444,12 @@ class NaoqiRobot(Robot):
         return next(iter(self._perception.present), "")
 
     def _start_stt(self) -> None:
-        if self._stt_thread is not None or self._stt is None:
-            return
-        self.frames.clear()
-        self._stt.reset()
-        self._stt_stop.clear()
-        self._stt_thread = threading.Thread(target=self._transcribe, name="naoqi-stt", daemon=True)
-        self._stt_thread.start()
+        if self.hearing is not None:
+            self.hearing.start()
 
     def _stop_stt(self) -> None:
-        self._stt_stop.set()
-        if self._stt_thread is not None:
-            self._stt_thread.join(timeout=2.0)
-        self._stt_thread = None
-
-    def _transcribe(self) -> None:
-        assert self._stt is not None
-        while not self._stt_stop.is_set():
-            frame = self.frames.get(timeout_s=0.1)
-            if frame is None:
-                continue
-            transcript = self._stt.accept(frame)
-            if transcript is not None and transcript.confidence >= self.config.min_confidence:
-                self._push(
-                    Heard(self.clock.now(), transcript.text, transcript.confidence, self._speaker())
-                )
+        if self.hearing is not None:
+            self.hearing.stop()
 
     # -- tablet page events ------------------------------------------------
 
@@ -449,7 +464,7 @@ class NaoqiRobot(Robot):
     def _self_report(self, value: Any) -> None:
         try:
             person_id, valence, arousal = value
-            report = SelfReport(self.clock.now(), str(person_id), int(valence), int(arousal))
+            report = SamRating(self.clock.now(), str(person_id), int(valence), int(arousal))
         except (TypeError, ValueError):
             log.warning("malformed %s payload dropped: %r", SELF_REPORT, value)
             return

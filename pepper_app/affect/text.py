@@ -166,7 +166,7 @@ class SentenceEncoder:
         `layers` index the hidden states (0 = word embeddings, the last = the usual
         sentence embedding); batches are sorted by length to pad little.
         """
-        from tqdm import tqdm  # type: ignore[import-untyped]
+        from tqdm import tqdm
 
         n_layers = int(self.model.config.num_hidden_layers)
         picks = tuple(layers) if layers is not None else (n_layers,)

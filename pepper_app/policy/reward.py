@@ -94,7 +94,7 @@ def _targets(utterances: Sequence[MeldUtterance]) -> tuple[torch.Tensor, torch.T
 
 
 def _weighted_f1(labels: np.ndarray, preds: np.ndarray) -> float:
-    from sklearn.metrics import f1_score  # type: ignore[import-untyped]
+    from sklearn.metrics import f1_score
 
     return float(f1_score(labels, preds, average="weighted", zero_division=0))
 

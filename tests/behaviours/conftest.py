@@ -31,7 +31,7 @@ from pepper_app.events import (
     PersonLeft,
     RobotAffect,
     RobotEvent,
-    SelfReport,
+    SamRating,
     SpeechDone,
 )
 from pepper_app.perception import PERCEPTION_KEY, Perception
@@ -137,7 +137,7 @@ class ScriptedRobot(Robot):
         self.calls.append(f"show:{url}")
         if self.sam is not None:
             v, a = self.sam
-            self._due.append((self.clock.now() + 2.0, SelfReport(0.0, "ann", v, a)))
+            self._due.append((self.clock.now() + 2.0, SamRating(0.0, "ann", v, a)))
 
     @requires_connection
     def hide_tablet(self) -> None:

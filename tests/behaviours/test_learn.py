@@ -6,12 +6,12 @@ import pytest
 from py_trees.common import Status
 from py_trees.ports import NoDataAvailable
 
-from behaviours.learn import sam_reward
 from behaviours.services import LeafSettings
 from pepper_app.affect.circumplex import affect_reward
 from pepper_app.affect_types import Affect
 from pepper_app.dialogue import LearnStats, PolicyContext, PolicyResponse
 from pepper_app.policy.base import Policy
+from pepper_app.policy.reaction import RewardConfig
 
 from .conftest import ScriptedRobot
 
@@ -88,7 +88,12 @@ def test_level_reaction_scores_the_reward_itself(harness, clock) -> None:
     """reaction = "level": an unchanged, pleased person still scores high."""
     policy = RecordingPolicy()
     robot = ScriptedRobot(clock, answers=["yes", "no"], affect=PLEASED)
-    h = harness(TWO_TURNS, robot=robot, policy=policy, settings=LeafSettings(reaction="level"))
+    h = harness(
+        TWO_TURNS,
+        robot=robot,
+        policy=policy,
+        settings=LeafSettings(reward=RewardConfig(reaction="level")),
+    )
     assert h.run() == Status.SUCCESS
     (_, _, score) = policy.learnt[0]
     affect = h.node("affect").get_last_output("affect")
@@ -100,7 +105,10 @@ def test_valence_change_reaction_scores_the_valence_the_response_moved(harness, 
     policy = RecordingPolicy()
     robot = ScriptedRobot(clock, answers=["yes", "no"], affect=[UPSET, PLEASED])
     h = harness(
-        TWO_TURNS, robot=robot, policy=policy, settings=LeafSettings(reaction="valence-change")
+        TWO_TURNS,
+        robot=robot,
+        policy=policy,
+        settings=LeafSettings(reward=RewardConfig(reaction="valence-change")),
     )
     valences: list[float] = []
 
@@ -150,13 +158,6 @@ def test_the_change_is_measured_across_learn_leaves(harness, clock) -> None:
     assert score == pytest.approx(final - first)
 
 
-def test_sam_reward_mapping() -> None:
-    assert sam_reward(5, 9) == 0.0
-    assert sam_reward(9, 5) == pytest.approx(1.0)
-    assert sam_reward(1, 5) == pytest.approx(-1.0)
-    assert 0 < sam_reward(7, 3) < 1
-
-
 def test_sam_and_affect_are_weighted(harness, clock) -> None:
     policy = RecordingPolicy()
     body = (
@@ -172,7 +173,7 @@ def test_sam_and_affect_are_weighted(harness, clock) -> None:
         'sam="{sam}"/></Sequence>'
     )
     robot = ScriptedRobot(clock, answers=["fine"], sam=(9, 5))
-    settings = LeafSettings(affect_weight=0.0, self_report_weight=1.0)
+    settings = LeafSettings(reward=RewardConfig(affect_weight=0.0, self_report_weight=1.0))
     h = harness(body, robot=robot, policy=policy, settings=settings)
     assert h.run() == Status.SUCCESS
     (_, _, score) = policy.learnt[0]

@@ -17,7 +17,7 @@ from pepper_app.events import (
     PersonArrived,
     PersonLeft,
     RobotAffect,
-    SelfReport,
+    SamRating,
     SpeechDone,
     TabletInput,
 )
@@ -29,7 +29,7 @@ SAMPLES = {
     "Heard": Heard(4.0, "I love football, ça va ✓", 0.875, person_id="p1"),
     "SpeechDone": SpeechDone(5.0, "Hello there.", interrupted=True),
     "TabletInput": TabletInput(6.0, "sam_valence", "7"),
-    "SelfReport": SelfReport(7.0, "p1", 8, 3),
+    "SamRating": SamRating(7.0, "p1", 8, 3),
     "RobotAffect": RobotAffect(
         8.0, "p1", Affect((0.1, 0.5, 0.1, 0.1, 0.1, 0.05, 0.05), 0.4, 0.3, 0.6, "pepper")
     ),
@@ -92,16 +92,16 @@ def test_header_names_version_type_and_schema() -> None:
 
 
 def test_ints_stay_ints_and_floats_stay_floats() -> None:
-    back = decode(encode(SelfReport(7, "p1", 8, 3)))
-    assert isinstance(back, SelfReport)
+    back = decode(encode(SamRating(7, "p1", 8, 3)))
+    assert isinstance(back, SamRating)
     assert type(back.t) is float and type(back.valence) is int
 
 
 def test_encode_rejects_non_events_and_bad_values() -> None:
     with pytest.raises(CodecError, match="cannot encode dict"):
         encode({"t": 1.0})  # type: ignore[arg-type]
-    with pytest.raises(CodecError, match=r"cannot encode SelfReport\.valence\.\.arousal"):
-        encode(SelfReport(1.0, "p", 2.5, 3))  # type: ignore[arg-type]
+    with pytest.raises(CodecError, match=r"cannot encode SamRating\.valence\.\.arousal"):
+        encode(SamRating(1.0, "p", 2.5, 3))  # type: ignore[arg-type]
     with pytest.raises(CodecError, match=r"cannot encode Heard\.text = 7: expected a string"):
         encode(Heard(1.0, 7, 1.0))  # type: ignore[arg-type]
 

@@ -17,7 +17,7 @@ from pepper_app.events import (
     PersonLeft,
     RobotAffect,
     RobotEvent,
-    SelfReport,
+    SamRating,
     SpeechDone,
 )
 from pepper_app.observations import BodyObservation, FaceObservation, VoiceObservation
@@ -249,13 +249,13 @@ def test_sam_tablet_gives_a_self_report(clock: VirtualClock) -> None:
     _run(robot, clock, 10.0)
     robot.show_tablet("http://198.18.0.1/apps/pepper-app/sam.html")
     events = _run(robot, clock, 6.0)
-    (report,) = [e for e in events if isinstance(e, SelfReport)]
+    (report,) = [e for e in events if isinstance(e, SamRating)]
     assert 1 <= report.valence <= 9 and 1 <= report.arousal <= 9
     robot.show_tablet("http://198.18.0.1/apps/pepper-app/welcome.html")
-    assert not [e for e in _run(robot, clock, 6.0) if isinstance(e, SelfReport)]
+    assert not [e for e in _run(robot, clock, 6.0) if isinstance(e, SamRating)]
     robot.show_tablet("http://x/sam")
     robot.hide_tablet()
-    assert not [e for e in _run(robot, clock, 6.0) if isinstance(e, SelfReport)]
+    assert not [e for e in _run(robot, clock, 6.0) if isinstance(e, SamRating)]
 
 
 def test_leds_gestures_and_postures_are_checked(clock: VirtualClock) -> None:

@@ -17,7 +17,7 @@ from pepper_app.events import (
     PersonArrived,
     PersonLeft,
     RobotAffect,
-    SelfReport,
+    SamRating,
     SpeechDone,
     TabletInput,
 )
@@ -136,10 +136,10 @@ def test_tablet_page_events_become_typed_events(
     emulator.raise_event("PepperApp/TabletInput", ["topic", "music"])
     emulator.raise_event("PepperApp/SelfReport", ["7", 8, 3])
     emulator.raise_event("PepperApp/SelfReport", ["7", 12, 3])  # outside 1..9: dropped
-    log.wait_event(SelfReport)
+    log.wait_event(SamRating)
     log.wait_event(TabletInput)
     assert log.of(TabletInput)[0].value == "music"
-    assert [(r.valence, r.arousal) for r in log.of(SelfReport)] == [(8, 3)]
+    assert [(r.valence, r.arousal) for r in log.of(SamRating)] == [(8, 3)]
 
 
 def test_disconnect_leaves_the_robot_safe(emulator: NaoqiEmulator, make_config: Any) -> None:
