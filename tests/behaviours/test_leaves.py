@@ -5,10 +5,10 @@ from __future__ import annotations
 from py_trees.common import Status
 
 from behaviours.express import colour_of
-from behaviours.prompt_topic import mentioned_topics
 from behaviours.services import LeafSettings
 from pepper_app.affect_types import Affect
 from pepper_app.conversation import ANONYMOUS, PersonAbsence
+from pepper_app.policy.topic_choice import mentioned_topics
 
 from .conftest import ScriptedRobot
 
