@@ -1,8 +1,10 @@
 """Listen: RUNNING until the person answers or the timeout; re-prompt, then move on.
 
 After `timeout_s` without a `Heard`, the robot re-prompts (repeats its last
-question) up to `reprompts` times; after that the turn goes on with an empty
-answer rather than stalling the conversation. Both default to `[runtime]`
+question) up to `reprompts` times (while `HeardPartial`s say the person is
+still speaking, the wait goes on: the timeout counts from the last of them);
+after that the turn goes on with an empty answer rather than stalling the
+conversation. Both default to `[runtime]`
 listen_timeout_s / reprompts and can be set per node in the XML, as can a
 `vocabulary` ("yes;no;maybe") for word spotting; without one the robot listens
 for free speech.
@@ -17,7 +19,7 @@ from py_trees.ports import PortInformation
 from behaviours.base import ports
 from behaviours.speech import SpeakingLeaf
 from hardware.errors import RobotError
-from pepper_app.events import Heard
+from pepper_app.events import Heard, HeardPartial
 
 REPROMPT = "Sorry, I did not catch that."
 _SENTENCE_END = re.compile(r"(?<=[.!?])\s+")
@@ -89,13 +91,23 @@ class Listen(SpeakingLeaf, register=False):
             self._stop_listening()
             self._set_output("user_text", text)
             draft.user_text = text
+            draft.heard_confidence = sum(h.confidence for h in heard) / len(heard)
+            draft.heard_engine = heard[-1].engine
             draft.listen_latency_s = heard[0].t - self._turn_started
             conversation.say(heard[-1].t, "user", text)
             self.feedback_message = f"heard {text!r}"
             return Status.SUCCESS
+        partials = self.perception.since(self._mark, HeardPartial)
+        if partials:
+            self._listen_started = max(self._listen_started, partials[-1].t)
         waited = self.now() - self._listen_started
         if waited < self._timeout:
-            self.feedback_message = f"listening ({waited:.1f} s of {self._timeout:.0f} s)"
+            hearing = partials[-1].text if partials else ""
+            self.feedback_message = (
+                f"hearing {hearing!r}"
+                if hearing
+                else f"listening ({waited:.1f} s of {self._timeout:.0f} s)"
+            )
             return Status.RUNNING
         self._stop_listening()
         if self._reprompts_left > 0:

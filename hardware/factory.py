@@ -60,7 +60,9 @@ def make_config(backend: str, table: dict[str, Any], where: str) -> RobotConfig:
     return from_table(config_class(backend), table, where)
 
 
-def make_robot(backend: str, config: RobotConfig, clock: Clock) -> Robot:
+def make_robot(backend: str, config: RobotConfig, clock: Clock, **options: Any) -> Robot:
+    """The backend's robot on `config`; `options` are backend-specific keyword
+    arguments of its constructor (e.g. the NAOqi backend's `listen`)."""
     spec = _spec(backend)
     cls: type[Robot] = _load(spec.module, spec.robot_class, backend)
-    return cls(config, clock)
+    return cls(config, clock, **options)

@@ -32,6 +32,10 @@ class TurnDraft:
     listen_latency_s: float = 0.0
     respond_latency_s: float = 0.0
     ended_at: float = 0.0
+    # What the recogniser reported for `user_text`: mean confidence and engine
+    # ("" for word spotting or the simulator).
+    heard_confidence: float | None = None
+    heard_engine: str = ""
     extras: dict[str, float] = field(default_factory=dict)
 
 

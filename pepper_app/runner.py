@@ -51,7 +51,13 @@ from pepper_app.conversation import (
     TurnCompleted,
     TurnDraft,
 )
-from pepper_app.events import ConnectionChanged, PersonArrived, PersonLeft, RobotEvent
+from pepper_app.events import (
+    ConnectionChanged,
+    HeardPartial,
+    PersonArrived,
+    PersonLeft,
+    RobotEvent,
+)
 from pepper_app.perception import PERCEPTION_KEY, Perception
 from pepper_app.store import SessionStore, TurnRecord
 from pepper_app.transcript import TranscriptPrinter
@@ -101,6 +107,8 @@ class SessionSummary:
     ticks: int
     fallbacks: int
     bus_dropped: int
+    heard: int = 0
+    """Turns whose answer is a transcript (the person was heard)."""
     self_report: dict[str, int] | None = None
     wall_s: float = 0.0
     # A served policy's counts (pepper_app.remote.client.RemotePolicy.remote_stats).
@@ -117,6 +125,8 @@ class SessionSummary:
 def turn_record(draft: TurnDraft) -> TurnRecord:
     """The store's record of a finished turn (all numbers finite)."""
     extras = {k: float(v) for k, v in draft.extras.items() if math.isfinite(v)}
+    if draft.heard_confidence is not None and math.isfinite(draft.heard_confidence):
+        extras["heard_confidence"] = float(draft.heard_confidence)
     return TurnRecord(
         index=draft.index,
         started_at=draft.started_at,
@@ -257,6 +267,7 @@ class Runtime:
             self.perception.update(drained)
             if self.ticks:
                 self._announce_links(drained)
+            self._show_partials(drained)
             if not self.session_id and self.perception.engaged is not None:
                 self._ensure_record()
             self._store_events(drained)
@@ -360,6 +371,7 @@ class Runtime:
             ticks=self.ticks,
             fallbacks=self.fallbacks,
             bus_dropped=self.bus.dropped,
+            heard=sum(1 for t in self.turns if t.user_text),
             self_report=self.self_report,
             wall_s=time.perf_counter() - self._wall_started,
             remote=self._remote_stats(),
@@ -394,6 +406,14 @@ class Runtime:
                     if event.connected
                     else f"robot link lost ({event.reason}): waiting up to {wait:g} s"
                 )
+
+    def _show_partials(self, events: list[RobotEvent]) -> None:
+        """What the recogniser hears while the person still speaks, on the terminal and rerun."""
+        for event in events:
+            if isinstance(event, HeardPartial) and event.text:
+                user = self.conversation.user_id
+                self.printer.text(f"[{event.t:7.1f} s] {user} (hearing): {event.text} ...")
+                self.viz.log_partial(user, event.text)
 
     def _store_events(self, events: list[RobotEvent]) -> None:
         for event in events:
@@ -447,6 +467,14 @@ class Runtime:
             elif isinstance(note, TurnCompleted):
                 record = turn_record(note.turn)
                 self.store.add_turn(self.session_id, record)
+                if note.turn.heard_confidence is not None:
+                    heard = {
+                        "turn": note.turn.index,
+                        "text": note.turn.user_text,
+                        "confidence": round(note.turn.heard_confidence, 4),
+                        "engine": note.turn.heard_engine,
+                    }
+                    self.store.add_event(self.session_id, note.t, "heard", heard)
                 self.turns.append(record)
                 if record.reward is not None:
                     self.viz.log_scalar("reward/turn", record.reward)

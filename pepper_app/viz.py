@@ -262,6 +262,12 @@ class Viz:
         colour = SPEAKER_COLOURS.get(speaker, (200, 200, 200))
         self._rec.log("transcript", rr.TextLog(f"{speaker}: {text}", level="INFO", color=colour))
 
+    def log_partial(self, speaker: str, text: str) -> None:
+        """What the recogniser hears so far while `speaker` talks (`transcript/partial`)."""
+        if self._rec is None:
+            return
+        self._rec.log("transcript/partial", rr.TextLog(f"{speaker}: {text} ...", level="DEBUG"))
+
     def log_event(self, text: str) -> None:
         """A session event (a person unseen, back, gone) on the `events` text log."""
         if self._rec is None:

@@ -7,7 +7,6 @@ NAOqi 2.9 (`tcps://IP:9503` with a user and a token).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Literal
 from urllib.parse import urlsplit
 
@@ -18,12 +17,12 @@ from pepper_app.policy.vocabulary import TOPICS
 
 QiLogLevel = Literal["silent", "fatal", "error", "warning", "info", "verbose", "debug"]
 LifeState = Literal["keep", "disabled", "solitary", "interactive", "safeguard"]
-SttKind = Literal["none", "vosk"]
 
 WHERE = "[robot.naoqi]"
 
 # Words worth spotting when the caller asks for free speech but no speech-to-text
-# engine is configured: answers, feelings and the conversation topics.
+# engine is configured (`[listen] engine = "wordspot"`): answers, feelings and the
+# conversation topics.
 DEFAULT_VOCABULARY: tuple[str, ...] = (
     "yes",
     "no",
@@ -86,9 +85,10 @@ class NaoqiConfig(RobotConfig):
     `reconnect_max_s`. `body_language` other than "contextual" overrides what the
     caller asks for. `autonomous_life` is the state set at connect ("keep" leaves
     it alone); the state found at connect is restored on disconnect. `listen()`
-    without a vocabulary streams remote audio into the `stt` engine, or without
-    one spots `listen_vocabulary`. `qi_log_level` is libqi's own log level: libqi
-    prints to stdout, so anything but "silent" mixes its lines into the output.
+    without a vocabulary streams remote audio into the `[listen]` engine
+    (`pepper_app.speech`), or without one spots `listen_vocabulary`.
+    `qi_log_level` is libqi's own log level: libqi prints to stdout, so anything
+    but "silent" mixes its lines into the output.
     """
 
     url: str = "tcp://127.0.0.1:9559"
@@ -113,8 +113,6 @@ class NaoqiConfig(RobotConfig):
     audio_listen_url: str | None = None
     audio_sample_rate: int = 16000
     audio_queue_frames: int = 64
-    stt: SttKind = "none"
-    vosk_model_dir: Path | None = None
     qi_log_level: QiLogLevel = "silent"
 
     def validate(self) -> None:
@@ -142,10 +140,6 @@ class NaoqiConfig(RobotConfig):
             )
         if self.audio_listen_url is not None:
             _check_url("audio_listen_url", self.audio_listen_url, ("tcp",))
-        if self.stt == "vosk" and self.vosk_model_dir is None:
-            raise ConfigError(
-                WHERE, "vosk_model_dir", None, "a local Vosk model directory when stt = 'vosk'"
-            )
 
     @property
     def authenticated(self) -> bool:

@@ -29,6 +29,7 @@ from hardware.naoqi.emulator_services import (
     MemorySubscriber,
     speech_seconds,
 )
+from hardware.naoqi.emulator_voice import ROBOT_VOICE, Microphone
 from hardware.naoqi.qilog import import_qi
 
 log = logging.getLogger(__name__)
@@ -109,6 +110,7 @@ class NaoqiEmulator(FaultInjection, PeopleScript, RemoteAudio):
         self._dropping = threading.Event()
         self._speeches: list[_Speech] = []
         self._audio: dict[str, threading.Event] = {}
+        self.microphone = Microphone()
         self._backing = backing
         self._said_listeners: list[Callable[[str], None]] = []
         # Robot state the services read and write.
@@ -282,13 +284,19 @@ class NaoqiEmulator(FaultInjection, PeopleScript, RemoteAudio):
             self.animations.extend(animations)
         if self._backing is not None and spoken:
             self._backing.robot_speaks(spoken)
+        self.raise_event("ALTextToSpeech/TextDone", 0)
         self.raise_event("ALTextToSpeech/TextStarted", 1)
         self.raise_event("ALTextToSpeech/CurrentSentence", spoken)
+        if self.audio_clients():
+            self.microphone.say(spoken, ROBOT_VOICE, track="robot")
         stopped = speech.stop.wait(duration / self.speed)
         with self._lock:
             self._speeches.remove(speech)
             if not stopped:
                 self.said.append(spoken)
+        if stopped:
+            self.microphone.clear("robot")
+        self.raise_event("ALTextToSpeech/TextStarted", 0)
         self.raise_event("ALTextToSpeech/TextDone", 1)
         if not stopped and spoken:
             for listener in list(self._said_listeners):
@@ -319,9 +327,10 @@ class NaoqiEmulator(FaultInjection, PeopleScript, RemoteAudio):
             return bool(self.asr_subscribers) and not self.asr_paused
 
     def asr_changed(self) -> None:
-        """Tell the backing whether the robot now listens (ASR subscribed and unpaused)."""
+        """Tell the backing whether the robot now listens (ASR subscribed and unpaused,
+        or the microphone streamed to a client)."""
         if self._backing is not None:
-            self._backing.robot_listens(self.asr_running())
+            self._backing.robot_listens(self.asr_running() or self.audio_clients())
 
     def recognise(self, text: str) -> list[Any] | None:
         """What ALSpeechRecognition would report for `text` with the current vocabulary."""

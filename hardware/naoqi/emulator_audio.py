@@ -2,7 +2,10 @@
 
 `RemoteAudio` is mixed into `NaoqiEmulator`. `start_audio(name)` starts one
 streaming thread per client that calls `name.processRemote` with 170 ms int16
-buffers at the rate the client asked for, until `stop_audio` or a kill.
+buffers of the emulator's `Microphone` (speech over room noise, see
+`emulator_voice`) at the rate the client asked for, one buffer per 170 ms /
+`speed` of wall time, until `stop_audio` or a kill. A client subscribing or
+leaving tells the backing whether the robot listens.
 """
 
 from __future__ import annotations
@@ -14,10 +17,15 @@ import time
 from typing import Any, Protocol
 
 import numpy as np
+from scipy.signal import resample_poly
 
 from hardware.naoqi.emulator_people import EmulatedPerson
+from hardware.naoqi.emulator_voice import Microphone
+from pepper_app.speech.types import SAMPLE_RATE
 
 log = logging.getLogger(__name__)
+
+FRAME_S = 0.170
 
 
 class _Host(Protocol):
@@ -26,9 +34,13 @@ class _Host(Protocol):
     _audio: dict[str, threading.Event]
     audio_prefs: dict[str, tuple[int, int]]
     people: dict[int, EmulatedPerson]
+    microphone: Microphone
+    speed: float
 
     @staticmethod
     def require(condition: bool, message: str) -> None: ...
+
+    def asr_changed(self) -> None: ...
 
     def _stream_audio(self, session: Any, name: str, rate: int, stop: threading.Event) -> None: ...
 
@@ -48,19 +60,25 @@ class RemoteAudio:
         threading.Thread(
             target=self._stream_audio, args=(session, name, rate, stop), daemon=True
         ).start()
+        self.asr_changed()
 
     def stop_audio(self: _Host, name: str) -> None:
         with self._lock:
             stop = self._audio.pop(name, None)
         if stop is not None:
             stop.set()
+            self.asr_changed()
+
+    def audio_clients(self: _Host) -> bool:
+        """Whether some client streams the microphone (ALAudioDevice subscribed)."""
+        with self._lock:
+            return bool(self._audio)
 
     def _stream_audio(
         self: _Host, session: Any, name: str, rate: int, stop: threading.Event
     ) -> None:
-        samples = round(rate * 0.170)
-        t = np.arange(samples) / rate
-        rng = np.random.default_rng(0)
+        samples = round(SAMPLE_RATE * FRAME_S)
+        g = math.gcd(rate, SAMPLE_RATE)
         try:
             sink = session.service(name)
         except RuntimeError as exc:
@@ -70,16 +88,14 @@ class RemoteAudio:
         frame = 0
         while not stop.is_set():
             now = time.time()
-            with self._lock:
-                speaking = any(p.speaking_until > time.monotonic() for p in self.people.values())
-            signal = rng.normal(0.0, 30.0, samples)
-            if speaking:
-                signal += 8000.0 * np.sin(2 * math.pi * 220.0 * (t + frame * 0.170))
-            pcm = np.clip(signal, -32768, 32767).astype("<i2").tobytes()
+            pcm = self.microphone.frame(samples)
+            if rate != SAMPLE_RATE:
+                wave = resample_poly(np.frombuffer(pcm, "<i2"), rate // g, SAMPLE_RATE // g)
+                pcm = np.clip(wave, -32768, 32767).astype("<i2").tobytes()
             try:
-                sink.processRemote(1, samples, [int(now), int((now % 1) * 1e6)], pcm)
+                sink.processRemote(1, len(pcm) // 2, [int(now), int((now % 1) * 1e6)], pcm)
             except RuntimeError as exc:
                 log.info("audio client %s gone: %s", name, exc)
                 return
             frame += 1
-            stop.wait(max(0.0, start + frame * 0.170 - time.monotonic()))
+            stop.wait(max(0.0, start + frame * FRAME_S / self.speed - time.monotonic()))

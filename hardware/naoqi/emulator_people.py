@@ -14,7 +14,9 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
 
+from hardware.naoqi.emulator_voice import Microphone
 from hardware.naoqi.payloads import EXPRESSION_PROPERTIES, VOICE_EMOTIONS
+from pepper_app.speech.synth import Voice
 
 
 @dataclass
@@ -35,6 +37,9 @@ class _Host(Protocol):
     voice_subscribers: set[str]
     words_per_s: float
     speed: float
+    microphone: Microphone
+
+    def audio_clients(self) -> bool: ...
 
     def insert_data(self, key: str, value: Any) -> None: ...
 
@@ -66,19 +71,29 @@ class PeopleScript:
         self.raise_event("PeoplePerception/JustLeft", person_id)
 
     def person_says(
-        self: _Host, text: str, confidence: float = 0.8, person_id: int | None = None
+        self: _Host,
+        text: str,
+        confidence: float = 0.8,
+        person_id: int | None = None,
+        voice: Voice | None = None,
     ) -> bool:
         """A person speaks: SpeechDetected, then WordRecognized if the ASR catches it.
 
+        While a client streams the microphone, the words are also spoken into it in
+        `voice` (espeak-ng; a tone where it is missing), after any utterance still
+        playing.
+
         Returns whether a WordRecognized event was raised.
         """
-        words = max(1, len(text.split()))
+        seconds = max(1, len(text.split())) / self.words_per_s
+        if self.audio_clients():
+            seconds = self.microphone.say(text, voice or Voice()) or seconds
         with self._lock:
             person = self.people.get(person_id) if person_id is not None else None
             if person is None and self.people:
                 person = next(iter(self.people.values()))
             if person is not None:
-                person.speaking_until = time.monotonic() + words / self.words_per_s / self.speed
+                person.speaking_until = time.monotonic() + seconds / self.speed
         self.raise_event("SpeechDetected", 1)
         result = self.recognise(text) if self.asr_running() else None
         if result is not None:

@@ -1,89 +1,184 @@
-"""Speech-to-text over the robot's remote audio, behind one small interface.
+"""Free speech on a NAOqi robot: remote audio -> self-hearing gate -> end-pointer -> recogniser.
 
 NAOqi 2.5's recogniser only spots words of a vocabulary; free speech needs an
-engine fed with the microphone stream. `SpeechToText` is that seam: it takes
-16-bit little-endian mono PCM frames and returns a `Transcript` when an utterance
-ends. `VoskSpeechToText` runs a local Vosk model directory (none is bundled; the
-`vosk` package is imported only when this adapter is built).
+engine fed with the microphone stream. `SpeechStream` is that seam: it takes
+16 kHz 16-bit mono PCM chunks and returns `Partial` / `Final` events
+(`pepper_app.speech.stream.StreamListener` is the real one: pocketsphinx's
+endpointer in front of the `[listen]` engine).
+
+`Hearing` runs the stream on its own thread, so decoding never blocks the tick:
+it drains the bounded frame queue, skips what the robot heard of itself (frames
+captured while it speaks, ALTextToSpeech's TextStarted..TextDone plus a tail;
+the sink leaves them out of the queue and marks the gap), and turns the
+stream's events into robot events: `Hearing` partials while the person speaks,
+`Heard` with the engine's name and confidence at each utterance end, and the
+utterance's `VoiceObservation` (prosody of the same audio) for voice affect.
 """
 
 from __future__ import annotations
 
-import json
-from abc import ABC, abstractmethod
-from dataclasses import dataclass
-from pathlib import Path
-from typing import Any
+import logging
+import threading
+import time
+from collections.abc import Callable
+from typing import Protocol
 
-from hardware.errors import BackendUnavailable
-from hardware.naoqi.config import WHERE, NaoqiConfig
-from pepper_app.errors import ConfigError
+import numpy as np
 
+from hardware.naoqi.audio import GAP, FrameQueue
+from pepper_app.affect.voice import prosody
+from pepper_app.clock import Clock
+from pepper_app.events import Heard, HeardPartial, RobotEvent
+from pepper_app.speech.config import ListenConfig
+from pepper_app.speech.stream import Event, Final, Partial, StreamListener
+from pepper_app.speech.types import SAMPLE_RATE
 
-@dataclass(frozen=True)
-class Transcript:
-    text: str
-    confidence: float
-
-
-class SpeechToText(ABC):
-    """Streaming recogniser: feed frames, get a transcript at each utterance end."""
-
-    @abstractmethod
-    def accept(self, pcm: bytes) -> Transcript | None:
-        """Consume one frame; return the utterance just finished, if any."""
-
-    @abstractmethod
-    def reset(self) -> None:
-        """Forget a half-heard utterance (listening stopped)."""
+log = logging.getLogger(__name__)
 
 
-class VoskSpeechToText(SpeechToText):
-    """Vosk (Kaldi) recogniser on a local model directory."""
+class SpeechStream(Protocol):
+    """Anything that end-points and recognises a PCM stream (see the module docstring)."""
 
-    def __init__(self, model_dir: Path, sample_rate: int) -> None:
-        if not model_dir.is_dir() or not (model_dir / "conf").is_dir():
-            raise ConfigError(
-                WHERE,
-                "vosk_model_dir",
-                str(model_dir),
-                "an unpacked Vosk model directory (with conf/)",
-            )
-        try:
-            import vosk  # type: ignore[import-not-found]
-        except ImportError as exc:
-            raise BackendUnavailable(
-                "stt = 'vosk' needs the vosk package (pip install vosk) and a model directory"
-            ) from exc
-        vosk.SetLogLevel(-1)
-        self._vosk = vosk
-        self._model = vosk.Model(str(model_dir))
-        self._rate = sample_rate
-        self._recogniser = self._new()
+    def feed(self, pcm: bytes) -> list[Event]: ...
 
-    def _new(self) -> Any:
-        recogniser = self._vosk.KaldiRecognizer(self._model, self._rate)
-        recogniser.SetWords(True)
-        return recogniser
-
-    def accept(self, pcm: bytes) -> Transcript | None:
-        if not self._recogniser.AcceptWaveform(pcm):
-            return None
-        result = json.loads(self._recogniser.Result())
-        text = str(result.get("text", "")).strip()
-        if not text:
-            return None
-        words = result.get("result") or []
-        confidence = sum(float(w.get("conf", 0.0)) for w in words) / len(words) if words else 0.5
-        return Transcript(text, confidence)
-
-    def reset(self) -> None:
-        self._recogniser = self._new()
+    def reset(self) -> None: ...
 
 
-def build_stt(config: NaoqiConfig) -> SpeechToText | None:
-    """The engine `config.stt` names, or None for word spotting only."""
-    if config.stt == "none":
+def build_stream(listen: ListenConfig | None) -> tuple[SpeechStream, str] | None:
+    """The `[listen]` engine behind an end-pointer, and its name; None for word spotting.
+
+    Raises:
+        ConfigError: the engine's package or model is missing (before any session).
+    """
+    from pepper_app.speech.factory import build_recogniser
+
+    if listen is None:
         return None
-    assert config.vosk_model_dir is not None  # validate() guarantees it
-    return VoskSpeechToText(config.vosk_model_dir, config.audio_sample_rate)
+    recogniser = build_recogniser(listen)
+    if recogniser is None:
+        return None
+    return StreamListener(recogniser, listen), recogniser.engine
+
+
+class Hearing:
+    """The listening thread (see the module docstring).
+
+    Args:
+        frames: the queue the remote-audio sink fills.
+        stream: the end-pointer + recogniser.
+        engine: the engine's name, stored with each transcript.
+        push: where robot events go (thread-safe).
+        clock: stamps events.
+        speaker: the id of the person in front of the robot.
+        min_confidence: transcripts below it are dropped (logged).
+    """
+
+    def __init__(
+        self,
+        frames: FrameQueue,
+        stream: SpeechStream,
+        engine: str,
+        push: Callable[[RobotEvent], None],
+        clock: Clock,
+        speaker: Callable[[], str],
+        min_confidence: float,
+    ) -> None:
+        self.frames = frames
+        self.stream = stream
+        self.engine = engine
+        self._push = push
+        self._clock = clock
+        self._speaker = speaker
+        self._min_confidence = min_confidence
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.latencies_s: list[float] = []
+        self.heard = 0
+
+    @property
+    def running(self) -> bool:
+        return self._thread is not None
+
+    def start(self) -> None:
+        if self._thread is not None:
+            return
+        self.frames.clear()
+        self.stream.reset()
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._run, name="naoqi-hearing", daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+        self._thread = None
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            frame = self.frames.get(timeout_s=0.1)
+            if frame is None:
+                continue
+            if frame == GAP:
+                self.stream.reset()
+                continue
+            try:
+                events = self.stream.feed(frame)
+            except (RuntimeError, ValueError) as exc:
+                log.warning("speech-to-text failed on a frame (dropped): %s", exc)
+                self.stream.reset()
+                continue
+            for event in events:
+                self._report(event)
+
+    def _report(self, event: Event) -> None:
+        now = self._clock.now()
+        person = self._speaker()
+        if isinstance(event, Partial):
+            self._push(HeardPartial(now, event.text, person))
+            return
+        assert isinstance(event, Final)
+        self.latencies_s.append(event.endpoint_delay_s + event.decode_s)
+        voice = prosody(np.frombuffer(event.audio, "<i2"), SAMPLE_RATE, t=now, person_id=person)
+        if voice is not None:
+            self._push(voice)
+        text, confidence = event.transcript.text, event.transcript.confidence
+        if not text:
+            return
+        if confidence < self._min_confidence:
+            log.info("transcript %r at confidence %.2f dropped", text, confidence)
+            return
+        self.heard += 1
+        self._push(Heard(now, text, confidence, person, engine=self.engine))
+
+
+class SelfHearingGate:
+    """Whether a frame arriving now was captured while the robot itself spoke.
+
+    The robot speaks while ALTextToSpeech says so (TextStarted..TextDone,
+    `tts(True/False)`) or while `own_speech()` (its own say() calls still
+    running) is true, and for `tail_s` after either ends. Thread-safe.
+    """
+
+    def __init__(self, tail_s: float, own_speech: Callable[[], bool]) -> None:
+        self.tail_s = tail_s
+        self._own_speech = own_speech
+        self._lock = threading.Lock()
+        self._tts = False
+        self._quiet_after = 0.0
+        self.muted_frames = 0
+
+    def tts(self, speaking: bool) -> None:
+        with self._lock:
+            if self._tts and not speaking:
+                self._quiet_after = time.monotonic() + self.tail_s
+            self._tts = speaking
+
+    def own_speech_ended(self) -> None:
+        with self._lock:
+            self._quiet_after = max(self._quiet_after, time.monotonic() + self.tail_s)
+
+    def muted(self) -> bool:
+        with self._lock:
+            tts, quiet_after = self._tts, self._quiet_after
+        return tts or self._own_speech() or time.monotonic() < quiet_after

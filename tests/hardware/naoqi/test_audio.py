@@ -2,48 +2,50 @@
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pytest
 
-from hardware.naoqi.audio import FrameQueue
+from hardware.naoqi.audio import GAP, FrameQueue, RemoteAudioSink
 from hardware.naoqi.emulator import NaoqiEmulator
 from hardware.naoqi.robot import NaoqiRobot
-from hardware.naoqi.stt import SpeechToText, Transcript, VoskSpeechToText, build_stt
+from hardware.naoqi.stt import build_stream
 from pepper_app.clock import WallClock
-from pepper_app.errors import ConfigError
-from pepper_app.events import Heard
+from pepper_app.events import Heard, HeardPartial
+from pepper_app.speech.config import ListenConfig
+from pepper_app.speech.stream import Event, Final, Partial
+from pepper_app.speech.types import Transcript
 
 
-class LoudnessSpeechToText(SpeechToText):
-    """A real, tiny recogniser: reports the utterance as its length in loud frames."""
+class LoudnessStream:
+    """A real, tiny speech stream: an utterance is a run of loud frames, named by its length."""
 
     def __init__(self) -> None:
         self.loud = 0
         self.frames: list[bytes] = []
+        self.resets = 0
 
-    def accept(self, pcm: bytes) -> Transcript | None:
+    def feed(self, pcm: bytes) -> list[Event]:
         self.frames.append(pcm)
         rms = float(np.sqrt(np.mean(np.frombuffer(pcm, "<i2").astype(float) ** 2)))
         if rms > 1000:
             self.loud += 1
-            return None
+            return [Partial("", 0.0)] if self.loud == 1 else []
         if self.loud:
             text, self.loud = f"loud for {self.loud} frames", 0
-            return Transcript(text, 0.9)
-        return None
+            return [Final(Transcript(text, 0.9, "loudness"), 0.0, 1.0, pcm, 0.0, 0.0)]
+        return []
 
     def reset(self) -> None:
         self.loud = 0
+        self.resets += 1
 
 
 def test_free_speech_streams_frames_as_bytes_into_the_recogniser(
     emulator: NaoqiEmulator, make_config: Any, event_log: Any
 ) -> None:
-    stt = LoudnessSpeechToText()
-    robot = NaoqiRobot(make_config(emulator.url), WallClock(), stt=stt)
+    stream = LoudnessStream()
+    robot = NaoqiRobot(make_config(emulator.url), WallClock(), stt=stream, stt_engine="loudness")
     robot.connect()
     try:
         assert robot.capabilities.free_speech and robot.capabilities.remote_audio
@@ -51,12 +53,14 @@ def test_free_speech_streams_frames_as_bytes_into_the_recogniser(
         robot.listen(None)
         prefs = emulator.calls("ALAudioDevice", "setClientPreferences")[0].args
         assert prefs == ("PepperAppRemoteAudio", 16000, 3, 0)
-        log.wait_for(lambda: len(stt.frames) >= 2, "audio frames")
-        assert all(isinstance(f, bytes) and len(f) == 2 * 2720 for f in stt.frames)
+        log.wait_for(lambda: len(stream.frames) >= 2, "audio frames")
+        assert all(isinstance(f, bytes) and len(f) == 2 * 2720 for f in stream.frames)
         emulator.person_arrives(4)
-        emulator.person_says(" ".join(["word"] * 60), person_id=4)
+        emulator.person_says(" ".join(["word"] * 6), person_id=4)
         heard = log.wait_event(Heard)[0]
         assert heard.text.startswith("loud for") and heard.person_id == "4"
+        assert heard.engine == "loudness"
+        assert log.of(HeardPartial)
         robot.stop_listening()
         assert emulator.calls("ALAudioDevice", "unsubscribe")
     finally:
@@ -83,10 +87,26 @@ def test_the_frame_queue_drops_the_oldest_when_full() -> None:
     assert queue.get(0.0) is None
 
 
-def test_vosk_needs_a_model_directory(tmp_path: Path) -> None:
-    with pytest.raises(ConfigError, match="vosk_model_dir"):
-        VoskSpeechToText(tmp_path / "missing", 16000)
+def test_bad_frames_are_dropped_and_counted_never_raised() -> None:
+    queue = FrameQueue(capacity=8)
+    muted = [False]
+    sink = RemoteAudioSink(queue, lambda: muted[0])
+    good = bytes(2 * 160)
+    sink.processRemote(1, 160, [0, 0], good)
+    sink.processRemote(1, 160, [0, 0], good[:-3])  # truncated over the wire
+    sink.processRemote(4, 160, [0, 0], good)  # interleaved channels, not asked for
+    sink.processRemote(1, 0, [0, 0], b"")
+    sink.processRemote(1, 160, [0, 0], "not a buffer")
+    assert (queue.received, queue.bad) == (1, 4)
+    muted[0] = True
+    sink.processRemote(1, 160, [0, 0], good)
+    sink.processRemote(1, 160, [0, 0], good)
+    muted[0] = False
+    sink.processRemote(1, 160, [0, 0], good)
+    assert queue.muted == 2
+    assert [queue.get(0.0) for _ in range(3)] == [good, GAP, good]
 
 
-def test_stt_none_builds_no_engine(make_config: Any) -> None:
-    assert build_stt(make_config("tcp://127.0.0.1:9559")) is None
+def test_wordspot_builds_no_engine() -> None:
+    assert build_stream(ListenConfig(engine="wordspot")) is None
+    assert build_stream(None) is None

@@ -34,7 +34,7 @@ def test_the_factory_builds_a_naoqi_robot_from_a_table() -> None:
         ({"user": "nao"}, "token"),
         ({"tts_speed": 20.0}, "tts_speed"),
         ({"heartbeat_timeout_s": 0.0}, "heartbeat_timeout_s"),
-        ({"stt": "vosk"}, "vosk_model_dir"),
+        ({"stt": "vosk"}, "stt"),
         ({"listen_vocabulary": []}, "listen_vocabulary"),
         ({"body_language": "wild"}, "body_language"),
         ({"colour": "red"}, "colour"),

@@ -11,6 +11,7 @@ from hardware.naoqi.emulator import NaoqiEmulator
 from hardware.naoqi.emulator_sim import SimBacking
 from pepper_app.config import load_config
 from pepper_app.launch import NO_RECORD, LaunchOptions, run_session
+from pepper_app.speech.config import ListenConfig
 from pepper_app.store import SessionStore
 
 FAST = {
@@ -23,7 +24,11 @@ FAST = {
 
 def _run(emulator: NaoqiEmulator, db: Path, turns: int, prepare: Any = None) -> Any:
     config = load_config(None).with_runtime(turns=turns, seed=1)
-    config = replace(config, policy=replace(config.policy, kind="rules"))
+    config = replace(
+        config,
+        policy=replace(config.policy, kind="rules"),
+        listen=ListenConfig(engine="wordspot"),
+    )
     options = LaunchOptions(
         backend="naoqi",
         robot_overrides={"url": emulator.url, **FAST},

@@ -67,7 +67,10 @@ def tiny_whisper(tmp_path_factory: pytest.TempPathFactory) -> Path:
     tokenizer = WhisperTokenizer(
         str(out / "vocab.json"), str(out / "merges.txt"), additional_special_tokens=specials[1:]
     )
-    ids = tokenizer.convert_tokens_to_ids
+
+    def ids(token: str) -> int:
+        return int(tokenizer.convert_tokens_to_ids(token))  # type: ignore[arg-type]
+
     config = WhisperConfig(
         vocab_size=len(tokenizer),
         num_mel_bins=80,
