@@ -1,6 +1,8 @@
-"""Load a BT.CPP v4 XML tree into py_trees, or say precisely what is wrong with it.
+"""Load an XML behaviour tree into py_trees, or say precisely what is wrong with it.
 
-py_trees 2.6's experimental parser builds the tree (typed ports, `{key}`
+Trees are py_trees 2.6's XML dialect under a `<root BTCPP_format="4">`; BT.CPP's
+own spellings are rewritten into it first (`pepper_app.btcpp.normalise`). py_trees
+2.6's experimental parser builds the tree (typed ports, `{key}`
 remapping, `<SubTree>`, `<Include>`), but its errors are generic and some
 mistakes only surface at tick time. So the XML is checked first, with line
 numbers: the root element, every tag against the behaviour registry and the
@@ -14,7 +16,9 @@ and what was expected.
 
 from __future__ import annotations
 
+import copy
 import inspect
+import tempfile
 import types
 import typing
 import xml.etree.ElementTree as ET
@@ -30,6 +34,7 @@ from py_trees.ports import PortsMixin
 from py_trees.ports_utils import convert_str_to_type
 
 from behaviours.registry import REGISTRY
+from pepper_app import btcpp
 from pepper_app.errors import PepperAppError
 from trees import find_tree
 
@@ -53,6 +58,10 @@ TOP_LEVEL = ("BehaviorTree", "Include", "Import", "TreeNodesModel")
 _RESERVED_PARAMS = frozenset(
     {"self", "name", "behaviour_class_name", "kwargs", "child", "children"}
 )
+
+
+MAX_DEPTH = 200
+"""Deepest element nesting a tree file may have (py_trees builds trees recursively)."""
 
 
 class TreeError(PepperAppError):
@@ -118,15 +127,34 @@ def load_tree(
     for doc, bt in trees.values():
         checker.check_behaviour_tree(doc, bt)
     try:
-        root = btxml.parse_behaviour_tree_xml(
-            str(path), main_tree_id=tree_id, node_registry=dict(registry)
-        )
+        with tempfile.TemporaryDirectory(prefix="pepper-tree-") as tmp:
+            main_copy = _write_normalised(documents, Path(tmp))
+            root = btxml.parse_behaviour_tree_xml(
+                str(main_copy), main_tree_id=tree_id, node_registry=dict(registry)
+            )
     except (ValueError, KeyError, TypeError, AssertionError, RuntimeError, OSError) as exc:
         raise TreeError(path, f"cannot build the tree: {exc}") from exc
     except btxml.XMLParserError as exc:
         raise TreeError(path, f"cannot build the tree: {exc}") from exc
     _check_wiring(path, root)
     return LoadedTree(root=root, path=path, tree_id=tree_id)
+
+
+def _write_normalised(documents: list[_Document], into: Path) -> Path:
+    """Write the checked, normalised documents for py_trees' builder; the main one's path.
+
+    py_trees reads files, not elements, so each document is written under `into`
+    with its includes pointing at the other copies.
+    """
+    copies = {doc.path.resolve(): into / f"{i}-{doc.path.name}" for i, doc in enumerate(documents)}
+    for doc in documents:
+        root = copy.deepcopy(doc.root)
+        for inc in root:
+            if inc.tag in ("Include", "Import"):
+                src = inc.attrib.pop("src", None) or inc.attrib["file"]
+                inc.attrib["file"] = str(copies[(doc.path.resolve().parent / src).resolve()])
+        ET.ElementTree(root).write(copies[doc.path.resolve()], encoding="utf-8")
+    return copies[documents[0].path.resolve()]
 
 
 def _read(path: Path) -> _Document:
@@ -138,13 +166,36 @@ def _read(path: Path) -> _Document:
     parser = expat.ParserCreate()
     builder = ET.TreeBuilder()
     lines: dict[ET.Element, int] = {}
+    depth = 0
 
     def start(tag: str, attrs: dict[str, str]) -> None:
+        nonlocal depth
+        depth += 1
+        if depth > MAX_DEPTH:
+            raise TreeError(
+                path, f"elements nested more than {MAX_DEPTH} deep", line=parser.CurrentLineNumber
+            )
         lines[builder.start(tag, attrs)] = parser.CurrentLineNumber
 
+    def end(tag: str) -> None:
+        nonlocal depth
+        depth -= 1
+        builder.end(tag)
+
+    def doctype(name: str, *_: object) -> None:
+        # Entities (a billion laughs, an external file) are never needed by a tree.
+        raise TreeError(
+            path,
+            f"a DOCTYPE/DTD (<!DOCTYPE {name} ...>) is not allowed in a tree file: "
+            "no entity declarations",
+            line=parser.CurrentLineNumber,
+        )
+
     parser.StartElementHandler = start
-    parser.EndElementHandler = builder.end
+    parser.EndElementHandler = end
     parser.CharacterDataHandler = builder.data
+    parser.StartDoctypeDeclHandler = doctype
+    parser.EntityDeclHandler = lambda name, *_: doctype(name)
     try:
         parser.Parse(data, True)
     except expat.ExpatError as exc:
@@ -154,6 +205,7 @@ def _read(path: Path) -> _Document:
             line=exc.lineno,
         ) from exc
     root = builder.close()
+    btcpp.normalise(root)
     if root.tag != "root":
         raise TreeError(
             path, f'top element is <{root.tag}>: expected <root BTCPP_format="4">', line=1
@@ -226,9 +278,9 @@ def _main_tree_id(main: _Document, trees: Mapping[str, tuple[_Document, ET.Eleme
     return tree_id
 
 
-def _params(cls: type) -> dict[str, Any]:
-    """Constructor parameters an XML attribute may set, across the MRO."""
-    found: dict[str, Any] = {}
+def leaf_parameters(cls: type) -> dict[str, inspect.Parameter]:
+    """Constructor parameters an XML attribute may set, across the MRO, by name."""
+    found: dict[str, inspect.Parameter] = {}
     for klass in cls.__mro__:
         init = klass.__dict__.get("__init__")
         if init is None:
@@ -256,7 +308,7 @@ def leaf_attributes(cls: type[PortsMixin]) -> dict[str, list[str]]:
     return {
         "inputs": [port(n, i) for n, i in cls.input_ports().items()],
         "outputs": [port(n, i) for n, i in cls.output_ports().items()],
-        "parameters": [param(n, p) for n, p in _params(cls).items()],
+        "parameters": [param(n, p) for n, p in leaf_parameters(cls).items()],
     }
 
 
@@ -354,7 +406,7 @@ class _Checker:
             raise self._fail(doc, elem, f"<{elem.tag}> is a leaf: expected no child nodes")
         inputs = cls.input_ports()
         outputs = cls.output_ports()
-        params = _params(cls)
+        params = leaf_parameters(cls)
         for key, value in elem.attrib.items():
             if key == "name":
                 continue
@@ -440,7 +492,7 @@ class _Checker:
             raise self._fail(
                 doc, elem, f"decorator <{elem.tag}> has {len(elem)} children: expected exactly one"
             )
-        params = _params(cls)
+        params = leaf_parameters(cls)
         for key, value in elem.attrib.items():
             if key == "name":
                 continue

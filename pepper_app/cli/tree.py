@@ -1,4 +1,4 @@
-"""`pepper-app tree list|show|leaves`: the behaviour trees, checked, and their leaves.
+"""`pepper-app tree list|show|leaves|models`: the behaviour trees, checked, and their leaves.
 
 Examples:
   pepper-app tree list
@@ -6,6 +6,10 @@ Examples:
   pepper-app tree show baseline --dot baseline.dot
   pepper-app tree show my_tree.xml --ports --json
   pepper-app tree leaves
+  pepper-app tree models --out pepper_nodes.xml
+
+`models` writes BT.CPP's TreeNodesModel of every leaf (ports and parameters), for
+Groot2: load it beside a tree to edit the tree there.
 
 `show` loads the tree exactly as `run` does, so it is also the way to check a
 tree you edit: a mistake is reported with the file, line, node and what was
@@ -44,6 +48,14 @@ def add_parser(sub: Any) -> None:
     )
     leaves.add_argument("--json", action="store_true", help="print a one-line JSON summary last")
     leaves.set_defaults(handler=run)
+    models = actions.add_parser(
+        "models", help="write the leaves as a BT.CPP TreeNodesModel (for Groot2)"
+    )
+    models.add_argument(
+        "--out", type=Path, metavar="FILE", help="write it here (default: standard output)"
+    )
+    models.add_argument("--json", action="store_true", help="print a one-line JSON summary last")
+    models.set_defaults(handler=run)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -62,6 +74,9 @@ def run(args: argparse.Namespace) -> int:
 
     from pepper_app.errors import UsageError
     from pepper_app.treeloader import leaf_attributes, load_tree, port_keys
+
+    if args.tree_verb == "models":
+        return _models(args)
 
     if args.tree_verb == "leaves":
         from behaviours.registry import REGISTRY
@@ -104,4 +119,27 @@ def run(args: argparse.Namespace) -> int:
                 "ports": {f"{n}.{p}": k for n, p, k in port_keys(loaded.root)},
             }
         )
+    return 0
+
+
+def _models(args: argparse.Namespace) -> int:
+    from behaviours.registry import REGISTRY
+    from pepper_app.btcpp import nodes_model
+    from pepper_app.cli.output import emit_json
+    from pepper_app.errors import UsageError
+    from pepper_app.treeloader import leaf_parameters
+
+    params = {tag: leaf_parameters(cls) for tag, cls in REGISTRY.items()}
+    text = nodes_model(REGISTRY, params)
+    if args.out is None:
+        sys.stdout.write(text)
+    else:
+        try:
+            args.out.parent.mkdir(parents=True, exist_ok=True)
+            args.out.write_text(text, encoding="utf-8")
+        except OSError as exc:
+            raise UsageError(f"--out {args.out}: cannot write ({exc.strerror})") from exc
+        sys.stdout.write(f"wrote {args.out}: {len(REGISTRY)} leaves\n")
+    if args.json:
+        emit_json({"leaves": len(REGISTRY), "out": None if args.out is None else str(args.out)})
     return 0
