@@ -16,6 +16,7 @@ from behaviours.guards import PersonPresent, RobotConnected, TurnBudget
 from behaviours.learn import Learn
 from behaviours.listen import Listen
 from behaviours.prompt_topic import PromptTopic
+from behaviours.questionnaire import Questionnaire
 from behaviours.respond import Respond
 from behaviours.self_report import SelfReport
 from behaviours.speak import Speak
@@ -34,6 +35,7 @@ REGISTRY: dict[str, type[PepperLeaf]] = {
         Speak,
         Express,
         SelfReport,
+        Questionnaire,
         Farewell,
         EndTurn,
         PersonPresent,

@@ -26,10 +26,11 @@ import math
 import os
 import sqlite3
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
-from typing import Any
+from typing import Any, TypeVar
 
 from pepper_app.errors import PepperAppError
 
@@ -41,6 +42,7 @@ APPLICATION_ID = 0x50505052
 
 SCHEMA_VERSION = 2
 EVENT_BATCH = 256
+_T = TypeVar("_T")
 
 _MIGRATIONS: tuple[str, ...] = (
     """
@@ -429,6 +431,29 @@ class SessionStore:
                 (_finite(ended_at, "ended_at"), status, text, session_id),
             )
             self._commit(conn)
+
+    def transact(self, work: Callable[[sqlite3.Connection], _T]) -> _T:
+        """Run `work(conn)` in this store's write transaction, then commit; returns its result.
+
+        For tables beside the sessions (the study's answers) written while a
+        session runs: SQLite has one writer, and this store's open event batch
+        holds the write lock, so a second connection would wait for it. `work`
+        runs under a savepoint: if it raises, only its own changes are undone
+        (pending events stay) and the exception propagates.
+        """
+        with self._lock:
+            conn = self._writable()
+            self._begin(conn)
+            conn.execute("SAVEPOINT work")
+            try:
+                result = work(conn)
+            except BaseException:
+                conn.execute("ROLLBACK TO work")
+                conn.execute("RELEASE work")
+                raise
+            conn.execute("RELEASE work")
+            self._commit(conn)
+            return result
 
     def flush(self) -> None:
         """Commit pending events now."""

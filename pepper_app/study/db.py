@@ -7,7 +7,10 @@ refuses a foreign or newer file untouched. Sessions themselves are written by
 the runtime into the same file, so an answer can name its `sessions.id`.
 
 Answers are raw values (before reverse scoring); a missing answer is a row with
-a NULL value or no row. Writes commit before they return.
+a NULL value or no row. Writes commit before they return. SQLite has one
+writer and a running session's store holds the write lock between turns, so
+every write goes through a `SessionStore.transact`: the study's own store, or
+while a session runs, that session's (`use_store`).
 
 Thread-safety: one `StudyDB` may be shared by threads (the tablet server's
 request threads and the study runner); every method holds a lock.
@@ -20,12 +23,15 @@ import secrets
 import sqlite3
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
-from typing import Any
+from typing import Any, TypeVar
 
 from pepper_app.store import SessionStore, StoreError
+
+_T = TypeVar("_T")
 
 
 @dataclass(frozen=True)
@@ -59,32 +65,41 @@ class StudyDB:
 
     def __init__(self, path: Path) -> None:
         self.path = Path(path)
-        SessionStore(self.path).close()
+        self._own = SessionStore(self.path)
+        self._store: SessionStore = self._own
         self._lock = threading.Lock()
         try:
             self._conn: sqlite3.Connection | None = sqlite3.connect(
                 str(self.path), isolation_level=None, check_same_thread=False, timeout=30.0
             )
-            self._conn.execute("PRAGMA foreign_keys = ON")
-            self._conn.execute("PRAGMA synchronous = FULL")
         except sqlite3.Error as exc:
+            self._own.close()
             raise StoreError(f"{self.path}: cannot open the study tables ({exc})") from exc
+
+    def use_store(self, store: SessionStore | None) -> None:
+        """Write through `store` (a running session's, on the same file); None: our own."""
+        with self._lock:
+            self._store = self._own if store is None else store
 
     def _db(self) -> sqlite3.Connection:
         if self._conn is None:
             raise StoreError(f"{self.path}: the study database is closed")
         return self._conn
 
-    def _write(self, sql: str, params: tuple[Any, ...] = ()) -> None:
+    def _transact(self, work: Callable[[sqlite3.Connection], _T]) -> _T:
         with self._lock:
-            conn = self._db()
-            conn.execute("BEGIN IMMEDIATE")
-            try:
-                conn.execute(sql, params)
-            except BaseException:
-                conn.execute("ROLLBACK")
-                raise
-            conn.execute("COMMIT")
+            store = self._store
+        if store is self._own:
+            return store.transact(work)
+        try:
+            return store.transact(work)
+        except StoreError:
+            # The session's store closed under us (an answer arriving as it ended):
+            # our own store is then the only writer.
+            return self._own.transact(work)
+
+    def _write(self, sql: str, params: tuple[Any, ...] = ()) -> None:
+        self._transact(lambda conn: conn.execute(sql, params))
 
     def enrol(self, participant: str, condition: str, persona: str | None = None) -> None:
         """Add a participant (or update the persona of a known one); committed."""
@@ -141,16 +156,16 @@ class StudyDB:
 
     def reset(self, participant: str) -> None:
         """Forget a participant's steps, answers and tokens (for `study run --again`)."""
-        with self._lock:
-            conn = self._db()
-            conn.execute("BEGIN IMMEDIATE")
+
+        def work(conn: sqlite3.Connection) -> None:
             for table in ("study_steps", "study_answers", "study_tokens"):
                 conn.execute(f"DELETE FROM {table} WHERE participant = ?", (participant,))
             conn.execute(
                 "UPDATE study_participants SET status = 'assigned' WHERE participant = ?",
                 (participant,),
             )
-            conn.execute("COMMIT")
+
+        self._transact(work)
 
     def add_answers(
         self,
@@ -162,26 +177,22 @@ class StudyDB:
     ) -> None:
         """Store raw answers of one questionnaire; an item already answered is replaced."""
         now = time.time()
-        with self._lock:
-            conn = self._db()
+
+        def work(conn: sqlite3.Connection) -> None:
             row = conn.execute(
                 "SELECT condition FROM study_participants WHERE participant = ?", (participant,)
             ).fetchone()
             if row is None:
                 raise StoreError(f"{self.path}: participant {participant!r} is not enrolled")
-            conn.execute("BEGIN IMMEDIATE")
-            try:
-                conn.executemany(
-                    "INSERT OR REPLACE INTO study_answers VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
-                    [
-                        (participant, row[0], session, questionnaire, item, v, session_id, now)
-                        for item, v in values.items()
-                    ],
-                )
-            except BaseException:
-                conn.execute("ROLLBACK")
-                raise
-            conn.execute("COMMIT")
+            conn.executemany(
+                "INSERT OR REPLACE INTO study_answers VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+                [
+                    (participant, row[0], session, questionnaire, item, v, session_id, now)
+                    for item, v in values.items()
+                ],
+            )
+
+        self._transact(work)
 
     def answers(self) -> list[Answer]:
         """Every stored answer, ordered by participant, session, questionnaire, item."""
@@ -236,41 +247,35 @@ class StudyDB:
             TokenError: unknown token, or used before with different answers.
         """
         now = time.time()
-        with self._lock:
-            conn = self._db()
-            conn.execute("BEGIN IMMEDIATE")
-            try:
-                row = conn.execute(
-                    "SELECT t.participant, t.session, t.questionnaire, t.used_at, t.answer_json,"
-                    " p.condition FROM study_tokens t JOIN study_participants p"
-                    " ON p.participant = t.participant WHERE t.token = ?",
-                    (token,),
-                ).fetchone()
-                if row is None:
-                    raise TokenError("unknown token")
-                participant, session, qid, used_at, previous, condition = row
-                if used_at is not None:
-                    if previous == canonical:
-                        conn.execute("ROLLBACK")
-                        return False
-                    raise TokenError("this page was already answered")
-                conn.executemany(
-                    "INSERT OR REPLACE INTO study_answers VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
-                    [
-                        (participant, condition, session, qid, item, v, None, now)
-                        for item, v in values.items()
-                    ],
-                )
-                conn.execute(
-                    "UPDATE study_tokens SET used_at = ?, answer_json = ? WHERE token = ?",
-                    (now, canonical, token),
-                )
-            except BaseException:
-                if conn.in_transaction:
-                    conn.execute("ROLLBACK")
-                raise
-            conn.execute("COMMIT")
+
+        def work(conn: sqlite3.Connection) -> bool:
+            row = conn.execute(
+                "SELECT t.participant, t.session, t.questionnaire, t.used_at, t.answer_json,"
+                " p.condition FROM study_tokens t JOIN study_participants p"
+                " ON p.participant = t.participant WHERE t.token = ?",
+                (token,),
+            ).fetchone()
+            if row is None:
+                raise TokenError("unknown token")
+            participant, session, qid, used_at, previous, condition = row
+            if used_at is not None:
+                if previous == canonical:
+                    return False
+                raise TokenError("this page was already answered")
+            conn.executemany(
+                "INSERT OR REPLACE INTO study_answers VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+                [
+                    (participant, condition, session, qid, item, v, None, now)
+                    for item, v in values.items()
+                ],
+            )
+            conn.execute(
+                "UPDATE study_tokens SET used_at = ?, answer_json = ? WHERE token = ?",
+                (now, canonical, token),
+            )
             return True
+
+        return self._transact(work)
 
     def session_ids(self, participant: str) -> list[int]:
         """The participant's sessions (ids in the sessions table), oldest first."""
@@ -287,6 +292,7 @@ class StudyDB:
             if self._conn is not None:
                 self._conn.close()
                 self._conn = None
+            self._own.close()
 
     def __enter__(self) -> StudyDB:
         return self

@@ -148,7 +148,7 @@ def simulate_participant(root: Path, index: int) -> ParticipantResult:
                     )
                 db.add_answers(pid, k, qid, values, session_id=summary.session_id)
             db.mark_step(pid, f"session:{k}")
-        overall = _mean_experience(experiences)
+        overall = Experience.mean(experiences)
         for qid in study.post:
             if f"post:{qid}" in done:
                 continue
@@ -163,17 +163,6 @@ def simulate_participant(root: Path, index: int) -> ParticipantResult:
         db.set_status(pid, FINISHED)
     return ParticipantResult(
         pid, condition.name, persona, len(experiences), turns, time.perf_counter() - started, False
-    )
-
-
-def _mean_experience(xs: list[Experience]) -> Experience:
-    if not xs:
-        return Experience(0.0, 0.0, 0.0, 0.0)
-    return Experience(
-        float(np.mean([x.mean_valence for x in xs])),
-        float(np.mean([x.mean_arousal for x in xs])),
-        float(np.mean([x.fallback_rate for x in xs])),
-        float(np.mean([x.silence_rate for x in xs])),
     )
 
 

@@ -68,6 +68,18 @@ class Experience:
             silence_rate=sum(1 for t in turns if not t.user_text.strip()) / n,
         )
 
+    @staticmethod
+    def mean(xs: list[Experience]) -> Experience:
+        """The average experience over sessions (all zero for none)."""
+        if not xs:
+            return Experience(0.0, 0.0, 0.0, 0.0)
+        return Experience(
+            float(np.mean([x.mean_valence for x in xs])),
+            float(np.mean([x.mean_arousal for x in xs])),
+            float(np.mean([x.fallback_rate for x in xs])),
+            float(np.mean([x.silence_rate for x in xs])),
+        )
+
 
 @dataclass(frozen=True)
 class Traits:

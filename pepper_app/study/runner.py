@@ -1,0 +1,248 @@
+"""`study run`: one participant through the study on the robot (or the simulator).
+
+Steps, each a tree run by the ordinary runtime with the study's tablet forms
+injected (`Services.forms`): `trees/study_pre.xml` (the pre questionnaires),
+then each session in the participant's condition (its SelfReport shows the SAM
+form), then `trees/study_post.xml` (the post questionnaires and the farewell).
+A step is marked done in the database when its tree finishes; answers are
+stored as they arrive. So an interrupted run keeps what was answered, and the
+next `study run` of that participant starts at the first step not done. A
+finished participant is refused unless `again` (which forgets their earlier
+answers and steps; their earlier sessions stay in the sessions table).
+
+The tablet server binds `[tablet] host`/`port` of study.toml (default
+127.0.0.1 and a free port); `[tablet] public_host` is the address put in the
+URLs the tablet opens (the laptop's address on the robot's network).
+
+On the simulator nobody can tap the tablet, so a simulated participant fills
+each questionnaire form the way the page would: it fetches the page (must be
+200 and HTML) and POSTs the page's JSON, with answers from
+`pepper_app.study.simulated`; SAM comes from the simulated person's own
+rating, which the simulator reports on any tablet URL naming "sam".
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+import tomllib
+import urllib.request
+from dataclasses import dataclass, replace
+from typing import Any, TextIO
+from urllib.parse import unquote
+
+import numpy as np
+
+from behaviours.tablet_forms import Form
+from pepper_app.errors import DataError, UsageError
+from pepper_app.study.db import StudyDB
+from pepper_app.study.design import STUDY_FILE, Study
+from pepper_app.study.server import TabletServer
+from pepper_app.study.simulate import FINISHED, persona_of, sam_answers
+from pepper_app.study.simulated import Experience, Traits, answer_items, latent_post, latent_pre
+
+PRE_TREE, POST_TREE = "study_pre", "study_post"
+
+
+@dataclass(frozen=True)
+class TabletSettings:
+    host: str = "127.0.0.1"
+    port: int = 0
+    public_host: str | None = None
+
+
+def tablet_settings(study: Study) -> TabletSettings:
+    """The `[tablet]` table of study.toml (defaults when absent).
+
+    Raises:
+        DataError: a value of the wrong type or a port out of range.
+    """
+    data = tomllib.loads((study.root / STUDY_FILE).read_text(encoding="utf-8")).get("tablet", {})
+    host, port, public = data.get("host", "127.0.0.1"), data.get("port", 0), data.get("public_host")
+    where = f"{study.root / STUDY_FILE} [tablet]"
+    if not isinstance(host, str) or (public is not None and not isinstance(public, str)):
+        raise DataError(f"{where}: host and public_host must be text")
+    if isinstance(port, bool) or not isinstance(port, int) or not 0 <= port < 65536:
+        raise DataError(f"{where}: 'port' = {port!r}: expected 0..65535 (0 = a free port)")
+    return TabletSettings(host, port, public)
+
+
+class StudyForms:
+    """`TabletForms` for one participant and session, backed by the tablet server.
+
+    `fill`, when given, is called with each opened form (the simulated participant).
+    """
+
+    def __init__(
+        self,
+        server: TabletServer,
+        participant: str,
+        session: int,
+        public_host: str | None = None,
+        fill: Any = None,
+    ) -> None:
+        self.server = server
+        self.participant = participant
+        self.session = session
+        self.public_host = public_host
+        self.fill = fill
+        self._lock = threading.Lock()
+
+    def open(self, questionnaire: str) -> Form:
+        token = self.server.db.issue_token(self.participant, self.session, questionnaire)
+        url = self.server.page_url(token, questionnaire, self.public_host)
+        form = Form(questionnaire, url, token)
+        if self.fill is not None:
+            self.fill(form, self.server.page_url(token, questionnaire))
+        return form
+
+    def answers(self, form: Form) -> dict[str, int | None] | None:
+        record = self.server.db.token(form.ticket)
+        if not record.used or record.answer_json is None:
+            return None
+        values: dict[str, int | None] = json.loads(record.answer_json)
+        return values
+
+
+def post_form(url: str, answers: dict[str, int | None]) -> int:
+    """What the page does: GET it (200, HTML), then POST its JSON; returns the status."""
+    with urllib.request.urlopen(url, timeout=10) as resp:
+        ctype = resp.headers.get("Content-Type", "")
+        if resp.status != 200 or not ctype.startswith("text/html"):
+            raise DataError(f"{url}: expected an HTML page, got {resp.status} {ctype}")
+    token = url.split("token=", 1)[1]
+    base = url.split("/q/", 1)[0]
+    body = json.dumps({"token": unquote(token), "answers": answers}).encode()
+    req = urllib.request.Request(
+        f"{base}/answer", data=body, headers={"Content-Type": "application/json"}, method="POST"
+    )
+    with urllib.request.urlopen(req, timeout=10) as resp:
+        return int(resp.status)
+
+
+def run_participant(
+    study: Study,
+    participant: str,
+    *,
+    again: bool = False,
+    backend: str = "sim",
+    robot_overrides: dict[str, Any] | None = None,
+    host: str | None = None,
+    port: int | None = None,
+    out: TextIO | None = None,
+) -> dict[str, Any]:
+    """Run `participant` from the first step not done; returns a summary dict.
+
+    Raises:
+        UsageError: unknown participant, or finished without `again`.
+    """
+    from pepper_app.config import AppConfig
+    from pepper_app.launch import NO_RECORD, LaunchOptions, run_session
+    from pepper_app.store import SessionStore
+
+    condition = study.condition_of(participant)
+    index = next(i for i, a in enumerate(study.assignment) if a.participant == participant)
+    settings = tablet_settings(study)
+    simulated = backend == "sim"
+    persona = persona_of(study, index) if simulated else None
+    exit_code = 0
+    with StudyDB(study.db_path) as db:
+        db.enrol(participant, condition.name, persona)
+        if db.status(participant) == FINISHED:
+            if not again:
+                raise UsageError(
+                    f"participant {participant} already finished the study "
+                    "(pass --again to run them again; their earlier answers are then replaced)"
+                )
+            db.reset(participant)
+        db.set_status(participant, "running")
+        done = db.steps_done(participant)
+        traits = Traits.draw(persona or "", np.random.default_rng([study.seed, index, 1]))
+        rng = np.random.default_rng([study.seed, index, 2])
+        experiences: list[Experience] = []
+
+        def fill(form: Form, local_url: str) -> None:
+            q = study.questionnaires[form.questionnaire]
+            if q.widget == "sam":
+                return  # the simulator's person rates SAM itself
+            if form.questionnaire in study.pre:
+                latent = latent_pre(q, traits)
+            else:
+                latent = latent_post(q, traits, Experience.mean(experiences))
+            post_form(local_url, dict(answer_items(q, latent, rng)))
+
+        with TabletServer(
+            db,
+            study.questionnaires,
+            host=host or settings.host,
+            port=settings.port if port is None else port,
+        ) as server:
+
+            def step(tree: str, session: int) -> Any:
+                forms = StudyForms(
+                    server, participant, session, settings.public_host, fill if simulated else None
+                )
+                config = AppConfig().with_runtime(
+                    tree=tree,
+                    turns=study.turns,
+                    seed=(study.seed * 1009 + index * 31 + session) % 2**31,
+                    user_id=participant,
+                )
+                config = replace(
+                    config,
+                    policy=replace(config.policy, kind="gpt" if study.policy == "gpt" else "rules"),
+                )
+                overrides = dict(robot_overrides or {})
+                if simulated:
+                    overrides.update(
+                        persona=persona,
+                        seed=(study.seed * 7919 + index * 101 + session) % 2**31,
+                        person_id=participant,
+                    )
+                options = LaunchOptions(
+                    backend=backend, robot_overrides=overrides, record=NO_RECORD, db=study.db_path
+                )
+
+                def inject(runtime: Any) -> None:
+                    runtime.services.forms = forms
+                    db.use_store(runtime.store)
+
+                try:
+                    return run_session(config, options, out=out, prepare=inject)
+                finally:
+                    db.use_store(None)
+
+            plan = [("pre", PRE_TREE, 1)]
+            plan += [(f"session:{k}", condition.tree, k) for k in range(1, study.sessions + 1)]
+            plan.append(("post", POST_TREE, study.sessions))
+            for name, tree, k in plan:
+                if name in done:
+                    continue
+                summary = step(tree, k)
+                if summary.exit_code != 0:
+                    exit_code = summary.exit_code
+                    break
+                if name.startswith("session:"):
+                    with SessionStore(study.db_path, readonly=True) as store:
+                        turns = store.turns(summary.session_id)
+                    experiences.append(Experience.from_turns(turns, summary.fallbacks))
+                    stored = {
+                        (a.session, a.questionnaire)
+                        for a in db.answers()
+                        if a.participant == participant
+                    }
+                    for qid in study.per_session:
+                        if (k, qid) not in stored and study.questionnaires[qid].widget == "sam":
+                            values = sam_answers(study, qid, summary.self_report)
+                            db.add_answers(participant, k, qid, values, summary.session_id)
+                db.mark_step(participant, name)
+        status = FINISHED if exit_code == 0 else "interrupted"
+        db.set_status(participant, status)
+        answers = sum(1 for a in db.answers() if a.participant == participant)
+    return {
+        "participant": participant,
+        "condition": condition.name,
+        "status": status,
+        "answers": answers,
+        "exit_code": exit_code,
+    }
