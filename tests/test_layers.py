@@ -1,0 +1,62 @@
+"""The import-linter contracts in pyproject.toml hold, and they catch a back edge.
+
+The layers (README, Architecture) are enforced by `lint-imports`; this test runs
+it on the project as it is (kept) and on a copy with one deliberate back edge, a
+policy module importing a leaf (broken), so a contract that silently stopped
+checking anything would fail here.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = ("pepper_app", "behaviours", "hardware", "sim", "trees")
+LINT = Path(sys.executable).with_name("lint-imports")
+
+pytestmark = pytest.mark.skipif(not LINT.exists(), reason="import-linter is not installed")
+
+
+def _lint(root: Path) -> subprocess.CompletedProcess[str]:
+    env = {**os.environ, "PYTHONPATH": str(root)}
+    return subprocess.run(
+        [str(LINT)], cwd=root, env=env, capture_output=True, text=True, timeout=300
+    )
+
+
+def _copy(tmp_path: Path) -> Path:
+    keep = shutil.ignore_patterns("*.safetensors", "*.bin", "*.jsonl", "__pycache__", "*.png")
+    for package in PACKAGES:
+        shutil.copytree(ROOT / package, tmp_path / package, ignore=keep)
+    shutil.copy(ROOT / "pyproject.toml", tmp_path / "pyproject.toml")
+    return tmp_path
+
+
+def test_the_layers_hold() -> None:
+    result = _lint(ROOT)
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert "BROKEN" not in result.stdout
+
+
+def test_a_policy_module_importing_a_leaf_breaks_the_layers(tmp_path: Path) -> None:
+    root = _copy(tmp_path)
+    with (root / "pepper_app" / "policy" / "rules.py").open("a", encoding="utf-8") as f:
+        f.write("\nfrom behaviours.learn import Learn  # noqa: E402,F401\n")
+    result = _lint(root)
+    assert result.returncode != 0
+    assert "pepper_app.policy.rules -> behaviours.learn" in result.stdout
+
+
+def test_the_simulator_importing_the_naoqi_backend_is_refused(tmp_path: Path) -> None:
+    root = _copy(tmp_path)
+    with (root / "sim" / "world.py").open("a", encoding="utf-8") as f:
+        f.write("\nimport hardware.naoqi.robot  # noqa: E402,F401\n")
+    result = _lint(root)
+    assert result.returncode != 0
+    assert "sim.world -> hardware.naoqi.robot" in result.stdout
