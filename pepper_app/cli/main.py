@@ -25,6 +25,9 @@ VERBS: tuple[str, ...] = (
     "chat",
     "study",
     "listen",
+    "serve",
+    "router",
+    "certs",
 )
 
 

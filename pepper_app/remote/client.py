@@ -1,11 +1,13 @@
 """The robot side of a served model: a `Policy` and a text model that call a zenoh server.
 
-`RemoteLink` is one zenoh session (a peer that keeps retrying its endpoint, so a
-robot can start before its server) watching the servers' liveliness tokens
-under `pepper/servers/<service>/*`. While no token is alive every call fails at
-once with `ServerAway`: Respond speaks the rule fallback without waiting for
-its deadline, and the estimator leaves the text out. A crashed server's socket
-is closed by its OS and its token vanishes at once; a silent loss (a cable) is
+`RemoteLink` is one zenoh session in client mode (through a router, or straight
+to a server) watching the servers' liveliness tokens under
+`pepper/servers/<service>/*`. It opens on a background thread, because a zenoh
+client's open waits until its endpoint answers: a robot can start before its
+server, and reconnects by itself when a server or router comes back. While no
+token is alive every call fails at once with `ServerAway`: Respond speaks the
+rule fallback without waiting for its deadline, and the estimator leaves the
+text out. A crashed server's socket is closed by its OS and its token vanishes at once; a silent loss (a cable) is
 seen within the lease, `pepper_app.remote.link.LEASE_MS`. The link logs each
 loss and return and goes back to the server as soon as its token reappears.
 
@@ -74,14 +76,30 @@ class RemoteLink:
         self.calls = 0
         self.failures = 0
         self._on_return: list[Any] = []
+        self._closed = False
+        self._session: zenoh.Session | None = None
+        self._watch: Any = None
+        zenoh_config = session_config(mode="client", connect=(endpoint,), tls=config.tls)
+        self._opener = threading.Thread(
+            target=self._open, args=(zenoh_config,), name=f"{service}-link", daemon=True
+        )
+        self._opener.start()
+
+    def _open(self, zenoh_config: zenoh.Config) -> None:
         try:
-            self._session = zenoh.open(
-                session_config(mode="peer", connect=(endpoint,), tls=config.tls)
-            )
+            session = zenoh.open(zenoh_config)
         except zenoh.ZError as exc:
-            raise RemoteError(f"cannot open a zenoh session to {endpoint}: {exc}") from exc
-        self._watch = self._session.liveliness().declare_subscriber(
-            f"pepper/servers/{service}/*", self._on_token, history=True
+            log.error(
+                "%s link: cannot open a zenoh session to %s: %s", self.service, self.endpoint, exc
+            )
+            return
+        with self._lock:
+            if self._closed:
+                session.close()
+                return
+            self._session = session
+        self._watch = session.liveliness().declare_subscriber(
+            f"pepper/servers/{self.service}/*", self._on_token, history=True
         )
 
     @property
@@ -141,8 +159,11 @@ class RemoteLink:
 
     def _call(self, op: str, body: dict[str, Any], timeout_s: float) -> dict[str, Any]:
         key = f"pepper/{self.service}/{op}"
+        session = self._session
+        if session is None:
+            raise ServerAway(f"no session to {self.endpoint} yet")
         try:
-            replies = self._session.get(key, payload=wire.encode(body), timeout=timeout_s)
+            replies = session.get(key, payload=wire.encode(body), timeout=timeout_s)
             for reply in replies:
                 if reply.ok is not None:
                     return wire.decode(reply.ok.payload.to_bytes(), wire.DEFAULT_MAX_BYTES * 16)
@@ -159,8 +180,15 @@ class RemoteLink:
         raise RemoteError(f"{key}: no reply within {timeout_s * 1000:.0f} ms")
 
     def close(self) -> None:
-        self._watch.undeclare()
-        self._session.close()
+        """Close the session (a still-pending open closes it when it completes)."""
+        with self._lock:
+            self._closed = True
+            session, self._session = self._session, None
+            self._alive.clear()
+        if session is not None:
+            if self._watch is not None:
+                self._watch.undeclare()
+            session.close()
 
 
 class RemotePolicy(Policy):

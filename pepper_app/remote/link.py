@@ -130,8 +130,8 @@ def session_config(
     config.insert_json5("scouting/multicast/enabled", "false")
     config.insert_json5("scouting/gossip/enabled", json.dumps(mode == "router"))
     config.insert_json5("transport/link/tx/lease", json.dumps(lease_ms))
-    # A peer that cannot reach its server at start still opens, and keeps retrying.
-    config.insert_json5("connect/timeout_ms", json.dumps({"router": -1, "peer": -1, "client": 0}))
+    # Keep trying until the other side is up (a client's open blocks until then).
+    config.insert_json5("connect/timeout_ms", json.dumps({"router": -1, "peer": -1, "client": -1}))
     config.insert_json5("connect/exit_on_failure", "false")
     config.insert_json5(
         "connect/retry",

@@ -79,7 +79,8 @@ class ModelServer:
         try:
             self.session = zenoh.open(
                 session_config(
-                    mode="peer",
+                    # A server only joining a router is one of its clients.
+                    mode="peer" if config.serve.listen else "client",
                     listen=config.serve.listen,
                     connect=config.serve.connect,
                     tls=config.tls,
@@ -171,7 +172,8 @@ class ModelServer:
         """The endpoints this session listens on (ports resolved)."""
         import json
 
-        for reply in self.session.get(f"@/{self.zid}/peer"):
+        mode = "peer" if self.config.serve.listen else "client"
+        for reply in self.session.get(f"@/{self.zid}/{mode}"):
             if reply.ok is not None:
                 info = json.loads(reply.ok.payload.to_bytes())
                 return tuple(str(locator) for locator in info.get("locators", ()))

@@ -24,7 +24,7 @@ def fleet_status(endpoints: tuple[str, ...], config: ServeConfig) -> dict[str, A
     from pepper_app.remote.link import check_endpoints
 
     check_endpoints("[serve]", "connect", endpoints, tls=config.tls, insecure=config.serve.insecure)
-    session = zenoh.open(session_config(mode="peer", connect=endpoints, tls=config.tls))
+    session = zenoh.open(session_config(mode="client", connect=endpoints, tls=config.tls))
     try:
         _wait_connected(session)
         servers: list[dict[str, Any]] = []

@@ -1,0 +1,90 @@
+"""`pepper-app certs`: a lab CA and certificates for robots, model servers and the router.
+
+Examples:
+  pepper-app certs --out certs --robots pepper1,pepper2 --servers policy-server,affect-server \
+      --names router --host localhost --host 127.0.0.1 --host gpu-box.lab
+  pepper-app certs --out certs --robots pepper3          # adds a robot, same CA
+
+Writes certs/ca.pem and ca.key (made once, then reused) and NAME.pem/NAME.key
+for each name; a certificate's common name is the name, which the router's
+access control matches (a robot's name is its robot id). --acl FILE also
+writes the default-deny access-control file for these robots and servers
+(server names ending in -server serve the service before it: policy-server
+serves pepper/policy/**). Keys are written with mode 0600: keep ca.key off the
+robots.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+from pepper_app.errors import UsageError
+
+
+def _names(text: str) -> list[str]:
+    return [n.strip() for n in text.split(",") if n.strip()]
+
+
+def add_parser(sub: Any) -> None:
+    parser = sub.add_parser(
+        "certs",
+        help="make a CA and per-robot/server certificates for zenoh TLS",
+        description=__doc__.split("\n\n")[0],
+        epilog=__doc__.split("\n", 2)[2],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory")
+    parser.add_argument("--robots", type=_names, default=[], metavar="ID,...", help="robot ids")
+    parser.add_argument(
+        "--servers", type=_names, default=[], metavar="NAME,...", help="model server names"
+    )
+    parser.add_argument(
+        "--names", type=_names, default=[], metavar="NAME,...", help="other names (the router)"
+    )
+    parser.add_argument(
+        "--host", action="append", metavar="HOST", help="a DNS name or IP the holder is reached at"
+    )
+    parser.add_argument("--days", type=int, default=825, help="validity of the certificates")
+    parser.add_argument("--acl", type=Path, metavar="FILE.json5", help="write the matching ACL")
+    parser.add_argument("--json", action="store_true", help="print a one-line JSON summary last")
+    parser.set_defaults(handler=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from pepper_app.cli.output import emit_json
+    from pepper_app.serve.acl import fleet_acl
+    from pepper_app.serve.certs import DEFAULT_HOSTS, ensure_ca, issue
+
+    names = [*args.robots, *args.servers, *args.names]
+    if not names:
+        raise UsageError("give at least one of --robots, --servers, --names")
+    if len(set(names)) != len(names):
+        raise UsageError(f"a name is given twice: {', '.join(names)}")
+    if not 1 <= args.days <= 3650:
+        raise UsageError(f"--days {args.days}: expected 1..3650")
+    hosts = tuple(args.host) if args.host else DEFAULT_HOSTS
+    ca = ensure_ca(args.out)
+    issued = [issue(args.out, name, hosts=hosts, days=args.days, ca=ca) for name in names]
+    for item in issued:
+        sys.stdout.write(f"{item.name}: {item.cert} {item.key}\n")
+    sys.stdout.write(f"CA: {ca.cert} (keep {ca.key} off the robots)\n")
+    if args.acl is not None:
+        servers = {s: s.removesuffix("-server") for s in args.servers}
+        args.acl.write_text(
+            json.dumps(fleet_acl(args.robots, servers), indent=2) + "\n", encoding="utf-8"
+        )
+        sys.stdout.write(f"ACL: {args.acl}\n")
+    if args.json:
+        emit_json(
+            {
+                "verb": "certs",
+                "ca": str(ca.cert),
+                "issued": {i.name: [str(i.cert), str(i.key)] for i in issued},
+                "acl": None if args.acl is None else str(args.acl),
+            }
+        )
+    return 0

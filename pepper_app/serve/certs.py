@@ -1,0 +1,152 @@
+"""A lab's certificate authority and the certificates of its robots, servers and router.
+
+Each certificate's common name is the identity zenoh's access control matches:
+a robot's is its robot id, a server's its name in the ACL. Every certificate
+carries the host names and addresses it may be reached at (zenoh checks them
+when `verify_name_on_connect` is on) and both server and client auth, since a
+router or server listens while a robot connects with the same identity.
+
+Keys are EC P-256, written with mode 0600; certificates are valid for
+`days` days. The CA key signs new certificates later (`ensure_ca` reuses it).
+"""
+
+from __future__ import annotations
+
+import datetime
+import ipaddress
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+from cryptography import x509
+from cryptography.hazmat.primitives import hashes, serialization
+from cryptography.hazmat.primitives.asymmetric import ec
+from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
+
+from pepper_app.errors import ConfigError, DataError
+
+CA_CERT = "ca.pem"
+CA_KEY = "ca.key"
+DEFAULT_HOSTS: tuple[str, ...] = ("localhost", "127.0.0.1")
+
+
+@dataclass(frozen=True)
+class Issued:
+    """The files of one certificate."""
+
+    name: str
+    cert: Path
+    key: Path
+
+
+def _name(common_name: str) -> x509.Name:
+    return x509.Name(
+        [
+            x509.NameAttribute(NameOID.ORGANIZATION_NAME, "pepper-app"),
+            x509.NameAttribute(NameOID.COMMON_NAME, common_name),
+        ]
+    )
+
+
+def _write_key(path: Path, key: ec.EllipticCurvePrivateKey) -> None:
+    data = key.private_bytes(
+        serialization.Encoding.PEM,
+        serialization.PrivateFormat.PKCS8,
+        serialization.NoEncryption(),
+    )
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    with os.fdopen(fd, "wb") as f:
+        f.write(data)
+
+
+def _check_name(name: str) -> None:
+    if not name or any(c in name for c in "/*$?#\\ ") or name in (".", ".."):
+        raise ConfigError("certs", "name", name, "a non-empty name without '/', '*', '$', '?', '#'")
+
+
+def ensure_ca(out: Path, *, common_name: str = "pepper-app lab CA", days: int = 3650) -> Issued:
+    """The CA in `out` (ca.pem, ca.key), made if absent."""
+    out.mkdir(parents=True, exist_ok=True)
+    cert_path, key_path = out / CA_CERT, out / CA_KEY
+    if cert_path.exists() and key_path.exists():
+        return Issued("ca", cert_path, key_path)
+    key = ec.generate_private_key(ec.SECP256R1())
+    now = datetime.datetime.now(datetime.UTC)
+    cert = (
+        x509.CertificateBuilder()
+        .subject_name(_name(common_name))
+        .issuer_name(_name(common_name))
+        .public_key(key.public_key())
+        .serial_number(x509.random_serial_number())
+        .not_valid_before(now - datetime.timedelta(minutes=5))
+        .not_valid_after(now + datetime.timedelta(days=days))
+        .add_extension(x509.BasicConstraints(ca=True, path_length=0), critical=True)
+        .add_extension(
+            x509.KeyUsage(
+                digital_signature=True,
+                content_commitment=False,
+                key_encipherment=False,
+                data_encipherment=False,
+                key_agreement=False,
+                key_cert_sign=True,
+                crl_sign=True,
+                encipher_only=False,
+                decipher_only=False,
+            ),
+            critical=True,
+        )
+        .sign(key, hashes.SHA256())
+    )
+    _write_key(key_path, key)
+    cert_path.write_bytes(cert.public_bytes(serialization.Encoding.PEM))
+    return Issued("ca", cert_path, key_path)
+
+
+def issue(
+    out: Path,
+    name: str,
+    *,
+    hosts: tuple[str, ...] = DEFAULT_HOSTS,
+    days: int = 825,
+    ca: Issued | None = None,
+) -> Issued:
+    """NAME.pem and NAME.key in `out`, signed by the CA there; CN = `name`."""
+    _check_name(name)
+    ca = ca or ensure_ca(out)
+    try:
+        ca_cert = x509.load_pem_x509_certificate(ca.cert.read_bytes())
+        ca_key = serialization.load_pem_private_key(ca.key.read_bytes(), password=None)
+    except (OSError, ValueError) as exc:
+        raise DataError(f"{ca.cert}: cannot read the CA: {exc}") from exc
+    if not isinstance(ca_key, ec.EllipticCurvePrivateKey):
+        raise DataError(f"{ca.key}: expected an EC private key")
+    key = ec.generate_private_key(ec.SECP256R1())
+    alt: list[x509.GeneralName] = []
+    for host in hosts:
+        try:
+            alt.append(x509.IPAddress(ipaddress.ip_address(host)))
+        except ValueError:
+            alt.append(x509.DNSName(host))
+    now = datetime.datetime.now(datetime.UTC)
+    cert = (
+        x509.CertificateBuilder()
+        .subject_name(_name(name))
+        .issuer_name(ca_cert.subject)
+        .public_key(key.public_key())
+        .serial_number(x509.random_serial_number())
+        .not_valid_before(now - datetime.timedelta(minutes=5))
+        .not_valid_after(now + datetime.timedelta(days=days))
+        .add_extension(x509.BasicConstraints(ca=False, path_length=None), critical=True)
+        .add_extension(x509.SubjectAlternativeName(alt), critical=False)
+        .add_extension(
+            x509.ExtendedKeyUsage(
+                [ExtendedKeyUsageOID.SERVER_AUTH, ExtendedKeyUsageOID.CLIENT_AUTH]
+            ),
+            critical=False,
+        )
+        .sign(ca_key, hashes.SHA256())
+    )
+    cert_path, key_path = out / f"{name}.pem", out / f"{name}.key"
+    _write_key(key_path, key)
+    cert_path.write_bytes(cert.public_bytes(serialization.Encoding.PEM))
+    return Issued(name, cert_path, key_path)
