@@ -7,9 +7,10 @@ client's open waits until its endpoint answers: a robot can start before its
 server, and reconnects by itself when a server or router comes back. While no
 token is alive every call fails at once with `ServerAway`: Respond speaks the
 rule fallback without waiting for its deadline, and the estimator leaves the
-text out. A crashed server's socket is closed by its OS and its token vanishes at once; a silent loss (a cable) is
-seen within the lease, `pepper_app.remote.link.LEASE_MS`. The link logs each
-loss and return and goes back to the server as soon as its token reappears.
+text out. A crashed server's socket is closed by its OS and its token vanishes
+at once; a silent loss (a cable) is seen within the lease,
+`pepper_app.remote.link.LEASE_MS`. The link logs each loss and return and goes
+back to the server as soon as its token reappears.
 
 Learn calls that cannot reach the server are queued (at most
 `[remote] learn_queue`, the oldest dropped and counted beyond that) and replayed
