@@ -55,9 +55,9 @@ class PepperLeaf(BehaviourWithPorts):
     def perception(self) -> Perception:
         """The runtime's Perception, read straight from the blackboard's storage.
 
-        Leaves read it ~2000 times a session; the client's checked `get` costs
-        ~3 us against ~0.05 us for the dict. The key stays registered (READ), so
-        the tree's declared wiring is unchanged.
+        Leaves read it on almost every tick, and the client's checked `get` costs
+        far more than the dict lookup. The key stays registered (READ), so the
+        tree's declared wiring is unchanged.
         """
         assert self._runtime_bb is not None, "setup() was not called"
         perception = py_trees.blackboard.Blackboard.storage.get(PERCEPTION_KEY)
@@ -126,5 +126,8 @@ class PepperLeaf(BehaviourWithPorts):
 
 
 def ports(**declared: PortInformation) -> dict[str, PortInformation]:
-    """A port table by keyword, e.g. `INPUT_PORTS = ports(topic=PortInformation(str))`."""
+    """Build a port table from keyword arguments: one port per name.
+
+    Example: `INPUT_PORTS = ports(topic=PortInformation(str))`.
+    """
     return dict(declared)

@@ -6,6 +6,12 @@ from behaviours.base import PepperLeaf, ports
 
 
 class EndTurn(PepperLeaf, register=False):
+    """Close the conversation's open turn; always SUCCESS (also when no turn was open).
+
+    Ports: none. The runtime commits the closed turn's record before the next turn
+    starts, so a later leaf never sees a half-written turn.
+    """
+
     INPUT_PORTS = ports()
     OUTPUT_PORTS = ports()
 

@@ -21,6 +21,14 @@ from pepper_app.observations import BodyObservation, FaceObservation, VoiceObser
 
 
 class EstimateAffect(PepperLeaf, register=False):
+    """Fuse the engaged person's observations since the previous estimate; SUCCESS at once.
+
+    Ports:
+        user_text (in, optional): what the person said this turn (the text modality).
+        affect (out): the `FusedAffect` of the window; it is also recorded on the
+            conversation (`AffectEstimated`) with its circumplex reward.
+    """
+
     INPUT_PORTS = ports(
         user_text=PortInformation(
             str, required=False, default_value="", description="what the person said"

@@ -37,6 +37,17 @@ def colour_of(affect: Affect) -> tuple[float, float, float]:
 
 
 class Express(PepperLeaf, register=False):
+    """Set the eye LEDs and play a gesture for the response about to be said; SUCCESS.
+
+    Args:
+        name: the node's name in the tree.
+        mode: "affect" (colour and gesture from the response's own affect) or
+            "neutral" (white eyes and the explaining gesture, the control condition).
+
+    Raises:
+        ValueError: `mode` is not one of `MODES` (the tree fails to load).
+    """
+
     INPUT_PORTS = ports(response=PortInformation(PolicyResponse, description="what will be said"))
     OUTPUT_PORTS = ports()
 

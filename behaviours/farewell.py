@@ -10,6 +10,16 @@ from pepper_app.conversation import EndReason
 
 
 class Farewell(SpeakingLeaf, register=False):
+    """Say goodbye and end the conversation as complete; RUNNING while speaking.
+
+    FAILURE at once when the robot is disconnected (nobody to say it to).
+
+    Args:
+        name: the node's name in the tree.
+        text: the goodbye line.
+        gesture: the animation played with it.
+    """
+
     INPUT_PORTS = ports()
     OUTPUT_PORTS = ports()
 

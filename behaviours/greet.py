@@ -9,6 +9,14 @@ from behaviours.speech import SpeakingLeaf
 
 
 class Greet(SpeakingLeaf, register=False):
+    """Say hello with a gesture; RUNNING while speaking, SUCCESS once it is said.
+
+    Args:
+        name: the node's name in the tree.
+        text: the greeting.
+        gesture: the animation played with it.
+    """
+
     INPUT_PORTS = ports()
     OUTPUT_PORTS = ports()
 

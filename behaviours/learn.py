@@ -26,6 +26,18 @@ log = logging.getLogger(__name__)
 
 
 class Learn(PepperLeaf, register=False):
+    """Score the reaction to the previous response and run the policy's update on it.
+
+    RUNNING while the update runs on the policy worker, then SUCCESS; SUCCESS at
+    once when there is nothing new to learn from (no fresh estimate or SAM rating).
+    A failed update is logged and the conversation goes on (SUCCESS).
+
+    Ports:
+        affect, response, context, sam (in, optional): the reaction, what was
+            said, what it answered, and a SAM rating not used before.
+        score (out): the score handed to the policy.
+    """
+
     INPUT_PORTS = ports(
         affect=PortInformation(FusedAffect, required=False, description="the reaction"),
         response=PortInformation(PolicyResponse, required=False, description="what was said"),

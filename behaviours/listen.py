@@ -26,6 +26,22 @@ _SENTENCE_END = re.compile(r"(?<=[.!?])\s+")
 
 
 class Listen(SpeakingLeaf, register=False):
+    """Wait for the person's answer, re-prompting on silence (module docstring).
+
+    RUNNING while waiting; SUCCESS with the answer, or with "" once the re-prompts
+    are spent.
+
+    Args:
+        name: the node's name in the tree.
+        timeout_s: silence before a re-prompt (default `[runtime] listen_timeout_s`).
+        reprompts: how many re-prompts (default `[runtime] reprompts`).
+        min_confidence: recognitions below it are ignored.
+        vocabulary: words to spot; None listens for free speech.
+
+    Raises:
+        ValueError: `timeout_s` <= 0 or `reprompts` < 0 (the tree fails to load).
+    """
+
     INPUT_PORTS = ports()
     OUTPUT_PORTS = ports(user_text=PortInformation(str, description="what the person said"))
 

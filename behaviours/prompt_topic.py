@@ -17,6 +17,16 @@ from pepper_app.policy.topic_choice import TopicChooser, introduction
 
 
 class PromptTopic(SpeakingLeaf, register=False):
+    """Open the turn, choose its topic and introduce a new topic; SUCCESS once said.
+
+    Args:
+        name: the node's name in the tree.
+        strategy, turns_per_topic, stay_above, seed: the `TopicChooser`'s settings.
+
+    Ports:
+        topic (out): the topic of this turn.
+    """
+
     INPUT_PORTS = ports()
     OUTPUT_PORTS = ports(topic=PortInformation(str, description="the topic of this turn"))
 

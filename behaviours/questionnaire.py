@@ -20,6 +20,21 @@ from hardware.errors import RobotError
 
 
 class Questionnaire(SpeakingLeaf, register=False):
+    """Show one study questionnaire on the tablet; RUNNING until answered or timed out.
+
+    Always SUCCESS in the end (a skipped or unanswered form is recorded as missing
+    by the study); the feedback message says which. `answered` holds the raw answers.
+
+    Args:
+        name: the node's name in the tree.
+        questionnaire: the study questionnaire id (e.g. "nars").
+        text: what the robot says when it shows the form.
+        timeout_s: how long to wait for the answers (session clock).
+
+    Raises:
+        ValueError: no `questionnaire`, or `timeout_s` <= 0 (the tree fails to load).
+    """
+
     INPUT_PORTS = ports()
     OUTPUT_PORTS = ports()
 

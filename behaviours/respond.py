@@ -33,6 +33,20 @@ HISTORY_TURNS = 8
 
 
 class Respond(PepperLeaf, register=False):
+    """Ask the policy for a response; RUNNING until it answers or the deadline passes.
+
+    Always SUCCESS with a safe response (module docstring: fallback, then
+    `choose_safe`).
+
+    Args:
+        name: the node's name in the tree.
+        policy: "configured" (the session's policy, sees the affect) or "rules"
+            (the rule-based control policy, never sees it).
+
+    Raises:
+        ValueError: `policy` is not one of `POLICIES` (the tree fails to load).
+    """
+
     INPUT_PORTS = ports(
         topic=PortInformation(str, description="the topic of this turn"),
         user_text=PortInformation(str, description="what the person said"),

@@ -24,6 +24,17 @@ SAM_URL = "pepper-app://sam"
 
 
 class SelfReport(SpeakingLeaf, register=False):
+    """Ask for a SAM rating on the tablet; RUNNING until it arrives or times out.
+
+    SUCCESS in every case (without a tablet or an answer the `sam` port stays
+    unwritten); the timeout is `[runtime] self_report_timeout_s`.
+
+    Args:
+        name: the node's name in the tree.
+        text: what the robot says when it asks.
+        url: the page shown outside a study.
+    """
+
     INPUT_PORTS = ports()
     OUTPUT_PORTS = ports(sam=PortInformation(SamRating, description="the SAM rating"))
 

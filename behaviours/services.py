@@ -56,6 +56,12 @@ class LeafSettings(LeafTiming):
 
 @dataclass
 class Services:
+    """The collaborators every leaf receives in `setup(services=...)`.
+
+    Built by the runtime per session; leaves read it on the tick thread only.
+    `worker` is the one thread on which policy calls run.
+    """
+
     robot: Robot
     clock: Clock
     estimator: AffectEstimator

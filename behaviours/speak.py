@@ -13,6 +13,20 @@ BODY_LANGUAGE = ("contextual", "random", "disabled")
 
 
 class Speak(SpeakingLeaf, register=False):
+    """Say the chosen response; RUNNING until it is spoken, then SUCCESS.
+
+    The response is remembered by the safety filter (no repeats) and recorded as
+    the turn's robot text.
+
+    Args:
+        name: the node's name in the tree.
+        animated: animated speech (gestures while speaking).
+        body_language: one of `BODY_LANGUAGE`.
+
+    Raises:
+        ValueError: unknown `body_language` (the tree fails to load).
+    """
+
     INPUT_PORTS = ports(response=PortInformation(PolicyResponse, description="what to say"))
     OUTPUT_PORTS = ports()
 

@@ -24,6 +24,8 @@ class Form:
 
 
 class TabletForms(Protocol):
+    """A study's tablet forms; both methods may be called from the tick thread."""
+
     def open(self, questionnaire: str) -> Form:
         """Open a fresh form for `questionnaire` (its own one-time ticket)."""
         ...

@@ -14,6 +14,15 @@ from pepper_app.conversation import ANONYMOUS, EndReason
 
 
 class WaitForPerson(PepperLeaf, register=False):
+    """RUNNING until an engaged person is perceived (SUCCESS), FAILURE after the wait.
+
+    The wait is `[runtime] wait_for_person_s`; on FAILURE the conversation ends
+    with `EndReason.NOBODY_CAME`.
+
+    Ports:
+        person_id (out): who was perceived.
+    """
+
     INPUT_PORTS = ports()
     OUTPUT_PORTS = ports(person_id=PortInformation(str, description="who was perceived"))
 

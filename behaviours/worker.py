@@ -16,11 +16,17 @@ T = TypeVar("T")
 
 
 class PolicyWorker:
+    """Runs policy calls one at a time, in order, on one background thread.
+
+    `submit` may be called from any thread; `close` cancels what is still queued.
+    """
+
     def __init__(self) -> None:
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="policy")
         self._last: Future[object] | None = None
 
     def submit(self, fn: Callable[..., T], *args: object) -> Future[T]:
+        """Queue `fn(*args)` behind the earlier calls; its future (errors land in it)."""
         future = self._pool.submit(fn, *args)
         self._last = future  # type: ignore[assignment]
         return future
