@@ -9,8 +9,9 @@ utterance bank (no reference reply). Each policy answers every one through the
 same safety cascade as a live turn (`pepper_app.policy.responder`), the person's
 affect read from their words by the text model (`--affect label` gives the
 policy the true emotion instead). Rows: reference, rules, the embedded GPT
-without and with the coherence ranking term, a PPO-tuned checkpoint (`--ppo`),
-and any `--lm`. Columns (`pepper_app.policy.quality` defines each):
+without and with the coherence ranking term (`--ablate`: with each of its three
+parts alone), a PPO-tuned checkpoint (`--ppo`), and any `--lm` (`smollm2` runs
+SmolLM2-135M-Instruct as the policy). Columns (`pepper_app.policy.quality` defines each):
 
 - ppl: per-token perplexity of the replies under the judge LM (SmolLM2-135M-
   Instruct, given the utterance as the user's chat turn), corpus items only so
@@ -53,6 +54,7 @@ from pepper_app.policy.factory import build_policy
 from pepper_app.policy.responder import Reply, Responder
 from sim.utterances import UtteranceBank
 
+TERMS = ("relevance_weight", "congruence_weight", "fluency_weight")
 TARGETS = {"ppl_ratio": 1.3, "margin_ratio": 0.8, "congruence": 0.9, "p95_ms": 250.0}
 
 
@@ -144,6 +146,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--ppo", type=Path, help="a `policy train` output to add as a row")
     parser.add_argument("--lm", action="append", default=[], help="another LM (repeatable)")
     parser.add_argument("--no-judge", action="store_true", help="skip the judge perplexity")
+    parser.add_argument(
+        "--ablate", action="store_true", help="add rows with one coherence term each"
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--examples", type=int, default=3, help="exchanges shown per policy")
     args = parser.parse_args(argv)
@@ -165,9 +170,13 @@ def main(argv: list[str] | None = None) -> int:
     base = PolicyConfig(candidates=args.candidates, personalise=False)
     setups: list[tuple[str, PolicyConfig]] = [
         ("rules", replace(base, kind="rules")),
-        ("embedded (reward only)", replace(base, relevance_weight=0.0, congruence_weight=0.0)),
+        ("embedded (reward only)", replace(base, **dict.fromkeys(TERMS, 0.0))),
         ("embedded", base),
     ]
+    if args.ablate:
+        for term in TERMS:
+            only = {t: getattr(base, t) if t == term else 0.0 for t in TERMS}
+            setups.append((f"embedded (+{term.split('_')[0]} only)", replace(base, **only)))
     if args.ppo is not None:
         from pepper_app.policy.checkpoint import POLICY_DIR
 

@@ -22,12 +22,14 @@ class PolicyConfig:
     # A served policy (`pepper-app serve policy`): its zenoh endpoint; implies kind "remote".
     remote: str | None = None
     # The coherence ranking term beside the reward (pepper_app.policy.coherence);
-    # both 0 switches it off.
+    # all 0 switches it off.
     relevance_weight: float = 2.0
-    congruence_weight: float = 1.0
+    congruence_weight: float = 3.0
+    fluency_weight: float = 1.0
 
     def validate(self) -> None:
         check_range("[policy]", "deadline_ms", self.deadline_ms, 1.0, 60_000.0)
         check_range("[policy]", "candidates", self.candidates, 1, 16)
         check_range("[policy]", "relevance_weight", self.relevance_weight, 0.0, 100.0)
         check_range("[policy]", "congruence_weight", self.congruence_weight, 0.0, 100.0)
+        check_range("[policy]", "fluency_weight", self.fluency_weight, 0.0, 100.0)

@@ -32,12 +32,12 @@ import torch
 from pepper_app.atomic import atomic_dir, recover_dir
 from pepper_app.dialogue import LearnStats, PolicyContext, PolicyResponse
 from pepper_app.policy.base import Policy
+from pepper_app.policy.chat_format import chat_prompt, uses_chat_template
 from pepper_app.policy.config import PolicyConfig
 from pepper_app.policy.lm import LoadedLM, default_lm_dir, load_lm, parameter_count
 from pepper_app.policy.preference import Embedder, PreferenceModel
 from pepper_app.policy.prompting import (
     MAX_TURNS,
-    emotion_tag,
     prompt_for_context,
     truncate_response,
 )
@@ -70,13 +70,15 @@ def _use_one_thread() -> None:
 
 def _coherence_term(config: PolicyConfig, reading: _SharedReading | None) -> CoherenceTerm | None:
     """The `[policy]` coherence ranking term (None when both weights are 0 or one candidate)."""
-    if config.candidates < 2 or (config.relevance_weight == 0 and config.congruence_weight == 0):
+    weights = (config.relevance_weight, config.congruence_weight, config.fluency_weight)
+    if config.candidates < 2 or not any(weights):
         return None
     from pepper_app.policy.coherence import CoherenceTerm
 
     return CoherenceTerm(
         relevance_weight=config.relevance_weight,
         congruence_weight=config.congruence_weight,
+        fluency_weight=config.fluency_weight,
         emotions=None if reading is None else reading.probabilities,
     )
 
@@ -233,9 +235,14 @@ class GptPolicy(Policy):
     def prompt_ids(self, ctx: PolicyContext) -> tuple[str, list[int]]:
         """The prompt with as many recent turns as fit before the response budget."""
         budget = self._context - self.max_new_tokens
+        chat = uses_chat_template(self.lm.tokenizer)
         for turns in range(MAX_TURNS, -1, -1):
-            prompt = prompt_for_context(ctx, max_turns=turns)
-            ids = self.lm.tokenizer(prompt)["input_ids"]
+            if chat:
+                prompt = chat_prompt(self.lm.tokenizer, ctx, max_turns=turns)
+                ids = self.lm.tokenizer(prompt, add_special_tokens=False)["input_ids"]
+            else:
+                prompt = prompt_for_context(ctx, max_turns=turns)
+                ids = self.lm.tokenizer(prompt)["input_ids"]
             if len(ids) <= budget:
                 return prompt, ids
         return prompt, ids[-budget:]
@@ -278,6 +285,34 @@ class GptPolicy(Policy):
             rows.append(kept)
         return rows
 
+    @torch.no_grad()
+    def candidate_logprobs(self, prompt_ids: Sequence[int], texts: Sequence[str]) -> list[float]:
+        """Mean log-probability per token of each text, and of the eos after it, given the
+        prompt (one batched pass; the coherence term's fluency)."""
+        tokenizer = self.lm.tokenizer
+        ends = [] if self._eos_id is None else [int(self._eos_id)]
+        rows = [tokenizer(" " + t, add_special_tokens=False)["input_ids"] + ends for t in texts]
+        budget = self._context - len(prompt_ids)
+        rows = [r[: max(1, budget)] for r in rows]
+        width = len(prompt_ids) + max(len(r) for r in rows)
+        ids = torch.full((len(rows), width), self._pad_id, dtype=torch.long)
+        mask = torch.zeros((len(rows), width), dtype=torch.long)
+        for i, row in enumerate(rows):
+            seq = list(prompt_ids) + row
+            ids[i, : len(seq)] = torch.tensor(seq)
+            mask[i, : len(seq)] = 1
+        device = self.lm.device
+        logits = self.lm.model(input_ids=ids.to(device), attention_mask=mask.to(device)).logits
+        logp = torch.log_softmax(logits.float(), dim=-1).cpu()
+        start = len(prompt_ids)
+        out: list[float] = []
+        for i, row in enumerate(rows):
+            picked = logp[i, start - 1 : start - 1 + len(row)].gather(
+                -1, torch.tensor(row).unsqueeze(-1)
+            )
+            out.append(float(picked.mean()))
+        return out
+
     def sample(self, prompt_ids: Sequence[int], n: int) -> list[str]:
         """`n` responses to one prompt, each cut after its last complete sentence."""
         return [
@@ -308,7 +343,11 @@ class GptPolicy(Policy):
             scores = [float(s) for s in self.scorer(texts)]
         order = list(range(len(texts)))
         if self.coherence is not None and len(texts) > 1:
-            bonus = self.coherence.bonus(ctx.user_text, emotion_tag(ctx.affect), texts)
+            logprobs = (
+                self.candidate_logprobs(ids, texts) if self.coherence.fluency_weight else None
+            )
+            feeling = None if ctx.affect is None else ctx.affect.fused.probs
+            bonus = self.coherence.bonus(ctx.user_text, feeling, texts, logprobs)
             base = scores if scores is not None else [0.0] * len(texts)
             ranking = [b + s for b, s in zip(bonus, base, strict=True)]
             order.sort(key=lambda i: -ranking[i])

@@ -128,7 +128,7 @@ def test_percentile() -> None:
     assert math.isnan(quality.percentile([], 95))
 
 
-def test_coherence_term_prefers_the_relevant_congruent_candidate() -> None:
+def test_coherence_term_prefers_the_relevant_congruent_fluent_candidate() -> None:
     vectors = {
         "snow": [1.0, 0.0, 0.0],
         "Snow days are the best!": [0.9, 0.1, 0.0],
@@ -140,12 +140,21 @@ def test_coherence_term_prefers_the_relevant_congruent_candidate() -> None:
         rows = np.asarray([vectors[t] for t in texts])
         return rows / np.linalg.norm(rows, axis=1, keepdims=True)
 
+    joy = _probs(joy=1.0)
     term = CoherenceTerm(relevance_weight=1.0, congruence_weight=1.0, encode=encode)
     candidates = list(vectors)[1:]
-    bonus = term.bonus("snow", "joy", candidates)
+    bonus = term.bonus("snow", joy, candidates)
     assert int(np.argmax(bonus)) == 0
     assert bonus[1] == pytest.approx(-1.0)  # irrelevant and sympathy to joy
     assert bonus[2] == pytest.approx(0.0)
+    # the penalty is the expected one under the person's emotion distribution
+    unsure = term.bonus("snow", _probs(joy=0.25, anger=0.75), candidates)
+    assert unsure[1] == pytest.approx(-0.25)
+    assert term.bonus("snow", None, candidates)[1] == pytest.approx(-1.0)  # neutral: sympathy
+    fluent = CoherenceTerm(
+        relevance_weight=0.0, congruence_weight=0.0, fluency_weight=2.0, encode=encode
+    )
+    assert fluent.bonus("snow", joy, candidates, [-0.5, -1.0, -3.0]) == [-1.0, -2.0, -6.0]
     off = CoherenceTerm(relevance_weight=0.0, congruence_weight=0.0, encode=encode)
     assert not off.active
-    assert off.bonus("snow", "joy", candidates) == [0.0, 0.0, 0.0]
+    assert off.bonus("snow", joy, candidates) == [0.0, 0.0, 0.0]
