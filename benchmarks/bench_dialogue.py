@@ -54,7 +54,6 @@ from pepper_app.policy.factory import build_policy
 from pepper_app.policy.responder import Reply, Responder
 from sim.utterances import UtteranceBank
 
-TERMS = ("relevance_weight", "congruence_weight", "fluency_weight")
 TARGETS = {"ppl_ratio": 1.3, "margin_ratio": 0.8, "congruence": 0.9, "p95_ms": 250.0}
 
 
@@ -63,6 +62,13 @@ class Item:
     context: PolicyContext
     emotion: str
     reference: str | None
+
+
+def weighted(config: PolicyConfig, relevance: float, congruence: float, fluency: float) -> PolicyConfig:
+    """`config` with the coherence term's three weights set."""
+    return replace(
+        config, relevance_weight=relevance, congruence_weight=congruence, fluency_weight=fluency
+    )
 
 
 def held_out(n_corpus: int, n_bank: int, seed: int) -> list[Item]:
@@ -170,13 +176,16 @@ def main(argv: list[str] | None = None) -> int:
     base = PolicyConfig(candidates=args.candidates, personalise=False)
     setups: list[tuple[str, PolicyConfig]] = [
         ("rules", replace(base, kind="rules")),
-        ("embedded (reward only)", replace(base, **dict.fromkeys(TERMS, 0.0))),
+        ("embedded (reward only)", weighted(base, 0.0, 0.0, 0.0)),
         ("embedded", base),
     ]
     if args.ablate:
-        for term in TERMS:
-            only = {t: getattr(base, t) if t == term else 0.0 for t in TERMS}
-            setups.append((f"embedded (+{term.split('_')[0]} only)", replace(base, **only)))
+        rel, cong, flu = base.relevance_weight, base.congruence_weight, base.fluency_weight
+        setups += [
+            ("embedded (+relevance only)", weighted(base, rel, 0.0, 0.0)),
+            ("embedded (+congruence only)", weighted(base, 0.0, cong, 0.0)),
+            ("embedded (+fluency only)", weighted(base, 0.0, 0.0, flu)),
+        ]
     if args.ppo is not None:
         from pepper_app.policy.checkpoint import POLICY_DIR
 
