@@ -64,7 +64,9 @@ class Item:
     reference: str | None
 
 
-def weighted(config: PolicyConfig, relevance: float, congruence: float, fluency: float) -> PolicyConfig:
+def weighted(
+    config: PolicyConfig, relevance: float, congruence: float, fluency: float
+) -> PolicyConfig:
     """`config` with the coherence term's three weights set."""
     return replace(
         config, relevance_weight=relevance, congruence_weight=congruence, fluency_weight=fluency
