@@ -7,6 +7,12 @@ from dataclasses import dataclass, replace
 
 @dataclass(frozen=True)
 class Capabilities:
+    """One flag per feature a leaf may rely on; True means the backend offers it.
+
+    Leaves check a flag before using the feature (e.g. no tablet: skip the form)
+    instead of catching the error a missing service would raise.
+    """
+
     speech: bool = True
     animated_speech: bool = True
     speech_recognition: bool = True

@@ -18,6 +18,8 @@ from pepper_app.configfile import from_table
 
 @dataclass(frozen=True)
 class BackendSpec:
+    """Where a backend lives: its robot class and its config class, by module path."""
+
     module: str
     robot_class: str
     config_module: str
@@ -50,6 +52,11 @@ def _spec(backend: str) -> BackendSpec:
 
 
 def config_class(backend: str) -> type[RobotConfig]:
+    """The config dataclass of `backend` (its `[robot.<backend>]` table), imported lazily.
+
+    Raises:
+        BackendUnavailable: the backend is unknown or its modules cannot be imported.
+    """
     spec = _spec(backend)
     cls: type[RobotConfig] = _load(spec.config_module, spec.config_class, backend)
     return cls
@@ -61,8 +68,18 @@ def make_config(backend: str, table: dict[str, Any], where: str) -> RobotConfig:
 
 
 def make_robot(backend: str, config: RobotConfig, clock: Clock, **options: Any) -> Robot:
-    """The backend's robot on `config`; `options` are backend-specific keyword
-    arguments of its constructor (e.g. the NAOqi backend's `listen`)."""
+    """Build the backend's robot on `config`, not yet connected.
+
+    Args:
+        backend: a key of `BACKENDS`.
+        config: the validated `[robot.<backend>]` table (`make_config`).
+        clock: the session clock.
+        **options: backend-specific constructor keywords (e.g. the NAOqi backend's
+            `listen`).
+
+    Raises:
+        BackendUnavailable: the backend is unknown or cannot be imported.
+    """
     spec = _spec(backend)
     cls: type[Robot] = _load(spec.module, spec.robot_class, backend)
     return cls(config, clock, **options)

@@ -11,6 +11,8 @@ from dataclasses import dataclass, field
 
 @dataclass(frozen=True)
 class PersonPose:
+    """One person in the room: metres and radians in the world frame, affect in [-1, 1]."""
+
     person_id: str
     x: float
     y: float
@@ -22,6 +24,8 @@ class PersonPose:
 
 @dataclass(frozen=True)
 class WorldSnapshot:
+    """The room at time `t`: the robot's pose, the people, walls as (x0, y0, x1, y1)."""
+
     t: float
     robot_x: float
     robot_y: float

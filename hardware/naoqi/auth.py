@@ -8,6 +8,8 @@ from __future__ import annotations
 
 
 class UserTokenAuthenticator:
+    """Answers the handshake with `{'user', 'token'}`; it expects no further challenge."""
+
     def __init__(self, user: str, token: str) -> None:
         self._user = user
         self._token = token

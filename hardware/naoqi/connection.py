@@ -293,7 +293,8 @@ class Connection:
 
         Subscriptions attach before the session hooks run, so an event raised while
         a hook catches up (who is already there?) is delivered, not lost between
-        the hook's query and the subscription."""
+        the hook's query and the subscription.
+        """
         generation = link.generation
         session = link.session
         session.disconnected.connect(lambda reason: self._lost(generation, str(reason)))

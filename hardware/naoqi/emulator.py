@@ -327,8 +327,11 @@ class NaoqiEmulator(FaultInjection, PeopleScript, RemoteAudio):
             return bool(self.asr_subscribers) and not self.asr_paused
 
     def asr_changed(self) -> None:
-        """Tell the backing whether the robot now listens (ASR subscribed and unpaused,
-        or the microphone streamed to a client)."""
+        """Tell the backing whether the robot now listens.
+
+        It listens while ASR is subscribed and unpaused, or while the microphone
+        streams to a client.
+        """
         if self._backing is not None:
             self._backing.robot_listens(self.asr_running() or self.audio_clients())
 

@@ -55,6 +55,8 @@ class Service:
 
 @qi.multiThreaded()
 class ALMemory(Service):
+    """Key/value store and events: `getData` of an unknown key fails as on NAOqi."""
+
     NAME = "ALMemory"
 
     @api(qi.Dynamic, (qi.String,))
@@ -91,6 +93,8 @@ class MemorySubscriber:
 
 @qi.multiThreaded()
 class ALTextToSpeech(Service):
+    """Plain speech: `say` blocks for the utterance's duration; `stopAll` cuts it short."""
+
     NAME = "ALTextToSpeech"
 
     @api(qi.Void, (qi.String,))
@@ -133,6 +137,8 @@ class ALTextToSpeech(Service):
 
 @qi.multiThreaded()
 class ALAnimatedSpeech(Service):
+    """Speech with `^start(animation)` annotations; body language must be a known mode."""
+
     NAME = "ALAnimatedSpeech"
 
     @api(qi.Void, (qi.String,), name="say")
@@ -161,6 +167,8 @@ class ALAnimatedSpeech(Service):
 
 @qi.multiThreaded()
 class ALMotion(Service):
+    """Wake-up and rest (rest crouches); no locomotion."""
+
     NAME = "ALMotion"
 
     @api(qi.Void, ())
@@ -183,6 +191,8 @@ class ALMotion(Service):
 
 @qi.multiThreaded()
 class ALRobotPosture(Service):
+    """Named postures; `goToPosture` returns False while the robot rests."""
+
     NAME = "ALRobotPosture"
     POSTURES = ("Stand", "StandInit", "StandZero", "Crouch")
 
@@ -206,6 +216,8 @@ class ALRobotPosture(Service):
 
 @qi.multiThreaded()
 class ALLeds(Service):
+    """LED groups (`GROUPS`); intensities must lie in [0, 1]."""
+
     NAME = "ALLeds"
     GROUPS = ("FaceLeds", "ChestLeds", "EarLeds", "AllLeds")
 
@@ -228,6 +240,8 @@ class ALLeds(Service):
 
 @qi.multiThreaded()
 class ALSpeechRecognition(Service):
+    """Word spotting on the core's vocabulary; the vocabulary is set only while paused."""
+
     NAME = "ALSpeechRecognition"
 
     @api(qi.Void, (qi.String,))
@@ -271,6 +285,8 @@ class ALSpeechRecognition(Service):
 
 @qi.multiThreaded()
 class ALAudioDevice(Service):
+    """Microphone streaming to remote clients (16 kHz mono or 48 kHz), see `emulator_audio`."""
+
     NAME = "ALAudioDevice"
 
     @api(qi.Void, (qi.String, qi.Int32, qi.Int32, qi.Int32))
@@ -292,6 +308,8 @@ class ALAudioDevice(Service):
 
 @qi.multiThreaded()
 class ALPeoplePerception(Service):
+    """Who is visible (the scripted or simulated people's ids)."""
+
     NAME = "ALPeoplePerception"
 
     @api(qi.List(qi.Int32), ())
@@ -305,6 +323,8 @@ class ALPeoplePerception(Service):
 
 @qi.multiThreaded()
 class ALFaceCharacteristics(Service):
+    """Face analysis: True for a visible person (its values land in ALMemory)."""
+
     NAME = "ALFaceCharacteristics"
 
     @api(qi.Bool, (qi.Int32,))
@@ -314,6 +334,8 @@ class ALFaceCharacteristics(Service):
 
 @qi.multiThreaded()
 class ALMood(Service):
+    """The engaged person's state as ALMood reports it (valence, attention, ...)."""
+
     NAME = "ALMood"
 
     @api(qi.Dynamic, ())
@@ -323,6 +345,8 @@ class ALMood(Service):
 
 @qi.multiThreaded()
 class ALVoiceEmotionAnalysis(Service):
+    """Voice emotion events while at least one client is subscribed."""
+
     NAME = "ALVoiceEmotionAnalysis"
 
     @api(qi.Void, (qi.String,))
@@ -336,6 +360,8 @@ class ALVoiceEmotionAnalysis(Service):
 
 @qi.multiThreaded()
 class ALTabletService(Service):
+    """The tablet's web view: `showWebview` fetches http(s) pages for real."""
+
     NAME = "ALTabletService"
 
     @api(qi.Bool, (qi.String,), name="showWebview")
@@ -355,6 +381,8 @@ class ALTabletService(Service):
 
 @qi.multiThreaded()
 class ALAutonomousLife(Service):
+    """Autonomous life states (`STATES`); "disabled" also puts the robot to rest."""
+
     NAME = "ALAutonomousLife"
     STATES = ("solitary", "interactive", "disabled", "safeguard")
 

@@ -32,6 +32,7 @@ SUBSCRIBER = "PepperApp"
 
 
 def person_key(person_id: int, leaf: str) -> str:
+    """The ALMemory key of one of a person's values, e.g. `person_key(3, "Valence")`."""
     return f"PeoplePerception/Person/{person_id}/{leaf}"
 
 
@@ -84,9 +85,12 @@ class PerceptionTracker:
         self._work.put(("arrived", (person_id, self._clock.now())))
 
     def on_session(self) -> None:
-        """Catch up on a new session: who is already there (arrivals raised before we
-        subscribed are never repeated), who left meanwhile, and voice emotion analysis
-        (its subscription does not survive a reconnection)."""
+        """Catch up on a new session: who is there, who left, voice emotion analysis.
+
+        Arrivals raised before we subscribed are never repeated, so the visible
+        people are queried; voice emotion analysis is subscribed again because its
+        subscription does not survive a reconnection.
+        """
         if self._conn.has("ALPeoplePerception"):
             visible = {
                 int(p) for p in self._conn.call("ALPeoplePerception", "getVisiblePeopleList")

@@ -45,8 +45,10 @@ def retire(obj: Any) -> None:
 
 @atexit.register
 def _release_retired() -> None:
-    """Destroy retired sessions while the interpreter can still run their callbacks,
-    and give libqi's threads a moment to finish releasing Python objects."""
+    """Destroy retired sessions at exit, while the interpreter can still run callbacks.
+
+    libqi's threads get a moment to finish releasing Python objects.
+    """
     if _RETIRED:
         _RETIRED.clear()
         time.sleep(0.05)

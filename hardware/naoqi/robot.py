@@ -66,6 +66,13 @@ class _Utterance:
 
 
 class NaoqiRobot(Robot):
+    """Pepper over libqi (NAOqi 2.5 or 2.9): the `Robot` interface on a live link.
+
+    The connection reconnects by itself; calls while the link is down raise
+    `RobotNotConnected`. Events arrive on libqi's threads and are queued for
+    `poll_events` on the tick thread.
+    """
+
     backend = "naoqi"
 
     def __init__(
@@ -77,7 +84,11 @@ class NaoqiRobot(Robot):
         stt: SpeechStream | None = None,
         stt_engine: str = "custom",
     ) -> None:
-        """Args:
+        """Build the backend; nothing connects until `connect()`.
+
+        Args:
+            config: `[robot.naoqi]`.
+            clock: the session clock.
             listen: `[listen]`; its engine (loaded here, before any connection)
                 hears free speech. None, or engine "wordspot": word spotting only.
             stt: a ready speech stream instead of `listen`'s engine (tests).
