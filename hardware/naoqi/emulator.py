@@ -18,6 +18,7 @@ import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
+from urllib.parse import urlsplit
 
 from hardware.naoqi.config import QiLogLevel
 from hardware.naoqi.emulator_audio import RemoteAudio
@@ -31,6 +32,9 @@ from hardware.naoqi.emulator_services import (
 )
 from hardware.naoqi.emulator_voice import ROBOT_VOICE, Microphone
 from hardware.naoqi.qilog import import_qi
+
+ROBOT_PAGES_HOST = "198.18.0.1"
+"""The address of the robot's own web server as its tablet sees it (installed apps' pages)."""
 
 log = logging.getLogger(__name__)
 
@@ -56,7 +60,7 @@ class Backing(Protocol):
 
     def robot_listens(self, listening: bool) -> None: ...
 
-    def robot_shows(self, url: str | None) -> None: ...
+    def robot_shows(self, url: str | None, page: str | None = None) -> None: ...
 
     def detach(self) -> None: ...
 
@@ -124,6 +128,8 @@ class NaoqiEmulator(FaultInjection, PeopleScript, RemoteAudio):
         self.posture = "Crouch"
         self.leds: dict[str, tuple[float, float, float]] = {}
         self.tablet_url: str | None = None
+        self.tablet_loads: list[tuple[str, bool]] = []
+        """Every http(s) page showWebview fetched, and whether it loaded."""
         self.life_state = life_state
         self.asr_language = "English"
         self.asr_vocabulary: list[str] = []
@@ -310,10 +316,27 @@ class NaoqiEmulator(FaultInjection, PeopleScript, RemoteAudio):
         if speeches and self._backing is not None:
             self._backing.robot_stopped()
 
-    def show_page(self, url: str | None) -> None:
+    def show_page(self, url: str | None) -> bool:
+        """Show `url` (None hides). An http(s) page served off the robot (a laptop's
+        study server) is fetched for real, as the tablet's browser would; False
+        (nothing shown) unless it is 200 and HTML. Pages on the robot's own address
+        (its installed apps, `ROBOT_PAGES_HOST`) are shown as they are."""
+        page = None
+        if (
+            url is not None
+            and url.startswith(("http://", "https://"))
+            and urlsplit(url).hostname != ROBOT_PAGES_HOST
+        ):
+            from hardware.naoqi.emulator_tablet import fetch_page
+
+            page = fetch_page(url)
+            self.tablet_loads.append((url, page is not None))
+            if page is None:
+                return False
         self.tablet_url = url
         if self._backing is not None:
-            self._backing.robot_shows(url)
+            self._backing.robot_shows(url, page)
+        return True
 
     @property
     def speaking(self) -> bool:

@@ -366,8 +366,7 @@ class ALTabletService(Service):
 
     @api(qi.Bool, (qi.String,), name="showWebview")
     def showWebview(self, url: str) -> bool:
-        self.core.show_page(url)
-        return True
+        return self.core.show_page(url)
 
     @api(qi.Bool, ())
     def hideWebview(self) -> bool:

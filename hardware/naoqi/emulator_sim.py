@@ -36,6 +36,8 @@ from pepper_app.observations import FaceObservation
 from pepper_app.speech.synth import voice_for
 
 STEP_S = 0.02
+FORM_DELAY_S = 1.0
+"""How long the simulated person reads a tablet form before answering (sim seconds)."""
 
 
 def expression_properties(face: FaceObservation) -> list[float]:
@@ -87,6 +89,8 @@ class SimBacking:
         self._thread: threading.Thread | None = None
         self._last_affect: Affect | None = None
         self.heard: list[str] = []
+        self.form_posts: list[tuple[str, int]] = []
+        """(questionnaire, HTTP status) of every form the simulated person posted."""
 
     @property
     def sim(self) -> Any:
@@ -122,8 +126,35 @@ class SimBacking:
     def robot_listens(self, listening: bool) -> None:
         self._call(lambda: self._sim.listen(None) if listening else self._sim.stop_listening())
 
-    def robot_shows(self, url: str | None) -> None:
+    def robot_shows(self, url: str | None, page: str | None = None) -> None:
+        """Show a page to the simulated person: a study form is answered, others shown.
+
+        A fetched study form is answered over HTTP by the simulated person (after
+        `FORM_DELAY_S` of reading, on its own thread); any other page goes to the sim.
+        """
+        from hardware.naoqi.emulator_tablet import page_data
+
+        data = None if page is None else page_data(page)
+        if url is not None and data is not None:
+            threading.Thread(
+                target=self._answer_form, args=(url, data), name="emulator-tablet", daemon=True
+            ).start()
+            return
         self._call(lambda: self._sim.show_tablet(url) if url else self._sim.hide_tablet())
+
+    def _answer_form(self, url: str, data: dict[str, Any]) -> None:
+        from hardware.naoqi.emulator_tablet import answer_page, post_answers
+
+        if self._stop.wait(FORM_DELAY_S / self.speed) or self._sim is None:
+            return
+        snapshot = self._sim.world_snapshot()
+        person = snapshot.people[0] if snapshot.people else None
+        valence = person.valence if person else 0.0
+        arousal = person.arousal if person else 0.0
+        rng = np.random.default_rng([self.config.seed, len(self.form_posts)])
+        answers = answer_page(data, valence, arousal, rng)
+        status = post_answers(url, data, answers)
+        self.form_posts.append((str(data.get("questionnaire", "")), status))
 
     def _call(self, action: Any) -> None:
         if self._sim is None:

@@ -13,6 +13,7 @@ from __future__ import annotations
 import logging
 import re
 import threading
+import time
 from collections import deque
 from collections.abc import Sequence
 from typing import Any
@@ -43,6 +44,8 @@ TABLET_INPUT = "PepperApp/TabletInput"
 TEXT_STARTED = "ALTextToSpeech/TextStarted"
 TEXT_DONE = "ALTextToSpeech/TextDone"
 SELF_REPORT = "PepperApp/SelfReport"
+SHOW_PAGE_TRIES = 3
+SHOW_PAGE_RETRY_S = 0.5
 
 # Gestures are played as animation annotations of ALAnimatedSpeech.
 ANIMATIONS: dict[str, str] = {
@@ -379,8 +382,14 @@ class NaoqiRobot(Robot):
     def show_tablet(self, url: str) -> None:
         if not self._capabilities.tablet:
             raise RobotServiceMissing("this robot has no ALTabletService: cannot show a page")
-        if not self._conn.call("ALTabletService", "showWebview", url):
-            raise RobotError(f"the tablet refused to show {url}")
+        # showWebview is False while the tablet cannot load the page (its Wi-Fi
+        # still joining, the server not up yet): retry a few times before giving up.
+        for attempt in range(SHOW_PAGE_TRIES):
+            if self._conn.call("ALTabletService", "showWebview", url):
+                return
+            if attempt + 1 < SHOW_PAGE_TRIES:
+                time.sleep(SHOW_PAGE_RETRY_S)
+        raise RobotError(f"the tablet could not show {url} (tried {SHOW_PAGE_TRIES} times)")
 
     @requires_connection
     def hide_tablet(self) -> None:

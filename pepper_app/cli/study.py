@@ -57,6 +57,7 @@ def add_parser(sub: Any) -> None:
     run.add_argument("--token", help="NAOqi 2.9 token")
     run.add_argument("--host", help="tablet server address (default [tablet] host)")
     run.add_argument("--port", type=int, help="tablet server port (0 = any free port)")
+    run.add_argument("--config", type=Path, metavar="FILE.toml", help="configuration file")
     run.set_defaults(handler=_run)
 
     sim = verbs.add_parser("simulate", help="run every participant on the simulator")
@@ -107,9 +108,16 @@ def _init(args: argparse.Namespace) -> int:
 
 def _run(args: argparse.Namespace) -> int:
     from pepper_app.cli.output import emit_json
+    from pepper_app.config import load_config
+    from pepper_app.errors import UsageError
     from pepper_app.study.design import load_study
     from pepper_app.study.runner import run_participant
 
+    if args.config is not None and not args.config.is_file():
+        raise UsageError(f"--config {args.config}: no such file (expected a TOML file)")
+    for flag in ("url", "user", "token"):
+        if args.backend != "naoqi" and getattr(args, flag) is not None:
+            raise UsageError(f"--{flag} is for the naoqi backend (this run uses {args.backend})")
     study = load_study(args.study_dir)
     result = run_participant(
         study,
@@ -120,6 +128,7 @@ def _run(args: argparse.Namespace) -> int:
         host=args.host,
         port=args.port,
         out=sys.stdout,
+        config=load_config(args.config),
     )
     sys.stdout.write(
         f"participant {result['participant']} ({result['condition']}): {result['status']}, "

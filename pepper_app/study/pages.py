@@ -109,7 +109,15 @@ def render_questionnaire(q: Questionnaire, token: str) -> str:
         items = "".join(_sam_item(q, item) for item in q.items)
     else:
         items = "".join(_likert_item(q, item, n) for n, item in enumerate(q.items, 1))
-    data = {"token": token, "questionnaire": q.id, "items": list(q.item_ids), "required": True}
+    data = {
+        "token": token,
+        "questionnaire": q.id,
+        "items": list(q.item_ids),
+        "required": True,
+        "min": q.minimum,
+        "max": q.maximum,
+        "dimensions": {i.id: i.dimension for i in q.items if i.dimension},
+    }
     # Safe inside <script>: no "</" can close the tag early.
     page_json = json.dumps(data).replace("</", "<\\/")
     values = {

@@ -130,8 +130,12 @@ def run_participant(
     host: str | None = None,
     port: int | None = None,
     out: TextIO | None = None,
+    config: Any = None,
 ) -> dict[str, Any]:
     """Run `participant` from the first step not done; returns a summary dict.
+
+    `config` (an `AppConfig`, default the built-in one) supplies everything but the
+    tree, turns, seed, participant id and policy kind, which come from the study.
 
     Raises:
         UsageError: unknown participant, or finished without `again`.
@@ -182,15 +186,18 @@ def run_participant(
                 forms = StudyForms(
                     server, participant, session, settings.public_host, fill if simulated else None
                 )
-                config = AppConfig().with_runtime(
+                base = config if config is not None else AppConfig()
+                session_config = base.with_runtime(
                     tree=tree,
                     turns=study.turns,
                     seed=(study.seed * 1009 + index * 31 + session) % 2**31,
                     user_id=participant,
                 )
-                config = replace(
-                    config,
-                    policy=replace(config.policy, kind="gpt" if study.policy == "gpt" else "rules"),
+                session_config = replace(
+                    session_config,
+                    policy=replace(
+                        session_config.policy, kind="gpt" if study.policy == "gpt" else "rules"
+                    ),
                 )
                 overrides = dict(robot_overrides or {})
                 if simulated:
@@ -208,7 +215,7 @@ def run_participant(
                     db.use_store(runtime.store)
 
                 try:
-                    return run_session(config, options, out=out, prepare=inject)
+                    return run_session(session_config, options, out=out, prepare=inject)
                 finally:
                     db.use_store(None)
 
