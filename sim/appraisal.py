@@ -391,8 +391,10 @@ class UtteranceFeatures:
     incongruent: float | None = None
 
     def topic_for(self, persona: Persona) -> str | None:
-        """The topic this persona hears: their favourite of those mentioned most, else
-        the current one."""
+        """The topic this persona hears.
+
+        Their favourite of the topics mentioned most, else the current one.
+        """
         if not self.topics:
             return self.current_topic
         return max(self.topics, key=persona.topic_pref)

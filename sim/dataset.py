@@ -45,6 +45,12 @@ SAMPLE_GAP_S = 60.0
 
 @dataclass(frozen=True)
 class MultimodalSample:
+    """One simulated turn: the person's true affect and what each modality observed.
+
+    `emotion`, `valence` and `arousal` are the ground truth; `pepper` holds the
+    robot's own estimates of the person's affect (noisy, as Pepper's are).
+    """
+
     persona: str
     person_id: str
     emotion: str
@@ -90,11 +96,12 @@ def generate_samples(
     *,
     people_per_persona: int = PEOPLE_PER_PERSONA,
 ) -> list[MultimodalSample]:
-    """`n_per_persona` samples for each persona (all of them by default), spread over
-    `people_per_persona` individuals each; the same arguments give the same samples.
+    """Draw `n_per_persona` samples for each persona (all of them by default).
 
-    Person ids ("<persona>-s<seed>-<k>") differ between seeds because the people
-    do: a held-out seed is a set of unseen individuals."""
+    They are spread over `people_per_persona` individuals each; the same arguments
+    give the same samples. Person ids ("<persona>-s<seed>-<k>") differ between
+    seeds because the people do: a held-out seed is a set of unseen individuals.
+    """
     names = list(PERSONAS) if personas is None else list(personas)
     unknown = [p for p in names if p not in PERSONAS]
     if unknown:

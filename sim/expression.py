@@ -67,8 +67,10 @@ def nearest_emotion(valence: float, arousal: float) -> str:
 
 
 def intensity(emotion: str, valence: float, arousal: float) -> float:
-    """How strongly (0..1) the affect expresses its emotion: its distance from neutral
-    relative to the emotion's own circumplex point."""
+    """How strongly (0..1) the affect expresses its emotion.
+
+    Its distance from neutral, relative to the emotion's own circumplex point.
+    """
     ev, ea = CIRCUMPLEX[emotion]
     full = math.hypot(ev, ea)
     return 0.0 if full == 0 else min(1.0, math.hypot(valence, arousal) / full)
@@ -116,6 +118,21 @@ def face(
     rng: np.random.Generator,
     distance_m: float = 1.2,
 ) -> FaceObservation:
+    """What a face camera would measure of this person's affect at time `t`.
+
+    Args:
+        t: the session time of the observation.
+        person_id: who is observed.
+        phys: the individual's neutral face and expressivity.
+        valence: their affect, in [-1, 1].
+        arousal: their affect, in [-1, 1].
+        rng: the noise source (seeded by the caller).
+        distance_m: distance to the robot; farther faces are noisier and less
+            confident.
+
+    Returns:
+        A `FaceObservation` with every feature clipped to its `FACE_RANGES`.
+    """
     emotion = nearest_emotion(valence, arousal)
     k = intensity(emotion, valence, arousal) * phys.expressivity
     proto = FACE_PROTOTYPES[emotion]
@@ -141,6 +158,19 @@ def body(
     arousal: float,
     rng: np.random.Generator,
 ) -> BodyObservation:
+    """What body tracking would measure: motion from arousal, openness and lean from valence.
+
+    Args:
+        t: the session time of the observation.
+        person_id: who is observed.
+        phys: the individual's neutral posture.
+        valence: their affect, in [-1, 1].
+        arousal: their affect, in [-1, 1].
+        rng: the noise source (seeded by the caller).
+
+    Returns:
+        A `BodyObservation` with motion and openness in [0, 1], lean in [-1, 1].
+    """
     motion = 0.3 + 0.18 * arousal + float(rng.normal(0.0, 0.12))
     openness = phys.openness + 0.12 * valence + float(rng.normal(0.0, 0.15))
     lean = phys.lean + 0.12 * valence + float(rng.normal(0.0, 0.2))
@@ -163,6 +193,20 @@ def voice(
     duration_s: float,
     rng: np.random.Generator,
 ) -> VoiceObservation:
+    """What voice analysis would measure of an utterance spoken in this affect.
+
+    Args:
+        t: the session time of the observation.
+        person_id: who spoke.
+        phys: the individual's voice (pitch, loudness, rate).
+        valence: their affect, in [-1, 1].
+        arousal: their affect, in [-1, 1] (raises pitch, loudness and rate).
+        duration_s: how long they spoke (at least 0.1 s is reported).
+        rng: the noise source (seeded by the caller).
+
+    Returns:
+        A `VoiceObservation` with every value clipped to its `VOICE_RANGES`.
+    """
     pitch = phys.pitch_hz * (1.0 + 0.18 * arousal + 0.03 * valence + float(rng.normal(0.0, 0.04)))
     spread = phys.pitch_hz * (0.09 + 0.06 * arousal + 0.015 * valence) + float(rng.normal(0.0, 3.0))
     energy = phys.energy_db + 7.0 * arousal + float(rng.normal(0.0, 2.0))

@@ -40,6 +40,8 @@ def _clip1(x: float) -> float:
 
 @dataclass(frozen=True)
 class Reply:
+    """What a simulated person says: the line, its topic and emotion, how long it takes."""
+
     text: str
     topic: str
     emotion: str
@@ -132,9 +134,11 @@ class SimHuman:
         return TOPICS[int(self.rng.choice(len(TOPICS), p=weights / weights.sum()))]
 
     def reply(self, t: float) -> Reply:
-        """What they say now: a bank line on the topic they want, in their current emotion
-        (sometimes in neutral words, as often as the persona hides feelings). Moving
-        off the current topic, they say so first."""
+        """What they say now: a bank line on the topic they want, in their emotion.
+
+        Sometimes the line is in neutral words (as often as the persona hides
+        feelings). Moving off the current topic, they say so first.
+        """
         self.settle(t)
         previous = self.current_topic
         topic = self._reply_topic()

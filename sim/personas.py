@@ -1,5 +1,4 @@
-"""Who the simulated visitors are: what they like to talk about and how they like
-to be talked to.
+"""Who the simulated visitors are: what they talk about and how they like to be talked to.
 
 Preferences are in [-1, 1] (dislike .. like). `style_prefs` weigh the style
 features `sim.appraisal` reads off each robot utterance, over
@@ -22,6 +21,13 @@ from pepper_app.policy.vocabulary import STYLES, TOPICS
 
 @dataclass(frozen=True)
 class Persona:
+    """One kind of visitor (module docstring for the fields' meaning and ranges).
+
+    Raises:
+        ValueError: on construction, when `topic_prefs` or `style_prefs` do not
+            cover exactly `TOPICS` or `STYLES`.
+    """
+
     name: str
     description: str
     topic_prefs: dict[str, float]

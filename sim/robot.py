@@ -361,8 +361,11 @@ class SimRobot(Robot):
             self._at(t + LEAVE_FALLBACK_S, self._leave)
 
     def _spotted(self, text: str) -> str:
-        """What word spotting hears: a vocabulary word the reply contains, else the
-        one the person's mood picks (yes/no by valence)."""
+        """What word spotting hears of `text`.
+
+        A vocabulary word the reply contains, else the one the person's mood picks
+        (yes/no by valence).
+        """
         if self.vocabulary is None:
             return text
         lowered = text.lower()

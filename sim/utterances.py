@@ -24,6 +24,8 @@ DEFAULT_BANK = Path(__file__).parent / "data" / "utterances.jsonl"
 
 @dataclass(frozen=True)
 class Line:
+    """One line of the utterance bank: what a person may say on a topic in an emotion."""
+
     topic: str
     emotion: str
     text: str

@@ -1,5 +1,6 @@
-"""The room: a top-down pymunk world with walls, a door, the robot's base and the
-people who walk in, stay for the conversation and walk out.
+"""The room: a top-down pymunk world with walls, a door, the robot and its visitors.
+
+The people walk in, stay for the conversation and walk out.
 
 The robot perceives a person when they are within `PERCEPTION_RANGE_M` and no
 wall blocks the straight line between them (a `segment_query_first` that only
@@ -41,6 +42,8 @@ Point = tuple[float, float]
 
 
 class Phase(Enum):
+    """Where a visitor is in their visit; GONE is final."""
+
     OUTSIDE = "outside"
     ENTERING = "entering"
     STAYING = "staying"
@@ -189,8 +192,11 @@ class World:
         return self.space.segment_query_first(ROBOT_XY, target, 0.0, _WALLS_ONLY) is None
 
     def hide(self, person_id: str, duration_s: float) -> None:
-        """Keep the person out of the robot's perception for `duration_s` from now
-        (looking away, someone walking between them), wherever they stand."""
+        """Keep the person out of the robot's perception for `duration_s` from now.
+
+        It stands for looking away or someone walking between them, wherever they
+        stand.
+        """
         self._hidden_until[person_id] = self.t + duration_s
 
     def perceives(self, person_id: str) -> bool:
@@ -211,8 +217,10 @@ class World:
         return math.atan2(ROBOT_XY[1] - y, ROBOT_XY[0] - x)
 
     def faces_robot(self, person_id: str) -> bool:
-        """True when the robot is within 90 degrees of where the person faces (their
-        face is visible to the robot's camera)."""
+        """Whether the person's face is visible to the robot's camera.
+
+        True when the robot is within 90 degrees of where the person faces.
+        """
         x, y = self.visitors[person_id].position
         toward = math.atan2(ROBOT_XY[1] - y, ROBOT_XY[0] - x)
         off = (self.heading(person_id) - toward + math.pi) % (2 * math.pi) - math.pi
