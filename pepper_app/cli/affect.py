@@ -1,7 +1,6 @@
 """`pepper-app affect train|eval|text`: the MELD-trained text emotion model.
 
 Examples:
-
     pepper-app affect train --meld ../shared/data/meld --out models/text --epochs 4
     pepper-app affect eval --meld ../shared/data/meld --split dev --json
     pepper-app affect text "I can't believe you did that!"
@@ -21,6 +20,7 @@ SPLITS = ("train", "dev", "test")
 
 
 def add_parser(sub: Any) -> None:
+    """Register `pepper-app affect train|eval|text` and its options on the sub-parsers `sub`."""
     parser = sub.add_parser(
         "affect",
         help="train, evaluate and run the MELD text emotion model",
@@ -111,6 +111,18 @@ def _layer_list(text: str) -> tuple[int, ...]:
 
 
 def run(args: argparse.Namespace) -> int:
+    """Dispatch to `run_train`, `run_eval` or `run_text` by sub-verb.
+
+    Args:
+        args: the parsed command line of `pepper-app affect`.
+
+    Returns:
+        The process exit code: 0 on success.
+
+    Raises:
+        PepperAppError: from the libraries it drives; `main` prints it on one line
+            and exits with its code.
+    """
     handler = {"train": run_train, "eval": run_eval, "text": run_text}[args.affect_verb]
     return handler(args)
 
@@ -159,6 +171,12 @@ def _train_command(args: argparse.Namespace) -> str:
 
 
 def run_train(args: argparse.Namespace) -> int:
+    """Train the text emotion model on MELD into `--out`, with its model card.
+
+    Raises:
+        DataError: `--out` exists and is not a directory, or the MELD CSVs are
+            missing or malformed.
+    """
     from pepper_app.affect.meld import load_meld, split_path
     from pepper_app.affect.text import PACKAGED_ENCODER, TextAffectModel
     from pepper_app.cli.output import emit_json
@@ -320,6 +338,12 @@ def _evaluate(model: Any, utterances: Any, *, progress: bool) -> Any:
 
 
 def run_eval(args: argparse.Namespace) -> int:
+    """Evaluate a text model on a MELD split; `--json` ends with the metrics.
+
+    Raises:
+        UsageError: `--confusion` is not a .png file name.
+        DataError: the split's CSV is missing or malformed.
+    """
     from pepper_app.affect.meld import load_meld, split_path
     from pepper_app.affect.metrics import plot_confusion
     from pepper_app.affect_types import EMOTIONS
@@ -355,6 +379,11 @@ def run_eval(args: argparse.Namespace) -> int:
 
 
 def run_text(args: argparse.Namespace) -> int:
+    """Print the text model's emotion and (valence, arousal) for one utterance.
+
+    Raises:
+        UsageError: the text is empty.
+    """
     from pepper_app.affect.circumplex import affect_reward
     from pepper_app.affect_types import EMOTIONS
     from pepper_app.cli.output import emit_json

@@ -30,6 +30,7 @@ def _names(text: str) -> list[str]:
 
 
 def add_parser(sub: Any) -> None:
+    """Register `pepper-app certs` and its options on the sub-parsers `sub`."""
     parser = sub.add_parser(
         "certs",
         help="make a CA and per-robot/server certificates for zenoh TLS",
@@ -55,6 +56,19 @@ def add_parser(sub: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    """Write the lab CA (created once) and the asked-for certificates.
+
+    Args:
+        args: the parsed command line of `pepper-app certs`.
+
+    Returns:
+        The process exit code: 0 on success.
+
+    Raises:
+        UsageError: no names given, a name given twice, or `--days` outside 1..3650.
+        PepperAppError: from the libraries it drives; `main` prints it on one line
+            and exits with its code.
+    """
     from pepper_app.cli.output import emit_json
     from pepper_app.serve.acl import fleet_acl
     from pepper_app.serve.certs import DEFAULT_HOSTS, ensure_ca, issue

@@ -24,6 +24,7 @@ from pepper_app.errors import UsageError
 
 
 def add_parser(sub: Any) -> None:
+    """Register `pepper-app chat` and its options on the sub-parsers `sub`."""
     parser = sub.add_parser(
         "chat",
         help="talk to the response policy in the terminal (Ctrl-D ends)",
@@ -45,6 +46,19 @@ def _read(prompt: str) -> str | None:
 
 
 def run(args: argparse.Namespace) -> int:
+    """Hold a conversation with the policy on stdin/stdout until end of input.
+
+    Args:
+        args: the parsed command line of `pepper-app chat`.
+
+    Returns:
+        The process exit code: 0 on success.
+
+    Raises:
+        UsageError: an unknown `--topic`.
+        PepperAppError: from the libraries it drives; `main` prints it on one line
+            and exits with its code.
+    """
     from pepper_app.cli.output import emit_json
     from pepper_app.policy.quality import percentile
     from pepper_app.policy.vocabulary import TOPICS

@@ -24,6 +24,7 @@ from pepper_app.errors import PepperAppError, UsageError
 
 
 def add_parser(sub: Any) -> None:
+    """Register `pepper-app emulate` and its options on the sub-parsers `sub`."""
     parser = sub.add_parser(
         "emulate",
         help="serve a NAOqi emulator (fake Pepper over libqi) backed by the simulator",
@@ -60,6 +61,19 @@ def _check(args: argparse.Namespace) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    """Serve the emulated Pepper until Ctrl-C or `--duration`.
+
+    Args:
+        args: the parsed command line of `pepper-app emulate`.
+
+    Returns:
+        The process exit code: 0 on success.
+
+    Raises:
+        UsageError: a malformed `--listen` address, `--speed` or `--duration` <= 0.
+        PepperAppError: from the libraries it drives; `main` prints it on one line
+            and exits with its code.
+    """
     _check(args)
     from hardware.naoqi.emulator import NaoqiEmulator
     from hardware.naoqi.emulator_sim import SimBacking

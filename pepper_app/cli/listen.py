@@ -27,6 +27,7 @@ ENGINE_CHOICES = ("pocketsphinx", "whisper", "vosk")
 
 
 def add_parser(sub: Any) -> None:
+    """Register `pepper-app listen transcribe|build-lm` and its options on the sub-parsers `sub`."""
     parser = sub.add_parser(
         "listen",
         help="transcribe a WAV file; build the domain language model",
@@ -92,6 +93,19 @@ def _strings(value: Any) -> list[str]:
 
 
 def run(args: argparse.Namespace) -> int:
+    """Transcribe audio files or build a speech language model, by sub-verb.
+
+    Args:
+        args: the parsed command line of `pepper-app listen`.
+
+    Returns:
+        The process exit code: 0 on success.
+
+    Raises:
+        UsageError: `--general-words` < 0.
+        PepperAppError: from the libraries it drives; `main` prints it on one line
+            and exits with its code.
+    """
     if args.listen_verb == "build-lm":
         return _build(args)
     return _transcribe(args)

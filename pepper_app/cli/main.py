@@ -41,6 +41,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The `pepper-app` parser with every verb of `VERBS` (each module imported here)."""
     parser = _Parser(
         prog="pepper-app",
         description="Behaviour-tree runtime for emotion-aware conversation on Pepper.",
@@ -55,6 +56,15 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run one `pepper-app` command line; the exit code, never a traceback.
+
+    Args:
+        argv: the arguments after the program name (None: `sys.argv[1:]`).
+
+    Returns:
+        The verb's exit code; a `PepperAppError`'s own code (its message printed
+        on one line), 130 on Ctrl-C.
+    """
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

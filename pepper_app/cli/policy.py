@@ -14,6 +14,7 @@ SUBVERBS: tuple[str, ...] = ("pretrain", "train", "eval", "respond")
 
 
 def add_parser(sub: Any) -> None:
+    """Register `pepper-app policy pretrain|train|eval|respond` on the sub-parsers `sub`."""
     parser = sub.add_parser(
         "policy",
         help="pretrain, PPO-train and evaluate the GPT response policy",

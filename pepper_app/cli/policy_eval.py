@@ -1,9 +1,9 @@
-"""`pepper-app policy eval`: the tuned policy against its reference on held-out contexts.
+r"""`pepper-app policy eval`: the tuned policy against its reference on held-out contexts.
 
 Examples::
 
     pepper-app policy eval --model runs/ppo --json
-    pepper-app policy eval --model runs/ppo/policy --lm pepper_app/policy/models/tiny-gpt \\
+    pepper-app policy eval --model runs/ppo/policy --lm pepper_app/policy/models/tiny-gpt \
         --contexts meld:../shared/data/meld --n 128
 
 Both models answer the same held-out prompts (the corpus' held-out split, or
@@ -25,6 +25,7 @@ from pepper_app.errors import UsageError
 
 
 def add_parser(sub: Any) -> None:
+    """Register `pepper-app policy eval` and its options on the sub-parsers `sub`."""
     parser = sub.add_parser(
         "eval",
         help="mean psychological reward and KL of a tuned policy vs its reference LM",
@@ -76,6 +77,20 @@ def _user_line(prompt: str) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    """Compare the tuned policy with its reference LM on held-out contexts.
+
+    Args:
+        args: the parsed command line of `pepper-app policy eval`.
+
+    Returns:
+        The process exit code: 0 on success.
+
+    Raises:
+        UsageError: `--model` is neither a `policy train` output nor a model
+            directory, or a count is out of range.
+        PepperAppError: from the libraries it drives; `main` prints it on one line
+            and exits with its code.
+    """
     for name in ("n", "batch"):
         if getattr(args, name) < 1:
             raise UsageError(f"--{name} {getattr(args, name)}: expected an integer >= 1")

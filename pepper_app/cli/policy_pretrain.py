@@ -1,8 +1,8 @@
-"""`pepper-app policy pretrain`: rebuild the embedded LM (tokenizer + tiny GPT-2) from a corpus.
+r"""`pepper-app policy pretrain`: rebuild the embedded LM (tokenizer + tiny GPT-2) from a corpus.
 
 Example::
 
-    nice pepper-app policy pretrain --corpus pepper_app/policy/data/dialogue.jsonl \\
+    nice pepper-app policy pretrain --corpus pepper_app/policy/data/dialogue.jsonl \
         --out pepper_app/policy/models/tiny-gpt --steps 400 --seed 0 --json
 """
 
@@ -15,6 +15,7 @@ from typing import Any
 
 
 def add_parser(sub: Any) -> None:
+    """Register `pepper-app policy pretrain` and its options on the sub-parsers `sub`."""
     parser = sub.add_parser(
         "pretrain",
         help="train the embedded tokenizer and small GPT-2 on the dialogue corpus",
@@ -41,6 +42,19 @@ def add_parser(sub: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    """Rebuild the tokenizer and the tiny GPT-2 from the corpus into `--out`.
+
+    Args:
+        args: the parsed command line of `pepper-app policy pretrain`.
+
+    Returns:
+        The process exit code: 0 on success.
+
+    Raises:
+        UsageError: `--steps` or `--batch` is not positive.
+        PepperAppError: from the libraries it drives; `main` prints it on one line
+            and exits with its code.
+    """
     from dataclasses import replace
 
     from pepper_app.cli.output import emit_json

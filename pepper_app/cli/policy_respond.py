@@ -1,8 +1,8 @@
-"""`pepper-app policy respond`: the policy's answer to each line of a file (or stdin).
+r"""`pepper-app policy respond`: the policy's answer to each line of a file (or stdin).
 
 Examples::
 
-    printf 'I just got back from Lisbon!\\nfood\\tMy favourite cafe closed.\\n' \\
+    printf 'I just got back from Lisbon!\nfood\tMy favourite cafe closed.\n' \
         | pepper-app policy respond --json
     pepper-app policy respond --policy rules --input lines.txt
     pepper-app policy respond --model runs/ppo --input lines.txt
@@ -49,6 +49,7 @@ def add_policy_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def add_parser(sub: Any) -> None:
+    """Register `pepper-app policy respond` and its options on the sub-parsers `sub`."""
     parser = sub.add_parser(
         "respond",
         help="answer each line of a file or stdin with the policy (JSON lines)",
@@ -128,6 +129,21 @@ def parse_line(line: str, number: int) -> tuple[str | None, str]:
 
 
 def run(args: argparse.Namespace) -> int:
+    """Print the policy's response to each context line of the input.
+
+    Args:
+        args: the parsed command line of `pepper-app policy respond`.
+
+    Returns:
+        The process exit code: 0 on success.
+
+    Raises:
+        UsageError: `--model` or `--config` does not name what it should.
+        DataError: the input cannot be read, holds no utterance, or names an
+            unknown topic.
+        PepperAppError: from the libraries it drives; `main` prints it on one line
+            and exits with its code.
+    """
     from pepper_app.cli.output import emit_json
     from pepper_app.policy.quality import percentile
 

@@ -1,10 +1,10 @@
-"""`pepper-app policy train`: stage-1 PPO of the GPT policy on the psychological reward.
+r"""`pepper-app policy train`: stage-1 PPO of the GPT policy on the psychological reward.
 
 Examples::
 
     nice pepper-app policy train --steps 60 --batch 16 --out runs/ppo --json
     pepper-app policy train --steps 120 --out runs/ppo --resume
-    pepper-app policy train --lm gpt2 --contexts meld:../shared/data/meld \\
+    pepper-app policy train --lm gpt2 --contexts meld:../shared/data/meld \
         --kl fixed --beta 0.05 --reward lm --meld ../shared/data/meld --out runs/ppo-gpt2
 
 Contexts are prompts in the corpus format (`corpus`: the shipped dialogue
@@ -38,6 +38,7 @@ REWARDS = ("minilm", "lm")
 
 
 def add_parser(sub: Any) -> None:
+    """Register `pepper-app policy train` and its options on the sub-parsers `sub`."""
     parser = sub.add_parser(
         "train",
         help="PPO-tune the GPT policy on the psychological reward (KL-penalised)",
@@ -171,6 +172,7 @@ def build_reward(
 
 
 def plot_history(history: Sequence[dict[str, float]], path: Path) -> None:
+    """Plot each `PLOTTED` statistic against the PPO step into the PNG at `path`."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -194,6 +196,19 @@ def _mean(values: Sequence[float]) -> float:
 
 
 def run(args: argparse.Namespace) -> int:
+    """Run PPO on the policy and save checkpoints, the history and its plot.
+
+    Args:
+        args: the parsed command line of `pepper-app policy train`.
+
+    Returns:
+        The process exit code: 0 on success.
+
+    Raises:
+        UsageError: a count or size out of range (module docstring).
+        PepperAppError: from the libraries it drives; `main` prints it on one line
+            and exits with its code.
+    """
     _check_args(args)
     parse_contexts(args.contexts)
     import torch

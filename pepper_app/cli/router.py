@@ -26,6 +26,7 @@ from pepper_app.errors import UsageError
 
 
 def add_parser(sub: Any) -> None:
+    """Register `pepper-app router` and its options on the sub-parsers `sub`."""
     parser = sub.add_parser(
         "router",
         help="run a zenoh router between robots and model servers",
@@ -46,6 +47,19 @@ def add_parser(sub: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    """Run a zenoh router on its JSON5 config until Ctrl-C or `--duration`.
+
+    Args:
+        args: the parsed command line of `pepper-app router`.
+
+    Returns:
+        The process exit code: 0 on success.
+
+    Raises:
+        UsageError: `--config` is missing or `--duration` <= 0.
+        PepperAppError: from the libraries it drives; `main` prints it on one line
+            and exits with its code.
+    """
     if args.config is not None and not args.config.is_file():
         raise UsageError(f"--config {args.config}: no such file (expected a JSON5 file)")
     if args.duration is not None and not args.duration > 0:

@@ -56,6 +56,7 @@ def _seed(text: str) -> int:
 
 
 def add_parser(sub: Any) -> None:
+    """Register `pepper-app run` and its options on the sub-parsers `sub`."""
     parser = sub.add_parser(
         "run",
         help="hold one conversation (simulator by default) and record it",
@@ -130,6 +131,19 @@ def _check_args(args: argparse.Namespace, backend: str) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    """Hold one conversation with the configured backend, tree and policy.
+
+    Args:
+        args: the parsed command line of `pepper-app run`.
+
+    Returns:
+        The process exit code: 0 on success.
+
+    Raises:
+        UsageError: contradicting or malformed options (`--record`, `--db`).
+        PepperAppError: from the libraries it drives; `main` prints it on one line
+            and exits with its code.
+    """
     from dataclasses import replace
 
     from hardware.factory import config_class

@@ -30,6 +30,7 @@ from pepper_app.errors import UsageError
 
 
 def add_parser(sub: Any) -> None:
+    """Register `pepper-app serve` and its options on the sub-parsers `sub`."""
     parser = sub.add_parser(
         "serve",
         help="serve the policy or affect model over zenoh; serve status lists what is alive",
@@ -87,6 +88,19 @@ def _config(args: argparse.Namespace) -> Any:
 
 
 def run(args: argparse.Namespace) -> int:
+    """Host the policy or affect service over zenoh until Ctrl-C or `--duration`.
+
+    Args:
+        args: the parsed command line of `pepper-app serve`.
+
+    Returns:
+        The process exit code: 0 on success.
+
+    Raises:
+        UsageError: `--config` is missing or `--duration` <= 0.
+        PepperAppError: from the libraries it drives; `main` prints it on one line
+            and exits with its code.
+    """
     if args.duration is not None and not args.duration > 0:
         raise UsageError(f"--duration {args.duration}: expected a number of seconds > 0")
     config = _config(args)

@@ -26,6 +26,7 @@ _TURN_HEADER = ["turn", "topic", "emotion", "valence", "reward", "source", "user
 
 
 def add_parser(sub: Any) -> None:
+    """Register `pepper-app sessions list|show|export` and its options on the sub-parsers `sub`."""
     from pepper_app.store import DEFAULT_DB_PATH
 
     parser = sub.add_parser(
@@ -85,6 +86,18 @@ def _number(value: object, fmt: str = "+.2f") -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    """List, show or export stored sessions, by sub-verb.
+
+    Args:
+        args: the parsed command line of `pepper-app sessions`.
+
+    Returns:
+        The process exit code: 0 on success.
+
+    Raises:
+        PepperAppError: from the libraries it drives; `main` prints it on one line
+            and exits with its code.
+    """
     from pepper_app.cli.output import emit_json
     from pepper_app.store import SessionStore
 

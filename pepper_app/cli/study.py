@@ -28,6 +28,7 @@ from pepper_app.cli.run import _positive_int, _seed
 
 
 def add_parser(sub: Any) -> None:
+    """Register `pepper-app study` and its options on the sub-parsers `sub`."""
     parser = sub.add_parser(
         "study",
         help="run a user study (init, run, simulate, export, report)",

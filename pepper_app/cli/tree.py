@@ -25,6 +25,7 @@ from typing import Any
 
 
 def add_parser(sub: Any) -> None:
+    """Register `pepper-app tree list|show|leaves|models` on the sub-parsers `sub`."""
     parser = sub.add_parser(
         "tree",
         help="list, show and check behaviour trees",
@@ -59,6 +60,19 @@ def add_parser(sub: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    """List, check and show the trees, or describe the leaves, by sub-verb.
+
+    Args:
+        args: the parsed command line of `pepper-app tree`.
+
+    Returns:
+        The process exit code: 0 on success.
+
+    Raises:
+        UsageError: an output file cannot be written.
+        PepperAppError: from the libraries it drives; `main` prints it on one line
+            and exits with its code.
+    """
     from pepper_app.cli.output import emit_json
     from trees import TREES_DIR, tree_names
 
