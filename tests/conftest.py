@@ -1,5 +1,6 @@
-"""Fixtures shared by every test package: a virtual clock, seeded randomness, and a
-child process that takes SIGINT."""
+"""Fixtures shared by every test package: a virtual clock, seeded randomness, a
+child process that takes SIGINT, the shipped text model (loaded once per run) and a
+tiny byte-level tokenizer trained here (nothing downloaded)."""
 
 from __future__ import annotations
 
@@ -9,8 +10,19 @@ from collections.abc import Callable
 
 import numpy as np
 import pytest
+from tokenizers import Tokenizer, decoders, models, pre_tokenizers, trainers
+from transformers import PreTrainedTokenizerFast
 
+from pepper_app.affect.text import TextAffectModel
 from pepper_app.clock import VirtualClock
+
+EOS = "<|endoftext|>"
+TOKENIZER_TEXT = [
+    "Robot: Shall we talk about travel? User: I just got back from Lisbon!",
+    "Robot: What a lovely day. User: yes, a lovely day at the park.",
+    "Robot: Do you have a pet? User: a cat and a dog, and a fish.",
+    "Robot: I am sorry to hear that. User: thanks, it was a hard week.",
+]
 
 
 @pytest.fixture
@@ -37,3 +49,25 @@ def interruptible() -> Callable[[], None]:
     the background the Ctrl-C tests' children ignored the signal.
     """
     return _default_sigint
+
+
+@pytest.fixture(scope="session")
+def text_model() -> TextAffectModel:
+    """The shipped MiniLM text emotion model, loaded once for the whole run (read-only)."""
+    return TextAffectModel.load_default()
+
+
+@pytest.fixture(scope="session")
+def tiny_tokenizer() -> PreTrainedTokenizerFast:
+    """A 300-token byte-level BPE tokenizer with `<|endoftext|>` as BOS/EOS (no pad)."""
+    tok = Tokenizer(models.BPE())
+    tok.pre_tokenizer = pre_tokenizers.ByteLevel(add_prefix_space=False)
+    tok.decoder = decoders.ByteLevel()
+    trainer = trainers.BpeTrainer(
+        vocab_size=300,
+        special_tokens=[EOS],
+        initial_alphabet=pre_tokenizers.ByteLevel.alphabet(),
+        show_progress=False,
+    )
+    tok.train_from_iterator(TOKENIZER_TEXT * 4, trainer=trainer)
+    return PreTrainedTokenizerFast(tokenizer_object=tok, eos_token=EOS, bos_token=EOS)

@@ -17,21 +17,19 @@ import rerun.chunk as rc
 
 from pepper_app.affect.base import AffectEstimator
 from pepper_app.affect.config import AffectConfig
-from pepper_app.affect.factory import TextModel, build_estimator, load_text_model
+from pepper_app.affect.factory import build_estimator
+from pepper_app.affect.text import TextAffectModel
 from pepper_app.config import AppConfig, RuntimeConfig
 from pepper_app.launch import NO_RECORD, LaunchOptions, run_session
 from pepper_app.policy.config import PolicyConfig
 from pepper_app.runner import Runtime, SessionSummary
 from pepper_app.store import SessionStore
 
-TEXT_MODEL: list[TextModel] = []
-
 
 @pytest.fixture
-def estimator() -> AffectEstimator:
-    if not TEXT_MODEL:
-        TEXT_MODEL.append(load_text_model(AffectConfig()))
-    return build_estimator(AffectConfig(), text_model=TEXT_MODEL[0])
+def estimator(text_model: TextAffectModel) -> AffectEstimator:
+    """A fresh fusion estimator per session, sharing the run's text model."""
+    return build_estimator(AffectConfig(), text_model=text_model)
 
 
 def _session(

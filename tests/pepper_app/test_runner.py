@@ -19,7 +19,8 @@ from py_trees.common import Status
 
 from pepper_app.affect.base import AffectEstimator
 from pepper_app.affect.config import AffectConfig
-from pepper_app.affect.factory import TextModel, build_estimator, load_text_model
+from pepper_app.affect.factory import build_estimator
+from pepper_app.affect.text import TextAffectModel
 from pepper_app.config import AppConfig, RuntimeConfig
 from pepper_app.dialogue import PolicyContext, PolicyResponse
 from pepper_app.launch import NO_RECORD, LaunchOptions, run_session
@@ -29,15 +30,11 @@ from pepper_app.runner import Runtime, SessionSummary
 from pepper_app.store import SessionStore
 from sim.personas import PERSONAS
 
-TEXT_MODEL: list[TextModel | None] = []
-
 
 @pytest.fixture
-def estimator() -> AffectEstimator:
-    """A fresh fusion estimator per session, sharing one loaded text model."""
-    if not TEXT_MODEL:
-        TEXT_MODEL.append(load_text_model(AffectConfig()))
-    return build_estimator(AffectConfig(), text_model=TEXT_MODEL[0])
+def estimator(text_model: TextAffectModel) -> AffectEstimator:
+    """A fresh fusion estimator per session, sharing the run's text model."""
+    return build_estimator(AffectConfig(), text_model=text_model)
 
 
 def session(
@@ -100,12 +97,12 @@ def test_whole_session(tmp_path: Path, estimator: AffectEstimator, tree: str, pe
         assert "(SAM)" in transcript
 
 
-def test_same_seed_same_conversation(tmp_path: Path, estimator: AffectEstimator) -> None:
+def test_same_seed_same_conversation(tmp_path: Path, text_model: TextAffectModel) -> None:
     def conversation(seed: int, sub: str) -> list[tuple[str, str, str]]:
         (tmp_path / sub).mkdir()
         summary, _ = session(
             tmp_path / sub,
-            build_estimator(AffectConfig(), text_model=TEXT_MODEL[0]),
+            build_estimator(AffectConfig(), text_model=text_model),
             seed=seed,
             persona="empath",
         )

@@ -172,9 +172,9 @@ def test_bad_model_directories(tmp_path: Path) -> None:
         TextAffectModel.load(tmp_path / "m")
 
 
-@pytest.fixture(scope="module")
-def default_model() -> TextAffectModel:
-    return TextAffectModel.load_default()
+@pytest.fixture
+def default_model(text_model: TextAffectModel) -> TextAffectModel:
+    return text_model
 
 
 def test_shipped_model_works_out_of_the_box(default_model: TextAffectModel) -> None:

@@ -7,7 +7,6 @@ from pathlib import Path
 
 import pytest
 import torch
-from tokenizers import Tokenizer, decoders, models, pre_tokenizers, trainers
 from transformers import GPT2Config, GPT2LMHeadModel, PreTrainedTokenizerFast
 
 from pepper_app.errors import PepperAppError
@@ -23,25 +22,14 @@ from pepper_app.training.pretrain import EOS, train_tokenizer
 _TEXT = ["[topic: pets] [mood: joy]\nUser: My cat is lovely.\nRobot: How nice! What is her name?"]
 
 
-def _gpt2_style_tokenizer() -> PreTrainedTokenizerFast:
-    """Byte-level BPE whose only special token is eos, as GPT-2's."""
-    tok = Tokenizer(models.BPE())
-    tok.pre_tokenizer = pre_tokenizers.ByteLevel(add_prefix_space=False)
-    tok.decoder = decoders.ByteLevel()
-    trainer = trainers.BpeTrainer(
-        vocab_size=300,
-        special_tokens=[EOS],
-        initial_alphabet=pre_tokenizers.ByteLevel.alphabet(),
-        show_progress=False,
-    )
-    tok.train_from_iterator(_TEXT * 8, trainer=trainer)
-    return PreTrainedTokenizerFast(tokenizer_object=tok, eos_token=EOS, bos_token=EOS)
-
-
-def _save_tiny(directory: Path, *, pad: str | None) -> Path:
-    """A random 1-layer GPT-2 and a byte-level tokenizer; `pad` None leaves it without one."""
+def _save_tiny(
+    directory: Path, *, pad: str | None, gpt2_style: PreTrainedTokenizerFast | None = None
+) -> Path:
+    """A random 1-layer GPT-2 and a byte-level tokenizer; `pad` None saves `gpt2_style`
+    (the shared tiny tokenizer: eos is its only special token, as GPT-2's)."""
     if pad is None:
-        tok = _gpt2_style_tokenizer()
+        assert gpt2_style is not None
+        tok = gpt2_style
     else:
         tok = train_tokenizer(_TEXT * 8, vocab_size=300)
         if pad == EOS:
@@ -95,8 +83,10 @@ def test_loading_fuses_the_activations(tmp_path: Path) -> None:
     assert not any(isinstance(m, NewGELUActivation) for m in lm.model.modules())
 
 
-def test_a_tokenizer_without_pad_gets_a_distinct_one(tmp_path: Path) -> None:
-    directory = _save_tiny(tmp_path / "m", pad=None)
+def test_a_tokenizer_without_pad_gets_a_distinct_one(
+    tmp_path: Path, tiny_tokenizer: PreTrainedTokenizerFast
+) -> None:
+    directory = _save_tiny(tmp_path / "m", pad=None, gpt2_style=tiny_tokenizer)
     before = GPT2LMHeadModel.from_pretrained(directory).get_input_embeddings().weight.shape[0]
     lm = load_lm(directory, device="cpu")
     tok = lm.tokenizer

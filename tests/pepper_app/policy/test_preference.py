@@ -31,10 +31,8 @@ GUSHING = [
 
 
 @pytest.fixture(scope="module")
-def embed():
-    from pepper_app.affect.text import TextAffectModel
-
-    return TextAffectModel.load_default().embed
+def embed(text_model):
+    return text_model.embed
 
 
 def _introvert(embed) -> PreferenceModel:
