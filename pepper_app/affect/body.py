@@ -107,6 +107,11 @@ def body_features(sequence: np.ndarray, dt_s: float) -> tuple[float, float, floa
 def body_observation(
     sequence: np.ndarray, dt_s: float, *, t: float, person_id: str, confidence: float = 1.0
 ) -> BodyObservation:
+    """The `BodyObservation` of a pose sequence (`body_features`), stamped `t` for `person_id`.
+
+    Raises:
+        ValueError: the sequence has no usable frame.
+    """
     motion_energy, openness, lean = body_features(sequence, dt_s)
     return BodyObservation(
         t=t,

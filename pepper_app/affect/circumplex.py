@@ -63,7 +63,10 @@ def va(emotion: str, sentiment: str | None = None) -> tuple[float, float]:
 
 
 def reward(emotion: str, sentiment: str | None = None) -> float:
-    """r = sign * sqrt(A^2 + V^2) of one emotion (surprise signed by `sentiment`)."""
+    """The circumplex reward of one emotion: sign * sqrt(A^2 + V^2).
+
+    Surprise takes its sign from `sentiment`.
+    """
     _check_emotion(emotion)
     valence, arousal = CIRCUMPLEX[emotion]
     sign = surprise_sign_of(sentiment) if emotion == "surprise" else SIGN[emotion]

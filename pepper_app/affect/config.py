@@ -13,13 +13,26 @@ from pepper_app.errors import ConfigError
 
 @dataclass(frozen=True)
 class AffectConfig:
+    """The `[affect]` table: which estimators run and how their readings are fused.
+
+    Attributes:
+        fusion: the fusion level ("decision", "feature" or "model").
+        text_model: the text model directory (None: the packaged model).
+        modalities: the modalities estimated, each one of `MODALITIES`.
+        min_confidence: readings below it are left out of the fusion.
+        fusion_model: the directory of the fitted fusion (None: the packaged one).
+        baseline_frames: frames of a person's face/body that set their neutral baseline.
+        remote: a served text model's zenoh endpoint (`pepper-app serve affect`).
+
+    `validate()` raises `ConfigError` naming the field and the expectation.
+    """
+
     fusion: Literal["decision", "feature", "model"] = "decision"
     text_model: Path | None = None
     modalities: tuple[str, ...] = ("text", "face", "body", "voice", "pepper")
     min_confidence: float = 0.05
     fusion_model: Path | None = None
     baseline_frames: int = 60
-    # A served text model (`pepper-app serve affect`): its zenoh endpoint.
     remote: str | None = None
 
     def validate(self) -> None:

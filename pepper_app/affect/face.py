@@ -144,6 +144,11 @@ def face_features(landmarks: np.ndarray) -> tuple[float, ...]:
 def face_observation(
     landmarks: np.ndarray, *, t: float, person_id: str, confidence: float = 1.0
 ) -> FaceObservation:
+    """The `FaceObservation` of one face mesh (`face_features`), stamped `t` for `person_id`.
+
+    Raises:
+        ValueError: `landmarks` is not a (468|478, 2|3) mesh.
+    """
     values = dict(zip(FACE_FEATURES, face_features(landmarks), strict=True))
     return FaceObservation(t=t, person_id=person_id, confidence=confidence, **values)
 

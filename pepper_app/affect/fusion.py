@@ -66,6 +66,7 @@ used where no trust fitted on data (`decision.json`, see fusion_train) is shippe
 
 
 def input_dim(modality: str) -> int:
+    """The width of a modality's fusion input: its features plus its affect estimate."""
     return FEATURE_DIMS[modality] + AFFECT_DIM
 
 
@@ -135,8 +136,11 @@ class DecisionFusion(Fusion):
 
     @classmethod
     def load(cls, directory: Path) -> DecisionFusion:
-        """Trust fitted on data (`decision.json`) when `directory` has it, else `TRUST`;
-        the per-modality calibrators in `decision.safetensors` when it has them."""
+        """Load the decision fusion fitted into `directory`, or the built-in one.
+
+        Trust is read from `decision.json` when `directory` has it, else `TRUST`;
+        the per-modality calibrators from `decision.safetensors` when it has them.
+        """
         path = directory / "decision.json"
         if not path.is_file():
             return cls()
@@ -183,8 +187,10 @@ class DecisionFusion(Fusion):
         )
 
     def calibrated(self, modality: str, reading: ModalityReading) -> ModalityReading:
-        """The reading with its estimate recalibrated (as it is without a calibrator);
-        the modality's own confidence is kept, since it says how well it saw the person."""
+        """The reading with its estimate recalibrated (unchanged without a calibrator).
+
+        The modality's own confidence is kept, since it says how well it saw the person.
+        """
         net = self.calibration.get(modality)
         if net is None:
             return reading

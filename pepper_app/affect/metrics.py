@@ -13,6 +13,8 @@ from pepper_app.affect_types import EMOTIONS
 
 @dataclass(frozen=True)
 class ClassificationReport:
+    """Scores of `n` predictions; `confusion[i, j]` counts true class i predicted as j."""
+
     n: int
     accuracy: float
     weighted_f1: float

@@ -120,6 +120,7 @@ def turn_confidence(confidences: np.ndarray, saturation_frames: float = 3.0) -> 
 
 
 def softmax(logits: np.ndarray) -> np.ndarray:
+    """Probabilities of a 1-D logit vector (shifted by its maximum: no overflow)."""
     shifted = logits - np.max(logits)
     e = np.exp(shifted)
     result: np.ndarray = e / e.sum()
