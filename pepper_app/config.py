@@ -112,8 +112,11 @@ class RuntimeConfig(LeafTiming):
 
 @dataclass(frozen=True)
 class OutputConfig:
-    """Where sessions are kept. None: `<runs_dir>/sessions.sqlite` (appended to) and
-    `<runs_dir>/<tree>-<persona>-<time>.rrd`."""
+    """Where sessions are kept (the `[output]` table).
+
+    None means the default: `<runs_dir>/sessions.sqlite` (appended to) and
+    `<runs_dir>/<tree>-<persona>-<time>.rrd`.
+    """
 
     db: Path | None = None
     record: Path | None = None
@@ -122,6 +125,13 @@ class OutputConfig:
 
 @dataclass(frozen=True)
 class AppConfig:
+    """The whole configuration file: one field per table, validated as a whole.
+
+    `backend` picks the robot; `robot_tables` holds the raw `[robot.<backend>]`
+    tables, validated by the backend's own config class (`hardware.factory`);
+    `source` is the file it was read from (None for defaults).
+    """
+
     runtime: RuntimeConfig = field(default_factory=RuntimeConfig)
     reward: RewardConfig = field(default_factory=RewardConfig)
     output: OutputConfig = field(default_factory=OutputConfig)

@@ -41,6 +41,8 @@ class TurnDraft:
 
 @dataclass(frozen=True)
 class Said:
+    """Note: someone said `text` at session time `t`."""
+
     t: float
     speaker: Literal["user", "robot"]
     text: str
@@ -48,6 +50,8 @@ class Said:
 
 @dataclass(frozen=True)
 class AffectEstimated:
+    """Note: the person's affect was estimated, with its circumplex reward."""
+
     t: float
     affect: FusedAffect
     reward: float
@@ -55,6 +59,8 @@ class AffectEstimated:
 
 @dataclass(frozen=True)
 class Learned:
+    """Note: the policy learnt from a reaction scored `score`; what the update did."""
+
     t: float
     score: float
     stats: LearnStats
@@ -62,16 +68,22 @@ class Learned:
 
 @dataclass(frozen=True)
 class ResponseChosen:
+    """Note: the response the robot will say, and the candidates the safety filter rejected."""
+
     t: float
     response: PolicyResponse
     rejected: tuple[str, ...] = ()
-    # The rule-based fallback (or a last-resort safe line) spoke instead of the policy;
-    # a safety rejection answered by the policy's own next candidate is not one.
     fell_back: bool = False
+    """The rule-based fallback (or a last-resort safe line) spoke instead of the policy.
+
+    A safety rejection answered by the policy's own next candidate is not one.
+    """
 
 
 @dataclass(frozen=True)
 class SelfReported:
+    """Note: a SAM rating was taken (valence and arousal on 1..9)."""
+
     t: float
     valence: int
     arousal: int
@@ -79,14 +91,19 @@ class SelfReported:
 
 @dataclass(frozen=True)
 class TurnCompleted:
+    """Note: a turn closed; `turn` is its final record, ready to be stored."""
+
     t: float
     turn: TurnDraft
 
 
 @dataclass(frozen=True)
 class PersonAbsence:
-    """The engaged person went unseen ("lost"), was perceived again ("back", as
-    `person`) or stayed unseen past the grace ("gone"); `unseen_s` so far."""
+    """Note: the engaged person went unseen, came back, or stayed unseen too long.
+
+    `phase` is "lost", "back" (perceived again, as `person`) or "gone" (unseen past
+    the grace); `unseen_s` is how long they have been unseen so far.
+    """
 
     t: float
     phase: Literal["lost", "back", "gone"]
@@ -97,6 +114,7 @@ class PersonAbsence:
 Note = (
     Said | AffectEstimated | Learned | ResponseChosen | SelfReported | TurnCompleted | PersonAbsence
 )
+
 
 class EndReason(StrEnum):
     """Why a conversation ended. The first reason given wins; each maps to a status.

@@ -14,6 +14,8 @@ from pepper_app.affect_types import FusedAffect
 
 @dataclass(frozen=True)
 class DialogueTurn:
+    """One line of the dialogue history: who said it and what."""
+
     speaker: Literal["user", "robot"]
     text: str
 

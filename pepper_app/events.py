@@ -14,6 +14,8 @@ from pepper_app.observations import BodyObservation, FaceObservation, VoiceObser
 
 @dataclass(frozen=True)
 class PersonArrived:
+    """Someone came into perception, `distance_m` from the robot."""
+
     t: float
     person_id: str
     distance_m: float
@@ -21,14 +23,19 @@ class PersonArrived:
 
 @dataclass(frozen=True)
 class PersonLeft:
+    """Someone the robot perceived is no longer there."""
+
     t: float
     person_id: str
 
 
 @dataclass(frozen=True)
 class Heard:
-    """Recognised speech: the phrase, the recogniser's confidence in [0, 1] and, for
-    free speech, the speech-to-text engine that heard it ("" for word spotting)."""
+    """Recognised speech: the phrase and the recogniser's confidence in [0, 1].
+
+    For free speech `engine` names the speech-to-text engine that heard it ("" for
+    word spotting).
+    """
 
     t: float
     text: str
@@ -39,8 +46,11 @@ class Heard:
 
 @dataclass(frozen=True)
 class HeardPartial:
-    """The person is still speaking: the recogniser's hypothesis so far ("" as speech
-    starts). Listeners wait while these arrive; the final words come as `Heard`."""
+    """The person is still speaking: the recogniser's hypothesis so far.
+
+    The text is "" as speech starts. Listeners wait while these arrive; the final
+    words come as `Heard`.
+    """
 
     t: float
     text: str
@@ -86,6 +96,8 @@ class RobotAffect:
 
 @dataclass(frozen=True)
 class ConnectionChanged:
+    """The robot link went up or down; `reason` says why it went down."""
+
     t: float
     connected: bool
     reason: str = ""

@@ -90,15 +90,17 @@ def _text_model(estimator: AffectEstimator) -> TextAffectModel | None:
 
 
 def torch_threads(config: AppConfig, tree_uses_policy: bool, backend: str) -> int:
-    """`[runtime] torch_threads`, or for 0 (auto): every core for a simulated session
-    on the virtual clock without a GPT policy, one thread otherwise.
+    """The torch thread count of a session: `[runtime] torch_threads`, or auto for 0.
+
+    Auto is every core for a simulated session on the virtual clock without a GPT
+    policy, and one thread otherwise.
 
     One thread keeps the session's threads from oversubscribing the cores: a GPT
     policy samples on its worker beside the tick thread, and on the wall clock the
     robot link's threads (and the NAOqi emulator's, in tests) run beside it while
     every tick is due on time. A virtual-clock session without an LM (the rule
     policy, the baseline tree) is a batch computation whose text model runs
-    alone: two threads made the simulator's real-time factor 1.15x higher on 2 cores.
+    alone, so it gets every core.
     """
     if config.runtime.torch_threads > 0:
         return config.runtime.torch_threads
@@ -122,6 +124,7 @@ def uses_wall_clock(config: AppConfig, backend: str) -> bool:
 
 
 def make_clock(config: AppConfig, backend: str) -> Clock:
+    """A wall clock when `uses_wall_clock`, else a virtual clock that runs as fast as ticks."""
     return WallClock() if uses_wall_clock(config, backend) else VirtualClock()
 
 
@@ -246,8 +249,11 @@ def open_session(
 
 
 def _listening(config: AppConfig, backend: str) -> dict[str, Any]:
-    """The NAOqi backend's `[listen]` engine, loaded now: a missing package or model
-    is a ConfigError before anything is opened or connected."""
+    """The NAOqi backend's `[listen]` engine as robot options, loaded now.
+
+    A missing package or model is a ConfigError before anything is opened or
+    connected.
+    """
     if backend != "naoqi":
         return {}
     from hardware.naoqi.stt import build_stream

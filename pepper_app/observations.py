@@ -42,6 +42,8 @@ VOICE_FEATURES: tuple[str, ...] = (
 
 @dataclass(frozen=True)
 class FaceObservation:
+    """One frame's face features (module docstring), with the extractor's confidence."""
+
     t: float
     person_id: str
     lip_corner: float
@@ -57,6 +59,8 @@ class FaceObservation:
 
 @dataclass(frozen=True)
 class BodyObservation:
+    """One window's body features (module docstring), with the extractor's confidence."""
+
     t: float
     person_id: str
     motion_energy: float
@@ -70,6 +74,8 @@ class BodyObservation:
 
 @dataclass(frozen=True)
 class VoiceObservation:
+    """One utterance's voice features (module docstring), with the extractor's confidence."""
+
     t: float
     person_id: str
     pitch_hz: float
