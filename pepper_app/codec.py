@@ -12,8 +12,8 @@ float f64, int i64, bool u8 (0 or 1), str u32 length + UTF-8, tuple[float, ...]
 u32 count + f64 each, `X | None` u8 flag + X, a nested dataclass (`Affect`) its
 own body inline. Consecutive fixed-size fields are packed by one precompiled
 `struct` and each class gets straight-line generated functions, so a round trip
-costs a few microseconds; a JSON envelope measured about 3x slower, which alone
-broke the bus's overhead budget against raw zenoh (benchmarks/bench_bus.py).
+stays far inside the bus's overhead budget against raw zenoh, which a JSON
+envelope alone broke (figures: CHANGELOG.md, benchmarks/bench_bus.py).
 
 `decode` trusts nothing: another process, or anyone on the bus, may send
 anything. Every problem raises `CodecError` naming the type, the field and what

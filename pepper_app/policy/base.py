@@ -8,6 +8,14 @@ from pepper_app.dialogue import LearnStats, PolicyContext, PolicyResponse
 
 
 class Policy(ABC):
+    """Picks the robot's response and may learn from the reaction to it.
+
+    The runtime never calls a policy from two threads at once (the leaves go
+    through the policy worker), so an implementation need not be thread-safe;
+    `respond` should return within the Respond leaf's deadline (past it the
+    rule-based fallback answers).
+    """
+
     name: str = "policy"
 
     @abstractmethod

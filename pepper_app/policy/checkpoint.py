@@ -34,6 +34,8 @@ POLICY_DIR = "policy"
 
 @dataclass(frozen=True)
 class Checkpoint:
+    """A `policy train` checkpoint directory: its metadata, trainer state and policy."""
+
     path: Path
     meta: dict[str, Any]
     state: dict[str, Any]

@@ -11,6 +11,11 @@ from pepper_app.configfile import check_range
 
 @dataclass(frozen=True)
 class PolicyConfig:
+    """The `[policy]` table: which policy answers and how it ranks its candidates.
+
+    `validate()` raises `ConfigError` naming the field, its value and the range.
+    """
+
     kind: Literal["gpt", "rules", "remote"] = "gpt"
     lm: str | None = None
     deadline_ms: float = 300.0

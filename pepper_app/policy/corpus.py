@@ -57,6 +57,7 @@ def default_corpus_path() -> Path:
 
 
 def templates_path() -> Path:
+    """The shipped templates the corpus is generated from."""
     return DATA_DIR / "templates.json"
 
 
@@ -172,6 +173,7 @@ def load_corpus(path: Path | None = None, *, split: str | None = None) -> list[E
 
 
 def write_corpus(path: Path, exchanges: Iterable[Exchange]) -> int:
+    """Write `exchanges` to `path` as JSONL (parents created); how many were written."""
     path.parent.mkdir(parents=True, exist_ok=True)
     count = 0
     with path.open("w", encoding="utf-8") as out:
@@ -293,6 +295,7 @@ def generate_corpus(n: int = DEFAULT_SIZE, seed: int = 0) -> list[Exchange]:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Regenerate the shipped corpus (`python -m pepper_app.policy.corpus`); exit code."""
     parser = argparse.ArgumentParser(description="Regenerate the shipped dialogue corpus.")
     parser.add_argument("--out", type=Path, default=default_corpus_path())
     parser.add_argument("-n", type=int, default=DEFAULT_SIZE)

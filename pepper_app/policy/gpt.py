@@ -58,8 +58,8 @@ def _use_one_thread() -> None:
     """Sample small LMs with one torch thread (a process-wide setting).
 
     Batch-1 decoding of a small LM gains nothing from a second intra-op thread and
-    loses badly on shared cores: with the embedded model at load ~7 on 2 cores,
-    Respond's p95 was 4.7 s with 2 threads and 0.15 s with 1.
+    loses badly on shared cores, where Respond's tail latency then misses its
+    deadline (CHANGELOG.md has the figures).
     """
     if torch.get_num_threads() != 1:
         log.info(
@@ -84,9 +84,12 @@ def _coherence_term(config: PolicyConfig, reading: _SharedReading | None) -> Coh
 
 
 class _SharedReading:
-    """One text-model pass per set of candidates, read by both the MiniLM reward (r of
-    each candidate, as `MiniLMRewardModel.score`) and the coherence term (its emotion
-    probabilities), where a second pass would cost as much as the first. Thread-safe."""
+    """One text-model pass per set of candidates, shared by the reward and the coherence term.
+
+    The MiniLM reward reads r of each candidate (as `MiniLMRewardModel.score`), the
+    coherence term its emotion probabilities; a second pass would cost as much as
+    the first. Thread-safe.
+    """
 
     def __init__(self, model: TextAffectModel) -> None:
         self.model = model
@@ -118,6 +121,28 @@ def user_slug(user_id: str) -> str:
 
 
 class GptPolicy(Policy):
+    """A causal LM that samples `candidates` responses and speaks the best-ranked one.
+
+    Ranking uses the reward `scorer` (and the coherence term), or once a user has
+    given enough reactions their preference model; `learn` runs online PPO on a
+    per-user adapter. Calls are serialised by an internal lock (the policy worker
+    runs them one at a time anyway).
+
+    Args:
+        lm: the loaded LM and tokenizer.
+        seed: seeds the sampler.
+        candidates: responses sampled per turn (>= 1).
+        max_new_tokens: the longest response, in tokens.
+        scorer: the reward of each candidate text (None: no reward ranking).
+        personalise: learn per user (adapters and a preference model).
+        users_dir: where per-user state is saved (None: a temporary directory).
+        embed: sentence embeddings for the preference model.
+        coherence: the coherence ranking term, if active.
+
+    Raises:
+        ValueError: `candidates` < 1.
+    """
+
     name = "gpt"
 
     def __init__(
@@ -200,8 +225,11 @@ class GptPolicy(Policy):
 
     @torch.no_grad()
     def warm_up(self) -> None:
-        """One pass through each model, so the first live turn does not pay torch's
-        start-up costs (they pushed turn 1 past the 300 ms deadline)."""
+        """Run one pass through each model before the first live turn.
+
+        torch's start-up costs would otherwise fall on turn 1 and can push it past
+        Respond's deadline.
+        """
         ids = self.lm.tokenizer("Robot:")["input_ids"] or [self._pad_id]
         self.lm.model(input_ids=torch.tensor([ids], device=self.lm.device), use_cache=True)
         if self.scorer is not None:
@@ -252,8 +280,8 @@ class GptPolicy(Policy):
         """`n` continuations of one prompt, sampled together (pad masked, no top-k/top-p).
 
         Each row ends at its first stop token (eos, line break), which is dropped. The
-        prompt is run once and its cache copied to the `n` rows (its prefill was ~15% of
-        a 4-candidate Respond when every row ran it).
+        prompt is run once and its cache copied to the `n` rows, so no row repeats its
+        prefill.
         """
         model = self.lm.model
         device = self.lm.device
@@ -287,8 +315,10 @@ class GptPolicy(Policy):
 
     @torch.no_grad()
     def candidate_logprobs(self, prompt_ids: Sequence[int], texts: Sequence[str]) -> list[float]:
-        """Mean log-probability per token of each text, and of the eos after it, given the
-        prompt (one batched pass; the coherence term's fluency)."""
+        """Mean log-probability per token of each text and its eos, given the prompt.
+
+        One batched pass; it is the coherence term's fluency.
+        """
         tokenizer = self.lm.tokenizer
         ends = [] if self._eos_id is None else [int(self._eos_id)]
         rows = [tokenizer(" " + t, add_special_tokens=False)["input_ids"] + ends for t in texts]

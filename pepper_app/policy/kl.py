@@ -13,6 +13,8 @@ from pepper_app.errors import ConfigError
 
 
 class KLController(Protocol):
+    """The KL penalty coefficient beta (`value`) and how it changes after each batch."""
+
     value: float
 
     def update(self, current_kl: float, n_steps: int) -> None:

@@ -59,9 +59,14 @@ def parameter_count(model: Any) -> int:
 
 
 def fuse_activations(model: Any) -> int:
-    """Swap GPT-2's Python-level tanh GELU (`gelu_new`) for torch's fused kernel of the
-    same function (`gelu_pytorch_tanh`, equal to within 3e-7): ~7% of a PPO step on the
-    embedded model. Returns how many modules were swapped; other activations stay."""
+    """Swap GPT-2's Python-level tanh GELU for torch's fused kernel of the same function.
+
+    `gelu_new` becomes `gelu_pytorch_tanh` (equal to within 3e-7, and faster: see
+    CHANGELOG.md); other activations stay.
+
+    Returns:
+        How many modules were swapped.
+    """
     from transformers.activations import ACT2FN, NewGELUActivation
 
     swapped = 0
@@ -79,6 +84,7 @@ def default_lm_dir() -> Path:
 
 
 def hub_offline() -> bool:
+    """Whether HF_HUB_OFFLINE or TRANSFORMERS_OFFLINE asks for no hub access."""
     return any(
         os.environ.get(var, "").strip().lower() in _TRUE
         for var in ("HF_HUB_OFFLINE", "TRANSFORMERS_OFFLINE")
@@ -101,6 +107,11 @@ def hub_reachable(timeout_s: float = 3.0) -> bool:
 
 
 def resolve_device(device: str) -> torch.device:
+    """The torch device for "auto" (CUDA when available), "cpu" or "cuda".
+
+    Raises:
+        LMLoadError: an unknown name, or "cuda" without a CUDA device.
+    """
     if device not in DEVICES:
         raise LMLoadError(f"LM device {device!r}: expected one of {', '.join(DEVICES)}")
     if device == "cuda" and not torch.cuda.is_available():
@@ -111,6 +122,11 @@ def resolve_device(device: str) -> torch.device:
 
 
 def resolve_dtype(dtype: str, device: torch.device) -> torch.dtype:
+    """The torch dtype for "auto" (bfloat16 on a CUDA device that has it, else float32).
+
+    Raises:
+        LMLoadError: a name that is neither "auto" nor one of `DTYPES`.
+    """
     if dtype == "auto":
         if device.type == "cuda" and torch.cuda.is_bf16_supported():
             return torch.bfloat16

@@ -64,8 +64,10 @@ def _submodule(model: nn.Module, paths: tuple[str, ...]) -> nn.Module | None:
 
 
 def _train_top_blocks(model: nn.Module, top_blocks: int | None) -> nn.Module:
-    """Let the top `top_blocks` blocks and the final norm learn (all of it when None or
-    when the block stack is not found)."""
+    """Let only the top `top_blocks` blocks and the final norm learn; returns `model`.
+
+    All of it learns when `top_blocks` is None or the block stack is not found.
+    """
     blocks = _submodule(model, _BLOCK_PATHS)
     if top_blocks is None or not isinstance(blocks, nn.ModuleList):
         return model.requires_grad_(True)
@@ -194,9 +196,11 @@ class OnlineLearner:
         self.buffer.clear()
 
     def save(self, path: Path) -> None:
-        """Write this user's adapter to directory `path`, each file replaced whole
-        (`pepper_app.atomic`; callers that need the three files to change as one
-        write into an `atomic_dir`)."""
+        """Write this user's adapter to directory `path`, each file replaced whole.
+
+        Files are written with `pepper_app.atomic`; callers that need the three
+        files to change as one write into an `atomic_dir`.
+        """
         path = Path(path)
         path.mkdir(parents=True, exist_ok=True)
         weights = {n: p.detach().contiguous() for n, p in self._trainable().items()}

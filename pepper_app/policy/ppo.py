@@ -93,19 +93,17 @@ class PPOConfig:
     def online(cls, **overrides: Any) -> PPOConfig:
         """Per-user online steps: a small fixed beta, two epochs over the replay buffer.
 
-        A user's score is a confidence-weighted affect reward whose spread over a
-        buffer is a few hundredths; with beta 0.1 the per-token KL term of the
-        replayed (off-policy) samples outweighed it, and one epoch at lr 1e-4 did
-        not move the policy within 40 turns even when fed the simulator's own
-        appraisal as the score. Four epochs at 3e-4 (or one at 3e-4 with beta
-        0.01) collapsed it onto a few liked lines that the safety filter then
-        rejected as repetition; two epochs at 2e-4 with beta 0.02 did neither.
-        In bench_personalisation (introvert, 10 seeds, before the preference model)
-        one epoch at 2e-4 with beta 0.02 made turns 31-40 worse (-0.14 +- 0.12
-        valence), two epochs did not (-0.01 +- 0.10): PPO alone does not
-        personalise within 40 turns, which is why candidates are ranked by the
-        user's preference model (`pepper_app.policy.preference`) and PPO adapts
-        the generator underneath.
+        A user's score is a confidence-weighted affect reward with a small spread
+        over a buffer, so the per-token KL term of the replayed (off-policy)
+        samples must stay small beside it; the step must move the policy without
+        collapsing it onto a few liked lines (which the safety filter then rejects
+        as repetition). PPO alone does not personalise within a session, which is
+        why candidates are ranked by the user's preference model
+        (`pepper_app.policy.preference`) and PPO adapts the generator underneath.
+        How these defaults were chosen is in CHANGELOG.md.
+
+        Args:
+            **overrides: `PPOConfig` fields that replace these defaults.
         """
         base: dict[str, Any] = {
             "kl": "fixed",
@@ -123,12 +121,14 @@ class PPOConfig:
 
 
 def make_kl_controller(config: PPOConfig) -> KLController:
+    """The KL controller `config.kl` names, started at `config.beta`."""
     if config.kl == "fixed":
         return FixedKLController(config.beta)
     return AdaptiveKLController(config.beta, config.kl_target, config.kl_horizon)
 
 
 def masked_mean(x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """The mean of `x` over the entries where `mask` is 1 (0 for an empty mask)."""
     return (x * mask).sum() / mask.sum().clamp(min=1)
 
 

@@ -1,9 +1,9 @@
 """One person's taste: which of several candidate responses they will react to best.
 
 Online PPO takes one reaction per turn and moves even the tiny embedded model
-slowly (in 40 turns its style barely shifts, with a noiseless score too), while
-a linear model on sentence embeddings learns a person's taste from about ten
-reactions. So with `[policy] candidates` > 1 the GPT policy samples several
+slowly (within a session its style barely shifts, even with a noiseless score),
+while a linear model on sentence embeddings learns a person's taste from a
+handful of reactions. So with `[policy] candidates` > 1 the GPT policy samples several
 responses and, once this model has seen `min_samples` reactions of the current
 user, speaks the one it predicts they will like best (until then the global
 reward model ranks them); PPO keeps adapting the generator underneath.
@@ -12,18 +12,14 @@ The model is ridge regression of the Learn score on
 phi(text) = [EMBED_SCALE * sentence embedding (L2-normalised), log(1 + words),
 question marks, exclamation marks], solved in closed form from sufficient
 statistics (n, sums, X^T X, X^T y): an update is O(d^2), nothing is replayed,
-and the state saved per user is ~0.6 MB. The three style cues (length,
-questions, exclamations) are where people differ most visibly in how they like
-to be talked to; a reaction is a weak signal (on the simulator it correlates
-~0.1-0.2 with the response's true effect), and with 384 embedding dimensions
-beside them 30 reactions cannot pin down a style. Scaling the embedding down
-shrinks its weights harder, so the cues are learnt first and content later. On
-the embedded model's samples, judged by the simulator's appraisal plus noise to a
-correlation of ~0.2, ranking 4 candidates after 10-30 reactions picked responses
-worth +0.018..+0.026 more valence than a random pick for an enthusiast
-(+0.005..+0.011 with the unscaled embedding and length alone); for an introvert
-both gave +0.007..+0.011. (The simulator's appraisal reads these same surface
-cues, so on real people the gain may well be smaller.)
+and the state saved per user is just those statistics. The three style cues
+(length, questions, exclamations) are where people differ most visibly in how
+they like to be talked to; a reaction is a weak signal, and with 384 embedding
+dimensions beside them a few dozen reactions cannot pin down a style. Scaling
+the embedding down shrinks its weights harder, so the cues are learnt first and
+content later. The measured gain of the ranking is in CHANGELOG.md (the
+simulator's appraisal reads these same surface cues, so on real people the gain
+may well be smaller).
 """
 
 from __future__ import annotations

@@ -38,6 +38,8 @@ N_OUT = len(EMOTIONS) + 2  # 7 emotion logits, then valence and arousal
 
 
 class RewardModel(Protocol):
+    """Scores candidate texts by the psychological reward they are expected to earn."""
+
     def score(self, texts: Sequence[str]) -> list[float]:
         """The psychological reward r in [-1.2, 1.2] of each text."""
         ...
@@ -78,6 +80,8 @@ class RewardHead(nn.Module):
 
 @dataclass(frozen=True)
 class FitReport:
+    """How fitting the reward head went: the best dev epoch and its scores."""
+
     epochs: int
     best_epoch: int
     dev_weighted_f1: float

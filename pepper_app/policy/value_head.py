@@ -11,6 +11,8 @@ from torch import nn
 
 
 class ValueHead(nn.Module):
+    """One zero-initialised linear map from the trunk's hidden size to a scalar value."""
+
     def __init__(self, hidden_size: int) -> None:
         super().__init__()
         self.linear = nn.Linear(hidden_size, 1)
