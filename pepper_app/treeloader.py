@@ -83,6 +83,8 @@ class TreeError(PepperAppError):
 
 @dataclass(frozen=True)
 class LoadedTree:
+    """A tree built from its XML file: the root behaviour, the file and its tree id."""
+
     root: py_trees.behaviour.Behaviour
     path: Path
     tree_id: str

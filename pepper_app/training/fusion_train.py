@@ -105,6 +105,8 @@ def stream_readings(
 
 @dataclass(frozen=True)
 class Targets:
+    """The true emotion index and (valence, arousal) of each sample, row-aligned."""
+
     emotion: np.ndarray
     va: np.ndarray
 
@@ -195,8 +197,12 @@ def fit_decision(
     epochs: int,
     seed: int,
 ) -> DecisionFusion:
-    """One small MLP per modality from its own features and estimate to (emotion, V, A)
-    (the per-modality decisions), then the trust of their calibrated estimates."""
+    """Fit the decision fusion: one calibrator per modality, then the trust in each.
+
+    Each calibrator is a small MLP from the modality's own features and estimate to
+    (emotion, V, A); the trust is then fitted on their calibrated estimates. A
+    modality without training or validation readings gets no calibrator.
+    """
     calibration: dict[str, FeatureFusionNet] = {}
     for m in modalities:
         fit = np.array([i for i, r in enumerate(train) if m in r], dtype=np.int64)
@@ -339,12 +345,14 @@ def evaluate(
 def best_single(
     results: Mapping[str, Mapping[str, float]], metric: str, lower: bool
 ) -> tuple[str, float]:
+    """The best single-modality row of `results` by `metric` (lowest when `lower`)."""
     singles = {k: v[metric] for k, v in results.items() if " alone" in k}
     name = (min if lower else max)(singles, key=singles.__getitem__)
     return name, singles[name]
 
 
 def plot(results: Mapping[str, Mapping[str, float]], path: Path) -> None:
+    """Bar charts of each method's emotion accuracy and V/A MAE into the PNG `path`."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -540,6 +548,7 @@ def run(
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Fit and compare the fusions on simulated samples, writing the model dir; exit code."""
     parser = argparse.ArgumentParser(
         prog="python -m pepper_app.training.fusion_train", description=__doc__
     )

@@ -64,6 +64,8 @@ class PretrainConfig:
 
 @dataclass(frozen=True)
 class PretrainResult:
+    """What a pretraining run produced: where, its losses, sizes and time taken."""
+
     out_dir: Path
     steps: int
     first_loss: float

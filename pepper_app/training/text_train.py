@@ -41,6 +41,14 @@ from pepper_app.errors import ConfigError
 
 @dataclass(frozen=True)
 class TrainConfig:
+    """Settings of `pepper-app affect train`; `validate()` raises `ConfigError` per field.
+
+    `tuned_layers` top encoder layers are fine-tuned (0: a frozen encoder and a
+    head on cached features); `balance` weights classes by inverse frequency to
+    `balance_power`; `va_weight` scales the valence/arousal loss beside the
+    emotion loss.
+    """
+
     encoder: str = PACKAGED_ENCODER
     context: int = 0
     tuned_layers: int = 0
@@ -78,8 +86,11 @@ class TrainConfig:
 
 @dataclass
 class _Split:
-    """What the trained part consumes: pooled features of a frozen encoder, or the
-    token states entering the first tuned layer (one unpadded tensor per utterance)."""
+    """What the trained part consumes, per utterance.
+
+    Pooled features of a frozen encoder, or the token states entering the first
+    tuned layer (one unpadded tensor per utterance).
+    """
 
     states: list[torch.Tensor]
     segments: list[torch.Tensor]
@@ -95,6 +106,8 @@ class _Split:
 
 @dataclass(frozen=True)
 class TrainResult:
+    """The trained model, its dev report at the best epoch, and the per-epoch history."""
+
     model: TextAffectModel
     dev: ClassificationReport
     best_epoch: int
@@ -373,4 +386,5 @@ def _num_layers(encoder: SentenceEncoder) -> int:
 def with_metrics(
     config: HeadConfig, metrics: dict[str, object], training: dict[str, object]
 ) -> HeadConfig:
+    """A copy of `config` carrying the metrics and training facts its model card shows."""
     return replace(config, metrics=dict(metrics), training=dict(training))
