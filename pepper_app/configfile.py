@@ -25,6 +25,10 @@ def read_toml(path: Path) -> dict[str, Any]:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise ConfigError(str(path), "<file>", str(path), f"a readable TOML file ({exc})") from exc
+    except UnicodeDecodeError as exc:
+        raise ConfigError(
+            str(path), "<encoding>", f"byte {exc.start}", "a UTF-8 TOML file"
+        ) from None
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

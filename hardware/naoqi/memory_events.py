@@ -75,7 +75,7 @@ class PerceptionTracker:
         """Mark the person present at once (a Heard right after names them); details later."""
         try:
             person_id = int(value)
-        except (TypeError, ValueError):
+        except (TypeError, ValueError, OverflowError):
             log.warning("malformed %s payload dropped: %r", JUST_ARRIVED, value)
             return
         with self._lock:
@@ -127,7 +127,12 @@ class PerceptionTracker:
         if kind == "arrived":
             self._arrived(*value)
         elif kind == "left":
-            person_id = int(value)
+            try:
+                person_id = int(value)
+            except (TypeError, ValueError, OverflowError):
+                self.malformed += 1
+                log.warning("malformed %s payload dropped: %r", JUST_LEFT, value)
+                return
             with self._lock:
                 known = self._present.pop(person_id, 0) is None
             if known:

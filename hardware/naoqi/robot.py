@@ -454,7 +454,7 @@ class NaoqiRobot(Robot):
         text = " ".join(SPOTTING_MARK.sub(" ", str(value[0])).split())
         try:
             confidence = float(value[1])
-        except (TypeError, ValueError):
+        except (TypeError, ValueError, OverflowError):
             log.warning("WordRecognized with a non-numeric confidence dropped: %r", value)
             return
         if text and confidence >= self.config.min_confidence:
@@ -485,7 +485,7 @@ class NaoqiRobot(Robot):
         try:
             person_id, valence, arousal = value
             report = SamRating(self.clock.now(), str(person_id), int(valence), int(arousal))
-        except (TypeError, ValueError):
+        except (TypeError, ValueError, OverflowError):
             log.warning("malformed %s payload dropped: %r", SELF_REPORT, value)
             return
         if 1 <= report.valence <= 9 and 1 <= report.arousal <= 9:

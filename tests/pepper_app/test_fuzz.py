@@ -1,0 +1,510 @@
+"""Property-based fuzzing of every parser of outside input (Hypothesis).
+
+For each parser, generated and mutated inputs give a valid result or the
+parser's own typed error (a `PepperAppError` subclass), never another
+exception, never a hang (each example has a deadline). Example counts are kept
+moderate so the whole file runs in well under a minute on a busy CI machine;
+`HYPOTHESIS_PROFILE=soak` runs ten times more, with random seeds.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import io
+import math
+import os
+import random
+import shutil
+import tomllib
+import typing
+import xml.etree.ElementTree as ET
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, assume, example, given, settings
+from hypothesis import strategies as st
+
+from hardware.naoqi import payloads
+from pepper_app import codec
+from pepper_app.affect.meld import load_meld
+from pepper_app.config import SECTIONS, AppConfig, load_config
+from pepper_app.errors import ConfigError, DataError
+from pepper_app.events import (
+    ConnectionChanged,
+    Heard,
+    PersonArrived,
+    RobotEvent,
+    SpeechDone,
+    TabletInput,
+)
+from pepper_app.policy.preference import PREFERENCE_FILE, PreferenceModel
+from pepper_app.treeloader import TreeError, load_tree
+from trees import TREES_DIR
+
+settings.register_profile(
+    "ci",
+    max_examples=60,
+    deadline=2000,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture],
+    derandomize=True,
+)
+settings.register_profile(
+    "soak",
+    max_examples=600,
+    deadline=5000,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture],
+)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
+
+
+# -- the bus codec ------------------------------------------------------------------
+
+SAMPLE_EVENTS: list[RobotEvent] = [
+    PersonArrived(1.0, "ann", 1.2),
+    Heard(2.0, "hello there", 0.8, "ann"),
+    SpeechDone(3.0, "hi", False),
+    TabletInput(4.0, "button", "yes"),
+    ConnectionChanged(5.0, True, "connected"),
+]
+FRAMES = [codec.encode(e) for e in SAMPLE_EVENTS]
+
+
+def _decode_or_codec_error(data: bytes) -> None:
+    try:
+        event = codec.decode(data)
+    except codec.CodecError:
+        return
+    assert codec.encode(event) == data  # what it accepts, it reproduces
+
+
+@given(st.binary(max_size=300))
+def test_codec_random_frames(data: bytes) -> None:
+    _decode_or_codec_error(data)
+
+
+@given(
+    st.sampled_from(FRAMES),
+    st.lists(st.tuples(st.integers(0, 400), st.integers(0, 255)), max_size=6),
+    st.integers(0, 400),
+    st.binary(max_size=8),
+)
+def test_codec_mutated_frames(
+    frame: bytes, flips: list[tuple[int, int]], cut: int, tail: bytes
+) -> None:
+    data = bytearray(frame)
+    for pos, value in flips:
+        if data:
+            data[pos % len(data)] = value
+    _decode_or_codec_error(bytes(data[: cut if cut < len(data) else len(data)]) + tail)
+
+
+# -- tree XML -----------------------------------------------------------------------
+
+SHIPPED = sorted(p for p in TREES_DIR.glob("*.xml"))
+
+
+def _mutate(root: ET.Element, rng: random.Random) -> None:
+    elements = list(root.iter())
+    target = rng.choice(elements)
+    kind = rng.randrange(7)
+    if kind == 0 and target is not root:
+        parent = next(p for p in root.iter() if target in list(p))
+        parent.remove(target)
+    elif kind == 1:
+        target.tag = rng.choice(["Sequence", "Bogus", "Greet", "Repeat", "SubTree", "x" * 50])
+    elif kind == 2:
+        target.append(ET.fromstring(ET.tostring(rng.choice(elements))))
+    elif kind == 3 and target.attrib:
+        del target.attrib[rng.choice(sorted(target.attrib))]
+    elif kind == 4 and target.attrib:
+        key = rng.choice(sorted(target.attrib))
+        target.attrib[key + rng.choice(["", "_x"])] = rng.choice(
+            ["", "-1", "abc", "{blackboard}", "1e999", "nan", "true", "{" * 3, "9" * 30]
+        )
+    elif kind == 5:
+        target.attrib[rng.choice(["name", "ID", "memory", "num_success", "file", "wait_s"])] = (
+            rng.choice(["", "x", "-3", "false", "../../etc/passwd", "turn.xml"])
+        )
+    else:
+        deep = target
+        for _ in range(rng.randrange(1, 60)):
+            child = ET.SubElement(deep, rng.choice(["Sequence", "Inverter", "Selector"]))
+            child.attrib["name"] = f"n{rng.randrange(1000)}"
+            deep = child
+
+
+def _load_or_tree_error(path: Path) -> None:
+    with contextlib.suppress(TreeError):
+        load_tree(path)
+
+
+@given(st.sampled_from(SHIPPED), st.integers(0, 2**32 - 1), st.integers(1, 4))
+def test_tree_xml_mutations(tmp_path_factory: Any, source: Path, seed: int, n: int) -> None:
+    work = tmp_path_factory.mktemp("trees")
+    for p in SHIPPED:
+        shutil.copy(p, work / p.name)
+    rng = random.Random(seed)
+    tree = ET.parse(source)
+    for _ in range(n):
+        _mutate(tree.getroot(), rng)
+    target = work / source.name
+    tree.write(target, encoding="unicode")
+    _load_or_tree_error(target)
+
+
+@given(st.binary(max_size=400))
+def test_tree_xml_random_bytes(tmp_path_factory: Any, data: bytes) -> None:
+    path = tmp_path_factory.mktemp("t") / "t.xml"
+    path.write_bytes(data)
+    _load_or_tree_error(path)
+
+
+BILLION_LAUGHS = """<?xml version="1.0"?>
+<!DOCTYPE root [
+ <!ENTITY a "aaaaaaaaaa">
+ <!ENTITY b "&a;&a;&a;&a;&a;&a;&a;&a;&a;&a;">
+ <!ENTITY c "&b;&b;&b;&b;&b;&b;&b;&b;&b;&b;">
+ <!ENTITY d "&c;&c;&c;&c;&c;&c;&c;&c;&c;&c;">
+ <!ENTITY e "&d;&d;&d;&d;&d;&d;&d;&d;&d;&d;">
+ <!ENTITY f "&e;&e;&e;&e;&e;&e;&e;&e;&e;&e;">
+ <!ENTITY g "&f;&f;&f;&f;&f;&f;&f;&f;&f;&f;">
+ <!ENTITY h "&g;&g;&g;&g;&g;&g;&g;&g;&g;&g;">
+]>
+<root BTCPP_format="4" main_tree_to_execute="M">
+ <BehaviorTree ID="M"><Greet name="&h;"/></BehaviorTree>
+</root>
+"""
+
+EXTERNAL_ENTITY = """<?xml version="1.0"?>
+<!DOCTYPE root [<!ENTITY x SYSTEM "file:///etc/passwd">]>
+<root BTCPP_format="4" main_tree_to_execute="M">
+ <BehaviorTree ID="M"><Greet name="g" text="&x;"/></BehaviorTree>
+</root>
+"""
+
+SMALL_ENTITY = """<?xml version="1.0"?>
+<!DOCTYPE root [<!ENTITY who "world">]>
+<root BTCPP_format="4" main_tree_to_execute="M">
+ <BehaviorTree ID="M"><Greet name="g" text="hello &who;"/></BehaviorTree>
+</root>
+"""
+
+
+@pytest.mark.parametrize(
+    "text", [BILLION_LAUGHS, EXTERNAL_ENTITY, SMALL_ENTITY], ids=["laughs", "external", "small"]
+)
+def test_tree_xml_refuses_entity_declarations(tmp_path: Path, text: str) -> None:
+    path = tmp_path / "t.xml"
+    path.write_text(text)
+    with pytest.raises(TreeError, match=r"DTD|DOCTYPE|entit"):
+        load_tree(path)
+
+
+def test_tree_xml_deep_nesting_is_a_tree_error(tmp_path: Path) -> None:
+    depth = 5000
+    body = '<Sequence name="s">' * depth + '<Greet name="g"/>' + "</Sequence>" * depth
+    path = tmp_path / "deep.xml"
+    path.write_text(
+        f'<root BTCPP_format="4" main_tree_to_execute="M"><BehaviorTree ID="M">{body}'
+        "</BehaviorTree></root>"
+    )
+    with pytest.raises(TreeError, match="deep"):
+        load_tree(path)
+
+
+# -- TOML configuration -------------------------------------------------------------
+
+WRONG_VALUES = st.one_of(
+    st.booleans(),
+    st.integers(-(2**70), 2**70),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.text(max_size=20),
+    st.lists(st.integers(), max_size=3),
+    st.dictionaries(st.text(max_size=5), st.integers(), max_size=2),
+)
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float):
+        if math.isnan(value):
+            return "nan"
+        if math.isinf(value):
+            return "inf" if value > 0 else "-inf"
+        return repr(value)
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, str):
+        return '"' + value.encode("unicode_escape").decode("ascii").replace('"', '\\"') + '"'
+    if isinstance(value, list):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    return (
+        "{" + ", ".join(f"{_toml_value(str(k))} = {_toml_value(v)}" for k, v in value.items()) + "}"
+    )
+
+
+def _fields() -> list[tuple[str, str]]:
+    hints = typing.get_type_hints(AppConfig)
+    out = [("robot", name) for name in ("backend", "persona", "url", "seed", "heartbeat_s")]
+    for section in SECTIONS:
+        cls = hints.get(section)
+        if cls is not None and dataclasses.is_dataclass(cls):
+            out += [(section, f.name) for f in dataclasses.fields(cls)]
+    return out
+
+
+FIELDS = _fields()
+
+
+@given(st.lists(st.tuples(st.sampled_from(FIELDS), WRONG_VALUES), min_size=1, max_size=4))
+def test_config_wrong_types_and_ranges(
+    tmp_path_factory: Any, entries: list[tuple[tuple[str, str], Any]]
+) -> None:
+    tables: dict[str, dict[str, Any]] = {}
+    for (section, name), value in entries:
+        tables.setdefault(section, {})[name] = value
+    text = "".join(
+        f"[{section}]\n" + "".join(f"{k} = {_toml_value(v)}\n" for k, v in table.items())
+        for section, table in tables.items()
+    )
+    try:
+        tomllib.loads(text)
+    except tomllib.TOMLDecodeError:
+        assume(False)
+    path = tmp_path_factory.mktemp("c") / "c.toml"
+    path.write_text(text, encoding="utf-8")
+    try:
+        config = load_config(path)
+    except ConfigError as exc:
+        assert "\n" not in str(exc)
+        return
+    assert isinstance(config, AppConfig)
+
+
+@given(st.binary(max_size=300))
+def test_config_random_bytes(tmp_path_factory: Any, data: bytes) -> None:
+    path = tmp_path_factory.mktemp("c") / "c.toml"
+    path.write_bytes(data)
+    with contextlib.suppress(ConfigError):
+        load_config(path)
+
+
+# -- MELD CSV ------------------------------------------------------------------------
+
+MELD_SAMPLE = (
+    b"Sr No.,Utterance,Speaker,Emotion,Sentiment,Dialogue_ID,Utterance_ID,Season,Episode,"
+    b"StartTime,EndTime\n"
+    b'1,"Oh my God, hi!",Rachel,surprise,positive,0,0,1,1,"00:16:16,059","00:16:21,731"\n'
+    b'2,I am fine.,Ross,neutral,neutral,0,1,1,1,"00:16:22,000","00:16:23,000"\n'
+    b'3,That is so sad.,Monica,sadness,negative,1,0,2,3,"00:01:00,000","00:01:02,000"\n'
+)
+
+
+@given(
+    st.lists(st.tuples(st.integers(0, 400), st.integers(0, 255)), max_size=8),
+    st.integers(0, len(MELD_SAMPLE)),
+)
+def test_meld_csv_mutations(tmp_path_factory: Any, flips: list[tuple[int, int]], cut: int) -> None:
+    data = bytearray(MELD_SAMPLE[:cut])
+    for pos, value in flips:
+        if data:
+            data[pos % len(data)] = value
+    path = tmp_path_factory.mktemp("m") / "train_sent_emo.csv"
+    path.write_bytes(bytes(data))
+    try:
+        rows = load_meld(path)
+    except DataError:
+        return
+    assert rows and all(r.text for r in rows)
+
+
+# -- per-user preference model files ---------------------------------------------------
+
+
+def _embed(texts: Any) -> np.ndarray:
+    return np.ones((len(texts), 16))
+
+
+def _saved_preference(directory: Path) -> bytes:
+    model = PreferenceModel(_embed)
+    for k in range(8):
+        model.observe(f"text {k}", k / 8)
+    model.save(directory)
+    return (directory / PREFERENCE_FILE).read_bytes()
+
+
+@given(
+    st.integers(0, 10_000),
+    st.lists(st.tuples(st.integers(0, 10_000), st.integers(0, 7)), max_size=4),
+)
+def test_preference_file_truncated_and_bit_flipped(
+    tmp_path_factory: Any, cut: int, flips: list[tuple[int, int]]
+) -> None:
+    directory = tmp_path_factory.mktemp("u")
+    raw = bytearray(_saved_preference(directory))
+    raw = raw[: min(cut, len(raw))] if cut < len(raw) else raw
+    for pos, bit in flips:
+        if raw:
+            raw[pos % len(raw)] ^= 1 << bit
+    (directory / PREFERENCE_FILE).write_bytes(bytes(raw))
+    model = PreferenceModel(_embed)
+    try:
+        model.load(directory)
+    except DataError:
+        return
+    if model.ready:
+        assert len(model.predict(["hello"])) == 1
+
+
+# -- NAOqi ALMemory payloads -------------------------------------------------------------
+
+ANY_PAYLOAD = st.recursive(
+    st.one_of(
+        st.none(),
+        st.booleans(),
+        st.integers(-(2**40), 2**40),
+        st.floats(allow_nan=True, allow_infinity=True),
+        st.text(max_size=10),
+        st.binary(max_size=10),
+    ),
+    lambda inner: st.one_of(
+        st.lists(inner, max_size=6),
+        st.tuples(inner, inner),
+        st.dictionaries(st.text(max_size=8), inner, max_size=4),
+    ),
+    max_leaves=20,
+)
+
+
+SCALAR = st.one_of(
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.integers(-(2**70), 2**70),
+    st.text(max_size=4),
+)
+SHAPED_PAYLOAD = st.one_of(
+    ANY_PAYLOAD,
+    st.lists(SCALAR, min_size=2, max_size=3),
+    st.tuples(st.text(max_size=4), SCALAR, SCALAR),
+)
+
+
+@pytest.mark.parametrize(
+    "parse",
+    [
+        payloads.from_expression_properties,
+        payloads.from_voice_emotion,
+        payloads.from_person_state,
+        payloads.attention_of,
+    ],
+    ids=lambda f: f.__name__,
+)
+@given(value=SHAPED_PAYLOAD)
+def test_naoqi_payload_parsers(parse: Any, value: Any) -> None:
+    with contextlib.suppress(payloads.RobotAffectError):
+        parse(value)
+
+
+@given(value=SHAPED_PAYLOAD)
+@example(value=("ann", math.inf, 3))
+@example(value=["hello", 10**400])
+@example(value=math.inf)
+@example(value="")
+def test_naoqi_memory_event_handlers(naoqi_robot: Any, value: Any) -> None:
+    """Every ALMemory event the backend subscribes to drops a malformed payload with a log
+    line; nothing escapes into libqi's callback thread."""
+    robot = naoqi_robot
+    robot._listening = ("hello",)
+    for handler in (robot._word_recognized, robot._tablet_input, robot._self_report):
+        handler(value)
+    tracker = robot._perception
+    tracker._just_arrived(value)  # PeoplePerception/JustArrived, on libqi's thread
+    for kind in ("left", "voice"):  # JustLeft, ALVoiceEmotionAnalysis: on the tracker's thread
+        tracker._handle(kind, value)
+    robot.poll_events()
+
+
+@pytest.fixture(scope="module")
+def naoqi_robot() -> Any:
+    from hardware.naoqi.config import NaoqiConfig
+    from hardware.naoqi.robot import NaoqiRobot
+    from pepper_app.clock import WallClock
+
+    return NaoqiRobot(NaoqiConfig(url="tcp://127.0.0.1:1"), WallClock())
+
+
+# -- the command line ------------------------------------------------------------------
+
+
+def _verb_parsers() -> list[tuple[list[str], Any]]:
+    """(argv prefix, parser) for every verb and sub-verb."""
+    import argparse
+
+    from pepper_app.cli.main import build_parser
+
+    out: list[tuple[list[str], Any]] = []
+
+    def walk(prefix: list[str], parser: argparse.ArgumentParser) -> None:
+        subs = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+        if prefix:
+            out.append((prefix, parser))
+        for sub in subs:
+            for name, child in sub.choices.items():
+                walk([*prefix, name], child)
+
+    walk([], build_parser())
+    return out
+
+
+VERB_PARSERS = _verb_parsers()
+# Not a number of any kind (a huge or negative number can be a valid value somewhere).
+BAD_TEXT = st.sampled_from(["abc", "", "0x1g", "☃", "1,5", "--", "1 2", "e"])
+
+
+@st.composite
+def bad_argv(draw: Any) -> list[str]:
+    import argparse
+
+    prefix, parser = draw(st.sampled_from(VERB_PARSERS))
+    typed = [
+        a
+        for a in parser._actions
+        if a.option_strings and (a.type is not None or a.choices) and a.nargs in (None, "?")
+    ]
+    kind = draw(st.integers(0, 2 if typed else 0))
+    if kind == 0:
+        bad = ["--" + draw(st.text("abcdefghijklmnopqrstuvwxyz-", min_size=3, max_size=12)) + "zq"]
+    else:
+        action = draw(st.sampled_from(typed))
+        value = draw(BAD_TEXT)
+        if action.choices:
+            value = "not-a-choice-" + value
+        elif action.type in (str, Path) or isinstance(action.type, argparse.FileType):
+            bad = ["--zz-unknown"]
+            return [*prefix, *bad]
+        bad = [action.option_strings[-1], value]
+        if value.startswith("-"):
+            bad = [f"{action.option_strings[-1]}={value}"]
+    return [*prefix, *bad]
+
+
+@settings(max_examples=120)
+@given(argv=bad_argv())
+def test_cli_bad_arguments_exit_2_with_one_line(argv: list[str]) -> None:
+    from pepper_app.cli.main import main
+
+    err = io.StringIO()
+    out = io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(out):
+        try:
+            code = main(argv)
+        except SystemExit as exc:
+            code = exc.code if isinstance(exc.code, int) else 1
+    text = err.getvalue()
+    assert code == 2, (argv, code, text)
+    assert "Traceback" not in text
+    last = text.rstrip("\n").splitlines()[-1]
+    assert last.startswith("pepper-app") and "error" in last, (argv, text)
