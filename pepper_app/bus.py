@@ -176,7 +176,11 @@ class Bus:
         return events
 
     def endpoints(self) -> tuple[str, ...]:
-        """The endpoints this session actually listens on (ports resolved)."""
+        """The endpoints this session actually listens on (ports resolved).
+
+        Raises:
+            BusError: the bus is closed.
+        """
         if self._closed:
             raise BusError("endpoints() on a closed bus")
         for reply in self._session.get(f"@/{self.zid}/{self.config.mode}"):
@@ -186,13 +190,21 @@ class Bus:
         return ()
 
     def peers(self) -> tuple[str, ...]:
-        """The zenoh ids of the peers this session is connected to right now."""
+        """The zenoh ids of the peers this session is connected to right now.
+
+        Raises:
+            BusError: the bus is closed.
+        """
         if self._closed:
             raise BusError("peers() on a closed bus")
         return tuple(str(zid) for zid in self._session.info.peers_zid())
 
     def live_peers(self) -> tuple[str, ...]:
-        """The zenoh ids of the other buses of this robot that are ready to receive."""
+        """The zenoh ids of the other buses of this robot that are ready to receive.
+
+        Raises:
+            BusError: the bus is closed.
+        """
         if self._closed:
             raise BusError("live_peers() on a closed bus")
         found = []

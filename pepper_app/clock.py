@@ -32,7 +32,11 @@ class Clock(ABC):
         """Let `seconds` pass; return how many really passed on this clock."""
 
     def sleep(self, seconds: float) -> None:
-        """Let time pass, then tell every listener how much passed."""
+        """Let time pass, then tell every listener how much passed.
+
+        Raises:
+            ValueError: `seconds` is negative.
+        """
         if seconds < 0:
             raise ValueError(f"cannot sleep a negative time ({seconds} s)")
         elapsed = self._sleep(seconds)

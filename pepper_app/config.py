@@ -161,7 +161,12 @@ class AppConfig:
 
 
 def load_config(path: Path | None) -> AppConfig:
-    """Read and validate `path`; None gives the defaults."""
+    """Read and validate the TOML configuration file `path`; None gives the defaults.
+
+    Raises:
+        ConfigError: the file is unreadable or not TOML, has an unknown table, or a
+            value is out of range; the message names the file, table and field.
+    """
     if path is None:
         return AppConfig()
     try:

@@ -369,7 +369,11 @@ class SessionStore:
             return int(cursor.lastrowid or 0)
 
     def add_turn(self, session_id: int, turn: TurnRecord) -> None:
-        """Store one turn; it is durable (committed, fsynced) when this returns."""
+        """Store one turn; it is durable (committed, fsynced) when this returns.
+
+        Raises:
+            StoreError: the session already has a turn with this index.
+        """
         affect = None if turn.user_affect is None else _json(turn.user_affect, "user_affect")
         extras = _json({k: _finite(v, f"extras[{k!r}]") for k, v in turn.extras.items()}, "extras")
         values = (
@@ -491,6 +495,11 @@ class SessionStore:
         return [self._session_row(r) for r in rows]
 
     def get_session(self, session_id: int) -> SessionRow:
+        """The session row `session_id`.
+
+        Raises:
+            StoreError: there is no such session.
+        """
         with self._lock:
             row = (
                 self._db()
@@ -552,6 +561,9 @@ class SessionStore:
 
         The file is written next to `path` and renamed over it, so an existing file
         is replaced whole or not at all.
+
+        Raises:
+            StoreError: the file cannot be written.
         """
         turns = self.turns(session_id)
         extra_keys = sorted({k for turn in turns for k in turn.extras})

@@ -104,7 +104,19 @@ class _Document:
 def load_tree(
     name_or_path: str | Path, registry: Mapping[str, type[PortsMixin]] = REGISTRY
 ) -> LoadedTree:
-    """Check and build the tree named `name_or_path` (a shipped name or an XML path)."""
+    """Check and build the tree named `name_or_path` (a shipped name or an XML path).
+
+    Args:
+        name_or_path: a tree in `trees/` by name, or a path to an XML file.
+        registry: the leaves a tree may use, by XML tag.
+
+    Returns:
+        The built tree, not yet set up (its leaves have no services).
+
+    Raises:
+        TreeError: the file is missing or malformed, names an unknown node, or its
+            ports or attributes do not fit; the message names file, node and line.
+    """
     path = find_tree(name_or_path)
     documents = _read_with_includes(path)
     main = documents[0]

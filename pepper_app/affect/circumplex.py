@@ -43,7 +43,11 @@ def _check_emotion(emotion: str) -> None:
 
 
 def surprise_sign_of(sentiment: str | None) -> float:
-    """The sign surprise takes under a MELD sentiment; unknown sentiment counts as positive."""
+    """The sign surprise takes under a MELD sentiment; no sentiment (None) counts as positive.
+
+    Raises:
+        ValueError: a sentiment that is not one of `SENTIMENT_SIGN`.
+    """
     if sentiment is None:
         return 1.0
     if sentiment not in SENTIMENT_SIGN:

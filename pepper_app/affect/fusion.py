@@ -140,6 +140,9 @@ class DecisionFusion(Fusion):
 
         Trust is read from `decision.json` when `directory` has it, else `TRUST`;
         the per-modality calibrators from `decision.safetensors` when it has them.
+
+        Raises:
+            DataError: a file is present but cannot be read.
         """
         path = directory / "decision.json"
         if not path.is_file():

@@ -117,7 +117,12 @@ def _int(path: Path, row: int, column: str, value: str) -> int:
 
 
 def load_meld(path: Path) -> list[MeldUtterance]:
-    """Read every utterance of one MELD CSV, in file order."""
+    """Read every utterance of one MELD CSV, in file order.
+
+    Raises:
+        DataError: the file is missing, empty or malformed (a bad header, row,
+            emotion or sentiment); the message names the row and line.
+    """
     path = Path(path)
     if not path.is_file():
         raise DataError(f"{path}: no such MELD file (expected a *_sent_emo.csv file)")
@@ -198,7 +203,11 @@ def load_meld(path: Path) -> list[MeldUtterance]:
 
 
 def split_path(meld_dir: Path, split: str) -> Path:
-    """`DIR/{split}_sent_emo.csv`, checked to exist."""
+    """The CSV of one MELD split: `meld_dir/{split}_sent_emo.csv`, checked to exist.
+
+    Raises:
+        DataError: an unknown split, or the directory or file is missing.
+    """
     meld_dir = Path(meld_dir)
     if split not in SPLITS:
         raise DataError(f"unknown MELD split {split!r}: expected one of {', '.join(SPLITS)}")

@@ -39,7 +39,16 @@ def classification_report(
     y_pred: Sequence[int] | np.ndarray,
     labels: Sequence[str] = EMOTIONS,
 ) -> ClassificationReport:
-    """Accuracy, per-class F1, support-weighted and macro F1, and the confusion matrix."""
+    """Accuracy, per-class F1, support-weighted and macro F1, and the confusion matrix.
+
+    Args:
+        y_true: the true class indices into `labels`.
+        y_pred: the predicted class indices, aligned with `y_true`.
+        labels: the class names.
+
+    Raises:
+        ValueError: the vectors differ in shape, are not 1-D, or are empty.
+    """
     t = np.asarray(y_true, dtype=np.int64)
     p = np.asarray(y_pred, dtype=np.int64)
     if t.shape != p.shape or t.ndim != 1 or len(t) == 0:

@@ -33,7 +33,12 @@ class VisionUnavailable(PepperAppError):
 
 
 def load_mediapipe() -> Any:
-    """Import mediapipe or say how to install the extra that ships its models."""
+    """Import mediapipe, the face and pose landmark library.
+
+    Raises:
+        VisionUnavailable: mediapipe is missing; the message says how to install
+            the extra that ships its models.
+    """
     try:
         import mediapipe
     except ImportError as exc:

@@ -60,7 +60,11 @@ VOICE_RANGES: dict[str, tuple[float, float]] = {
 
 
 def read_wav(path: Path) -> tuple[np.ndarray, int]:
-    """A WAV file as mono float samples in [-1, 1] and its sample rate."""
+    """A WAV file as mono float samples in [-1, 1] and its sample rate.
+
+    Raises:
+        DataError: the file cannot be read as a PCM WAV.
+    """
     try:
         rate, data = wavfile.read(path)
     except (OSError, ValueError) as exc:
@@ -69,7 +73,11 @@ def read_wav(path: Path) -> tuple[np.ndarray, int]:
 
 
 def to_float_mono(data: np.ndarray) -> np.ndarray:
-    """Integer or float PCM, mono or multichannel -> mono float64 in [-1, 1]."""
+    """Convert integer or float PCM, mono or multichannel, to mono float64 in [-1, 1].
+
+    Raises:
+        ValueError: `data` is neither (n,) nor (n, channels).
+    """
     audio = np.asarray(data)
     if audio.dtype.kind in "iu":
         info = np.iinfo(audio.dtype)
@@ -141,7 +149,17 @@ def prosody(
     t: float = 0.0,
     person_id: str = "unknown",
 ) -> VoiceObservation | None:
-    """Prosodic features of one utterance, or None when the clip holds no voiced speech."""
+    """Prosodic features of one utterance, or None when the clip holds no voiced speech.
+
+    Args:
+        audio: the utterance's samples (any PCM `to_float_mono` accepts).
+        sample_rate: in Hz, at least 4000.
+        t: the observation's session time.
+        person_id: who spoke.
+
+    Raises:
+        ValueError: a sample rate below 4000 Hz, or non-finite samples.
+    """
     if sample_rate < 4000:
         raise ValueError(f"sample rate must be >= 4000 Hz, got {sample_rate}")
     samples = to_float_mono(audio)

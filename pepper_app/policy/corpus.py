@@ -147,7 +147,12 @@ def _parse(record: Any, path: Path, line: int) -> Exchange:
 
 
 def load_corpus(path: Path | None = None, *, split: str | None = None) -> list[Exchange]:
-    """Read a corpus JSONL file (the shipped one by default), optionally one split only."""
+    """Read a corpus JSONL file (the shipped one by default), optionally one split only.
+
+    Raises:
+        DataError: an unknown split, an unreadable file, a malformed line (named by
+            its number), or no exchanges at all.
+    """
     path = default_corpus_path() if path is None else Path(path)
     if split is not None and split not in SPLITS:
         raise DataError(f"corpus split {split!r}: expected one of {', '.join(SPLITS)}")
@@ -273,7 +278,11 @@ class _Generator:
 
 
 def generate_corpus(n: int = DEFAULT_SIZE, seed: int = 0) -> list[Exchange]:
-    """`n` distinct exchanges, balanced over topics and styles, reproducible for `seed`."""
+    """`n` distinct exchanges, balanced over topics and styles, reproducible for `seed`.
+
+    Raises:
+        DataError: the templates' phrase banks cannot make `n` distinct exchanges.
+    """
     templates = json.loads(templates_path().read_text(encoding="utf-8"))
     gen = _Generator(templates, seed)
     seen: set[tuple[str, str, str]] = set()

@@ -25,6 +25,10 @@ def build_policy(
     """The policy of `config.kind`, with what it learnt about `user_id` restored.
 
     `text_model` is shared with the GPT policy's candidate ranking (one copy per session).
+
+    Raises:
+        PolicyUnavailable: kind "remote" (served policies are reached through the
+            remote client, not built here), or the GPT policy cannot be imported.
     """
     if config.kind == "rules":
         return RulePolicy(seed=seed)

@@ -50,7 +50,11 @@ def format_prompt(
     *,
     max_turns: int = MAX_TURNS,
 ) -> str:
-    """The prompt for answering `user_text`, with at most `max_turns` earlier turns."""
+    """The prompt for answering `user_text`, with at most `max_turns` earlier turns.
+
+    Raises:
+        ValueError: `emotion` is not one of `EMOTIONS`.
+    """
     if emotion not in EMOTIONS:
         raise ValueError(f"emotion {emotion!r} is not one of {', '.join(EMOTIONS)}")
     lines = [f"[topic: {_clean(topic)}] [mood: {emotion}]"]
