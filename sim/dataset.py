@@ -101,6 +101,9 @@ def generate_samples(
     They are spread over `people_per_persona` individuals each; the same arguments
     give the same samples. Person ids ("<persona>-s<seed>-<k>") differ between
     seeds because the people do: a held-out seed is a set of unseen individuals.
+
+    Raises:
+        UsageError: an unknown persona, `n_per_persona` < 0 or `people_per_persona` < 1.
     """
     names = list(PERSONAS) if personas is None else list(personas)
     unknown = [p for p in names if p not in PERSONAS]

@@ -66,7 +66,11 @@ class UtteranceBank:
         rng: np.random.Generator,
         avoid: Iterable[str] = (),
     ) -> Line:
-        """A random line for (topic, emotion), preferring ones not in `avoid`."""
+        """A random line for (topic, emotion), preferring ones not in `avoid`.
+
+        Raises:
+            KeyError: the bank has no line for (topic, emotion).
+        """
         candidates = self.cell(topic, emotion)
         if not candidates:
             raise KeyError(f"no line for topic {topic!r} and emotion {emotion!r}")

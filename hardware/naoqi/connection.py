@@ -120,6 +120,11 @@ class Connection:
 
     @property
     def session(self) -> Any:
+        """The current qi session.
+
+        Raises:
+            RobotNotConnected: there is no session now.
+        """
         with self._lock:
             if self._link is None:
                 raise RobotNotConnected(f"not connected to NAOqi at {self.config.url}")
@@ -175,7 +180,12 @@ class Connection:
             return self._link.services if self._link is not None else frozenset()
 
     def proxy(self, service: str) -> Any:
-        """The proxy of `service` in the current session, fetched once per session."""
+        """The proxy of `service` in the current session, fetched once per session.
+
+        Raises:
+            RobotNotConnected: there is no session now.
+            RobotServiceMissing: the robot offers no such service.
+        """
         with self._lock:
             link = self._link
             if link is None:
@@ -203,7 +213,12 @@ class Connection:
         )
 
     def call_async(self, service: str, method: str, *args: Any) -> Any:
-        """Start `service.method(*args)`; the qi future is the caller's to wait on."""
+        """Start `service.method(*args)`; the qi future is the caller's to wait on.
+
+        Raises:
+            RobotNotConnected: the link is down.
+            RobotServiceMissing: the service has no such method.
+        """
         proxy = self.proxy(service)
         try:
             return getattr(proxy, method)(*args, _async=True)

@@ -113,7 +113,11 @@ def from_expression_properties(values: Sequence[float], *, confidence: float = 0
 
 
 def from_voice_emotion(value: Sequence[Any], *, scale: float = 10.0) -> Affect:
-    """ALVoiceEmotionAnalysis' EmotionRecognized value; `scale` 10 (NAOqi >= 2.5) or 5."""
+    """ALVoiceEmotionAnalysis' EmotionRecognized value; `scale` 10 (NAOqi >= 2.5) or 5.
+
+    Raises:
+        RobotAffectError: an unknown `scale`, or a malformed value.
+    """
     if scale not in (5.0, 10.0):
         raise RobotAffectError(f"voice emotion scale = {scale!r}: expected 5 (NAOqi <= 2.4) or 10")
     seq = _sequence(value, "EmotionRecognized", 3)

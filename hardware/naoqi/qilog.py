@@ -18,7 +18,11 @@ from hardware.naoqi.config import QiLogLevel
 
 
 def import_qi(level: QiLogLevel = "silent") -> ModuleType:
-    """Return the `qi` module with logging at `level` (BackendUnavailable if absent)."""
+    """Return the `qi` module with logging at `level`.
+
+    Raises:
+        BackendUnavailable: libqi's Python binding is not installed.
+    """
     try:
         import qi  # type: ignore[import-untyped]
         import qi.logging as qilogging  # type: ignore[import-untyped]

@@ -258,7 +258,11 @@ class Forward:
 
 
 def resolve_pad_id(tokenizer: Any) -> int:
-    """The pad id (GPT-2 tokenizers have none: their eos doubles as pad)."""
+    """The pad id (GPT-2 tokenizers have none: their eos doubles as pad).
+
+    Raises:
+        ConfigError: the tokenizer has neither a pad nor an eos token.
+    """
     pad = tokenizer.pad_token_id
     if pad is None:
         pad = tokenizer.eos_token_id
@@ -417,7 +421,11 @@ class Sampler:
     def from_text(
         self, queries: Sequence[str], responses: Sequence[str], device: torch.device
     ) -> Rollout:
-        """Build a rollout from given text (the online case: the robot already spoke)."""
+        """Build a rollout from given text (the online case: the robot already spoke).
+
+        Raises:
+            DataError: queries and responses differ in number, or a response has no tokens.
+        """
         if len(queries) != len(responses):
             raise DataError(
                 f"PPO step: {len(queries)} queries but {len(responses)} responses; "
@@ -546,7 +554,11 @@ class PPOTrainer:
     def step(
         self, queries: Sequence[str], responses: Sequence[str], scores: Sequence[float]
     ) -> dict[str, float]:
-        """One PPO update on given (query, response, score) triples."""
+        """One PPO update on given (query, response, score) triples.
+
+        Raises:
+            DataError: scores and queries differ in number, or a score is not finite.
+        """
         if len(scores) != len(queries):
             raise DataError(
                 f"PPO step: {len(queries)} queries but {len(scores)} scores; "
@@ -570,6 +582,9 @@ class PPOTrainer:
 
         `ref_logprobs` (as `ref_logprobs(rollout)` gives) spares the reference
         forward pass: the reference is frozen, so a replayed sample's never change.
+
+        Raises:
+            DataError: a score is not a finite number.
         """
         cfg = self.config
         mask = rollout.response_mask
@@ -659,7 +674,11 @@ class PPOTrainer:
         on_step: StepCallback | None = None,
         progress: bool = True,
     ) -> list[dict[str, float]]:
-        """`steps` PPO steps on batches of contexts drawn with the trainer's generator."""
+        """`steps` PPO steps on batches of contexts drawn with the trainer's generator.
+
+        Raises:
+            DataError: `contexts` is empty.
+        """
         if not contexts:
             raise DataError("PPO train: no contexts given; expected at least one query")
         history: list[dict[str, float]] = []

@@ -74,7 +74,11 @@ class PreferenceModel:
         return self.n >= self.min_samples
 
     def features(self, texts: Sequence[str]) -> np.ndarray:
-        """(n, dim + 3) float64: the scaled embedding, then the style cues of each text."""
+        """(n, dim + 3) float64: the scaled embedding, then the style cues of each text.
+
+        Raises:
+            ValueError: the embedder returned a shape other than (n, dim).
+        """
         emb = np.asarray(self._embed(list(texts)), dtype=np.float64)
         if emb.ndim != 2 or emb.shape[0] != len(texts):
             raise ValueError(f"embedder returned shape {emb.shape} for {len(texts)} texts")
@@ -134,7 +138,12 @@ class PreferenceModel:
             save_file(tensors, str(tmp))
 
     def load(self, directory: Path) -> bool:
-        """Restore what `save` wrote; False (and reset) when `directory` holds none."""
+        """Restore what `save` wrote; False (and reset) when `directory` holds none.
+
+        Raises:
+            DataError: the saved model is unreadable, incomplete, of another feature
+                version, or of another embedding dimension.
+        """
         path = Path(directory) / PREFERENCE_FILE
         self.reset()
         if not path.is_file():

@@ -174,7 +174,11 @@ class LMRewardModel:
         va_weight: float = 1.0,
         seed: int = 0,
     ) -> tuple[LMRewardModel, FitReport]:
-        """Train the head (LM frozen) with CE + MSE; keep the epoch with the best dev F1."""
+        """Train the head (LM frozen) with CE + MSE; keep the epoch with the best dev F1.
+
+        Raises:
+            DataError: the train or dev split is empty.
+        """
         if not train or not dev:
             raise DataError("LM reward model: MELD train and dev splits must both be non-empty")
         head = RewardHead(cls._hidden_size(lm))
@@ -238,6 +242,11 @@ class LMRewardModel:
 
     @classmethod
     def load(cls, path: Path, lm: nn.Module, tokenizer: Any) -> LMRewardModel:
+        """The reward head saved in `path`, on `lm` (which must be the LM it was trained on).
+
+        Raises:
+            DataError: `path` holds no head, or the head's hidden size is not `lm`'s.
+        """
         path = Path(path)
         if not (path / HEAD_FILE).is_file() or not (path / META_FILE).is_file():
             raise DataError(

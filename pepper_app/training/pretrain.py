@@ -215,7 +215,12 @@ def pretrain(
     command: str = "pretrain()",
     progress: bool = True,
 ) -> PretrainResult:
-    """Train tokenizer and model on `corpus`'s train split; evaluate on its held-out split."""
+    """Train tokenizer and model on `corpus`'s train split; evaluate on its held-out split.
+
+    Raises:
+        DataError: the corpus lacks a 'train' or a 'held_out' split.
+        UsageError: `out_dir` exists and is not a directory.
+    """
     config = config or PretrainConfig()
     config.validate()
     exchanges = load_corpus(corpus)

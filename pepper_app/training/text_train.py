@@ -258,7 +258,12 @@ def train_text_model(
     progress: bool = True,
     log: Callable[[str], None] = print,
 ) -> TrainResult:
-    """Fit on `train`, keep the epoch with the best dev weighted-F1."""
+    """Fit on `train`, keep the epoch with the best dev weighted-F1.
+
+    Raises:
+        ConfigError: `tuned_layers` exceeds the encoder's layers, or `pool_layers` is
+            not just the last layer while layers are tuned.
+    """
     from tqdm import tqdm
 
     config.validate()
