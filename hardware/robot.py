@@ -50,7 +50,19 @@ def requires_connection(method: Callable[P, R]) -> Callable[P, R]:
 
 
 class Robot(ABC):
-    """A Pepper (real, emulated or simulated) as the behaviours see it."""
+    """A Pepper (real, emulated or simulated) as the behaviours see it.
+
+    The runtime calls every method from the tick thread; a backend may produce
+    events on its own threads, and `poll_events` hands them over. Every action
+    needs a connection: called while the link is down it raises `RobotNotConnected`
+    (the `requires_connection` guard); a robot that refuses or fails an action
+    raises a `RobotError` subclass; arguments outside the documented ranges raise
+    ValueError.
+
+    Args:
+        config: the backend's `RobotConfig` subclass.
+        clock: the session clock that stamps events.
+    """
 
     backend: ClassVar[str]
 
@@ -73,7 +85,12 @@ class Robot(ABC):
 
     @abstractmethod
     def connect(self, timeout_s: float = 5.0) -> None:
-        """Connect or raise `RobotNotConnected`/`RobotTimeout`."""
+        """Connect within `timeout_s` seconds; a no-op when already connected.
+
+        Raises:
+            RobotNotConnected: the robot cannot be reached.
+            RobotTimeout: it did not answer in time.
+        """
 
     @abstractmethod
     def disconnect(self) -> None:
@@ -96,14 +113,22 @@ class Robot(ABC):
     def set_leds(
         self, group: str, rgb: tuple[float, float, float], duration_s: float = 0.3
     ) -> None:
-        """Fade an LED group (one of `LED_GROUPS`) to an RGB colour in [0, 1]."""
+        """Fade an LED group (one of `LED_GROUPS`) to an RGB colour in [0, 1].
+
+        Raises:
+            ValueError: an unknown group, or an intensity outside [0, 1].
+        """
 
     @abstractmethod
     def go_to_posture(self, name: str, speed: float = 0.5) -> None: ...
 
     @abstractmethod
     def gesture(self, name: str) -> None:
-        """Play a named gesture (one of `GESTURES`)."""
+        """Play a named gesture (one of `GESTURES`).
+
+        Raises:
+            ValueError: an unknown gesture.
+        """
 
     @abstractmethod
     def show_tablet(self, url: str) -> None: ...
