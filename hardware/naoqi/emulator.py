@@ -317,10 +317,13 @@ class NaoqiEmulator(FaultInjection, PeopleScript, RemoteAudio):
             self._backing.robot_stopped()
 
     def show_page(self, url: str | None) -> bool:
-        """Show `url` (None hides). An http(s) page served off the robot (a laptop's
-        study server) is fetched for real, as the tablet's browser would; False
-        (nothing shown) unless it is 200 and HTML. Pages on the robot's own address
-        (its installed apps, `ROBOT_PAGES_HOST`) are shown as they are."""
+        """Show `url` on the tablet (None hides it); whether it is shown.
+
+        An http(s) page served off the robot (a laptop's study server) is fetched
+        for real, as the tablet's browser would; False (nothing shown) unless it is
+        200 and HTML. Pages on the robot's own address (its installed apps,
+        `ROBOT_PAGES_HOST`) are shown as they are.
+        """
         page = None
         if (
             url is not None
