@@ -267,3 +267,5 @@ def _listening(config: AppConfig, backend: str) -> dict[str, Any]:
 def _disconnect(robot: Any) -> None:
     if robot.is_connected:
         robot.disconnect()
+    from pepper_app.cli.listen import ensure_domain_lm
+    ensure_domain_lm(config.listen, sys.stderr)

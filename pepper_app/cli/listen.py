@@ -11,19 +11,24 @@ heard; with `--json` the last line is {"text", "engine", "seconds", ...}.
 `build-lm` writes a domain language model of the conversation text the project
 ships (the dialogue corpus, the robot's phrase banks, the simulator's utterance
 bank) into DIR; pocketsphinx uses it when `[listen] lm_dir` points there (the
-default is runs/lm).
+default is runs/lm, built there on first use when missing: it lowers the word
+error rate, see the README).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, TextIO
 
 ENGINE_CHOICES = ("pocketsphinx", "whisper", "vosk")
+
+if TYPE_CHECKING:
+    from pepper_app.speech.config import ListenConfig
 
 
 def add_parser(sub: Any) -> None:
@@ -80,6 +85,20 @@ def domain_texts() -> list[str]:
         if line.strip():
             texts.append(json.loads(line)["text"])
     return list(dict.fromkeys(t for t in texts if t.strip()))
+
+
+def ensure_domain_lm(listen: ListenConfig, out: TextIO | None = None) -> None:
+    """Build the domain LM into `listen.lm_dir` when pocketsphinx wants it and it is missing."""
+    from pepper_app.speech.lm import build_lm, lm_file
+
+    if listen.engine != "pocketsphinx" or not listen.domain_lm or lm_file(listen.lm_dir):
+        return
+    summary = build_lm(domain_texts(), listen.lm_dir)
+    if out is not None:
+        out.write(
+            f"built the domain language model in {listen.lm_dir} "
+            f"({summary.vocabulary} words; `pepper-app listen build-lm` rebuilds it)\n"
+        )
 
 
 def _strings(value: Any) -> list[str]:
@@ -164,6 +183,7 @@ def _transcribe(args: argparse.Namespace) -> int:
     if listen.engine == "wordspot":
         listen = replace(listen, engine="pocketsphinx")
     pcm = read_speech_wav(args.wav)
+    ensure_domain_lm(listen, sys.stderr)
     recogniser = build_recogniser(listen)
     assert recogniser is not None
     began = time.perf_counter()

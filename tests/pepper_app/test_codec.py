@@ -14,6 +14,7 @@ from pepper_app.events import (
     EVENT_TYPES,
     ConnectionChanged,
     Heard,
+    HeardPartial,
     PersonArrived,
     PersonLeft,
     RobotAffect,
@@ -26,7 +27,8 @@ from pepper_app.observations import BodyObservation, FaceObservation, VoiceObser
 SAMPLES = {
     "PersonArrived": PersonArrived(1.5, "p1", 2.25),
     "PersonLeft": PersonLeft(3.0, "p1"),
-    "Heard": Heard(4.0, "I love football, ça va ✓", 0.875, person_id="p1"),
+    "Heard": Heard(4.0, "I love football, ça va ✓", 0.875, person_id="p1", engine="whisper"),
+    "HeardPartial": HeardPartial(4.5, "i love foot", person_id="p1"),
     "SpeechDone": SpeechDone(5.0, "Hello there.", interrupted=True),
     "TabletInput": TabletInput(6.0, "sam_valence", "7"),
     "SamRating": SamRating(7.0, "p1", 8, 3),

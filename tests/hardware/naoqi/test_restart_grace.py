@@ -20,6 +20,7 @@ from typing import Any
 from pepper_app.config import load_config
 from pepper_app.launch import NO_RECORD, LaunchOptions, run_session
 from pepper_app.runner import Runtime, SessionSummary
+from pepper_app.speech.config import ListenConfig
 from pepper_app.store import SessionStore
 
 CLI = [sys.executable, "-m", "pepper_app.cli.main", "emulate"]
@@ -69,7 +70,11 @@ def _session_with_a_restart(
             threading.Thread(target=restart, daemon=True).start()
 
     config = load_config(None).with_runtime(turns=4, seed=1, person_lost_grace_s=grace_s)
-    config = replace(config, policy=replace(config.policy, kind="rules"))
+    config = replace(
+        config,
+        policy=replace(config.policy, kind="rules"),
+        listen=ListenConfig(engine="wordspot"),
+    )
     db = tmp_path / "s.sqlite"
     options = LaunchOptions(
         backend="naoqi",

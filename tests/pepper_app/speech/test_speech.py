@@ -180,3 +180,18 @@ def test_build_lm_verb_writes_arpa_binary_and_dictionary(
     words = {line.split()[0] for line in (out / "domain.dict").read_text().splitlines()}
     assert {"colleagues", "countryside", "summer"} <= words
     assert (out / "domain.lm.bin").stat().st_size > 0
+
+
+def test_transcribe_builds_the_domain_lm_on_first_use(
+    tmp_path: Path,
+    speech: dict[str, bytes],
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    wav = write_wav(tmp_path / "a.wav", speech["My parents live in the countryside."])
+    assert main(["listen", "transcribe", str(wav), "--json"]) == 0
+    captured = capsys.readouterr()
+    assert "built the domain language model in runs/lm" in captured.err
+    assert json.loads(captured.out.strip().splitlines()[-1])["lm"] == "runs/lm/domain.lm.bin"
+    assert (tmp_path / "runs" / "lm" / "domain.dict").is_file()

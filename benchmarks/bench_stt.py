@@ -1,0 +1,190 @@
+"""Speech-to-text on synthetic speech: word error rate, latency, real-time factor, affect cost.
+
+    python benchmarks/bench_stt.py [--sentences 200] [--seed 0] [--whisper DIR] [--vosk DIR]
+
+Sentences are drawn with a fixed seed from the simulator's utterance bank and
+rendered by espeak-ng, each in one of the personas' voices (`synth.voice_for`,
+arousal 0), with 0.5 s of silence around it. Each is streamed through the app's
+own listening path (`StreamListener`: pocketsphinx's endpointer, then the engine)
+in 170 ms chunks, as the robot's frames arrive. Conditions, side by side:
+
+- pocketsphinx, general: the en-us language model the wheel ships;
+- pocketsphinx, domain: the model `pepper-app listen build-lm` builds from the
+  project's text, which contains the bank's sentences;
+- pocketsphinx, domain held out: the same build without the benchmark's
+  sentences, the honest figure for sentences the text never saw;
+- whisper / vosk on a local model directory, when given.
+
+Per condition: WER, end of speech -> transcript latency p50/p95 (the audio the
+endpointer needs after the speech ends, plus the decoder's finish), decoding
+real-time factor (wall time of feeding and finishing / audio time), and the
+affect cost of recognition errors: the text model's valence on the transcript
+against on the true sentence (mean absolute difference) and how often its
+emotion agrees. Synthetic speech is not a person in a noisy room: these figures
+bound what the pipeline does, not what a user will see. Last line: one-line JSON.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+import time
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pepper_app.cli.listen import domain_texts
+from pepper_app.speech import synth
+from pepper_app.speech.config import ListenConfig
+from pepper_app.speech.factory import build_recogniser
+from pepper_app.speech.lm import build_lm
+from pepper_app.speech.stream import Final, StreamListener
+from pepper_app.speech.types import Recogniser
+from pepper_app.speech.wer import normalise, word_error_rate
+from sim.utterances import UtteranceBank
+
+CHUNK = 5440  # 170 ms of 16 kHz int16, the robot's buffer
+PAD = bytes(16000)  # 0.5 s of silence
+
+
+def _percentile(values: list[float], q: float) -> float | None:
+    return float(np.percentile(values, q)) if values else None
+
+
+def run_condition(
+    recogniser: Recogniser, listen: ListenConfig, clips: list[bytes]
+) -> dict[str, Any]:
+    listener = StreamListener(recogniser, listen)
+    hypotheses: list[str] = []
+    latencies: list[float] = []
+    busy = 0.0
+    audio = 0.0
+    for pcm in clips:
+        listener.reset()
+        finals: list[Final] = []
+        began = time.perf_counter()
+        for offset in range(0, len(pcm), CHUNK):
+            finals += [
+                e for e in listener.feed(pcm[offset : offset + CHUNK]) if isinstance(e, Final)
+            ]
+        finals += [e for e in listener.flush() if isinstance(e, Final)]
+        busy += time.perf_counter() - began
+        audio += len(pcm) / 32000
+        hypotheses.append(" ".join(f.transcript.text for f in finals))
+        latencies += [f.endpoint_delay_s + f.decode_s for f in finals]
+    return {"hyps": hypotheses, "latencies": latencies, "rtf": busy / audio}
+
+
+def affect_cost(truths: list[str], hyps: list[str], model: Any) -> tuple[float, float]:
+    """(mean |valence(transcript) - valence(truth)|, emotion agreement)."""
+    _, true_va = model.predict_arrays(truths)
+    true_probs, _ = model.predict_arrays(truths)
+    heard = [h for h in hyps if normalise(h)]
+    probs = np.zeros_like(true_probs)
+    va = np.zeros_like(true_va)
+    if heard:
+        p, v = model.predict_arrays(heard)
+        rows = [i for i, h in enumerate(hyps) if normalise(h)]
+        probs[rows], va[rows] = p, v
+    empty = [i for i, h in enumerate(hyps) if not normalise(h)]
+    probs[empty, 0] = 1.0  # nothing heard reads as neutral
+    mae = float(np.mean(np.abs(va[:, 0] - true_va[:, 0])))
+    agree = float(np.mean(np.argmax(probs, axis=1) == np.argmax(true_probs, axis=1)))
+    return mae, agree
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sentences", type=int, default=200)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--whisper", type=Path, metavar="DIR", help="local Whisper checkpoint")
+    parser.add_argument("--vosk", type=Path, metavar="DIR", help="local Vosk model")
+    args = parser.parse_args()
+    if not synth.available():
+        sys.stderr.write("bench_stt: espeak-ng is not installed (apt-get install espeak-ng)\n")
+        return 3
+
+    import torch
+
+    torch.set_num_threads(1)
+    bank = UtteranceBank.load()
+    rng = np.random.default_rng(args.seed)
+    unique = sorted({line.text for line in bank.lines})
+    chosen = [unique[i] for i in rng.choice(len(unique), args.sentences, replace=False)]
+    personas = list(synth.PERSONA_VOICES)
+    t0 = time.perf_counter()
+    clips = [
+        PAD + synth.render(s, synth.voice_for(personas[i % len(personas)], 0.0)) + PAD
+        for i, s in enumerate(chosen)
+    ]
+    print(f"rendered {len(clips)} sentences in {time.perf_counter() - t0:.1f} s")
+
+    listen = ListenConfig()
+    with tempfile.TemporaryDirectory() as tmp:
+        domain_dir, held_dir = Path(tmp) / "domain", Path(tmp) / "held"
+        texts = domain_texts()
+        build_lm(texts, domain_dir)
+        held = set(chosen)
+        build_lm([t for t in texts if t not in held], held_dir)
+        conditions: list[tuple[str, Recogniser | None]] = [
+            ("pocketsphinx general", build_recogniser(replace(listen, domain_lm=False))),
+            ("pocketsphinx domain", build_recogniser(replace(listen, lm_dir=domain_dir))),
+            ("pocketsphinx domain held out", build_recogniser(replace(listen, lm_dir=held_dir))),
+        ]
+        if args.whisper is not None:
+            conditions.append(
+                ("whisper", build_recogniser(replace(listen, engine="whisper", model=args.whisper)))
+            )
+        if args.vosk is not None:
+            conditions.append(
+                ("vosk", build_recogniser(replace(listen, engine="vosk", model=args.vosk)))
+            )
+        from pepper_app.affect.text import TextAffectModel
+
+        model = TextAffectModel.load_default()
+        results: dict[str, dict[str, Any]] = {}
+        print(
+            f"{'condition':30} {'WER':>6} {'lat p50':>8} {'lat p95':>8} {'RTF':>6} "
+            f"{'dV MAE':>7} {'emo agree':>9}"
+        )
+        for name, recogniser in conditions:
+            assert recogniser is not None
+            out = run_condition(recogniser, listen, clips)
+            wer = word_error_rate(list(zip(chosen, out["hyps"], strict=True)))
+            mae, agree = affect_cost(chosen, out["hyps"], model)
+            p50, p95 = _percentile(out["latencies"], 50), _percentile(out["latencies"], 95)
+            results[name] = {
+                "wer": round(wer, 4),
+                "latency_p50_ms": None if p50 is None else round(1000 * p50, 1),
+                "latency_p95_ms": None if p95 is None else round(1000 * p95, 1),
+                "rtf": round(out["rtf"], 4),
+                "valence_mae": round(mae, 4),
+                "emotion_agreement": round(agree, 4),
+            }
+            r = results[name]
+            print(
+                f"{name:30} {wer:6.3f} {r['latency_p50_ms']!s:>8} {r['latency_p95_ms']!s:>8} "
+                f"{out['rtf']:6.3f} {mae:7.3f} {agree:9.3f}"
+            )
+    general = results["pocketsphinx general"]["wer"]
+    held_wer = results["pocketsphinx domain held out"]["wer"]
+    print(
+        f"domain LM vs general: WER {general:.3f} -> {results['pocketsphinx domain']['wer']:.3f} "
+        f"(sentences in the LM's text), {held_wer:.3f} (held out)"
+    )
+    summary = {
+        "sentences": len(chosen),
+        "seed": args.seed,
+        "endpointer_window_s": listen.vad_window_s,
+        "conditions": results,
+    }
+    print(json.dumps(summary, sort_keys=True))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
