@@ -11,7 +11,7 @@ from __future__ import annotations
 import dataclasses
 import os
 import sys
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Mapping
 from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass, field
 from datetime import datetime
@@ -20,7 +20,9 @@ from typing import TYPE_CHECKING, Any, TextIO
 
 import py_trees
 
+from behaviours.base import PepperLeaf
 from behaviours.learn import Learn
+from behaviours.registry import REGISTRY
 from behaviours.respond import Respond
 from behaviours.services import LeafSettings, LeafTiming, Services
 from behaviours.worker import PolicyWorker
@@ -30,6 +32,7 @@ from pepper_app.bus import Bus
 from pepper_app.clock import Clock, VirtualClock, WallClock
 from pepper_app.config import AppConfig
 from pepper_app.conversation import Conversation
+from pepper_app.errors import UsageError
 from pepper_app.policy.base import Policy
 from pepper_app.policy.factory import build_policy
 from pepper_app.policy.rules import RulePolicy
@@ -48,13 +51,38 @@ NO_RECORD = Path("-")
 
 @dataclass(frozen=True)
 class LaunchOptions:
-    """What the command line adds to the configuration file."""
+    """What the command line (or a script) adds to the configuration file.
+
+    Attributes:
+        backend: "sim" or "naoqi" instead of the configured `[robot] backend`.
+        robot_overrides: fields of the backend's config table to replace.
+        record: the rerun recording's path; `NO_RECORD` for none.
+        db: the session database instead of `[output] db`.
+        viewer: spawn a rerun viewer.
+        extra_leaves: XML tag -> leaf class, for trees that use leaves of your own
+            beside the shipped ones (a tag may not shadow a shipped leaf).
+    """
 
     backend: str | None = None
     robot_overrides: dict[str, Any] = field(default_factory=dict)
     record: Path | None = None
     db: Path | None = None
     viewer: bool = False
+    extra_leaves: dict[str, type[PepperLeaf]] = field(default_factory=dict)
+
+
+def leaf_registry(extra: Mapping[str, type[PepperLeaf]]) -> dict[str, type[PepperLeaf]]:
+    """The shipped leaves plus `extra`.
+
+    Raises:
+        UsageError: a tag of `extra` is a shipped leaf's, or a class is not a `PepperLeaf`.
+    """
+    for tag, cls in extra.items():
+        if tag in REGISTRY:
+            raise UsageError(f"extra leaf <{tag}>: a shipped leaf has that tag; pick another")
+        if not (isinstance(cls, type) and issubclass(cls, PepperLeaf)):
+            raise UsageError(f"extra leaf <{tag}>: {cls!r} is not a behaviours.base.PepperLeaf")
+    return {**REGISTRY, **extra}
 
 
 def default_record_path(config: AppConfig, tree: str, persona: str | None) -> Path:
@@ -140,8 +168,23 @@ def run_session(
 ) -> SessionSummary:
     """Run one whole session; `estimator`/`policy`/`clock` replace the configured ones.
 
-    `prepare(runtime)`, when given, is called before the first tick (tests hook
-    `runtime.on_tick` there).
+    Args:
+        config: the validated configuration.
+        options: command-line choices (backend, recording, database) over `config`.
+        out: where the live transcript is printed (None: nowhere).
+        estimator: an affect estimator instead of the configured one.
+        policy: a policy instead of the configured one.
+        clock: a clock instead of the one the backend calls for.
+        prepare: called with the runtime before the first tick (tests hook
+            `runtime.on_tick` there).
+
+    Returns:
+        The session's summary (status, end reason, turns); it is also stored.
+
+    Raises:
+        PepperAppError: a tree, model, store or robot that cannot be loaded or
+            opened (before any tick); a robot failure during the session ends it
+            with a status instead.
     """
     with open_session(
         config, options, out=out, estimator=estimator, policy=policy, clock=clock
@@ -161,7 +204,14 @@ def open_session(
     policy: Policy | None = None,
     clock: Clock | None = None,
 ) -> Iterator[Runtime]:
-    """A ready `Runtime` (not started); everything it holds is closed on exit."""
+    """A ready `Runtime` (not started); everything it holds is closed on exit.
+
+    Takes the arguments of `run_session` (without `prepare`). The blackboard is
+    cleared first: one session per process at a time.
+
+    Raises:
+        PepperAppError: as `run_session`, on entry.
+    """
     options = options or LaunchOptions()
     backend = options.backend or config.backend
     robot_config = config.robot_config(backend, **options.robot_overrides)
@@ -170,7 +220,7 @@ def open_session(
     # One session per process at a time: a fresh blackboard, so nothing of a
     # previous session's keys leaks into this one.
     py_trees.blackboard.Blackboard.clear()
-    tree = load_tree(rt.tree)
+    tree = load_tree(rt.tree, leaf_registry(options.extra_leaves))
     robot_options = _listening(config, backend)
     import torch
 
@@ -212,6 +262,7 @@ def open_session(
         worker = PolicyWorker()
         stack.callback(worker.close, False)
         store = stack.enter_context(SessionStore(db))
+        store.preflight()  # a store it cannot write ends the run before the robot is touched
         bus = stack.enter_context(Bus(config.bus, robot_config.robot_id))
         viz = stack.enter_context(
             Viz(
@@ -257,7 +308,9 @@ def _listening(config: AppConfig, backend: str) -> dict[str, Any]:
     if backend != "naoqi":
         return {}
     from hardware.naoqi.stt import build_stream
+    from pepper_app.cli.listen import ensure_domain_lm
 
+    ensure_domain_lm(config.listen, sys.stderr)
     built = build_stream(config.listen)
     if built is None:
         return {"listen": config.listen}
@@ -267,5 +320,3 @@ def _listening(config: AppConfig, backend: str) -> dict[str, Any]:
 def _disconnect(robot: Any) -> None:
     if robot.is_connected:
         robot.disconnect()
-    from pepper_app.cli.listen import ensure_domain_lm
-    ensure_domain_lm(config.listen, sys.stderr)
