@@ -182,9 +182,10 @@ def run_session(
         The session's summary (status, end reason, turns); it is also stored.
 
     Raises:
-        PepperAppError: a tree, model, store or robot that cannot be loaded or
-            opened (before any tick); a robot failure during the session ends it
-            with a status instead.
+        PepperAppError: a tree, model, store or robot that cannot be loaded,
+            opened or connected. A robot error inside a leaf ends the session
+            with a status instead; any other error mid-session is stored as its
+            end reason and re-raised.
     """
     with open_session(
         config, options, out=out, estimator=estimator, policy=policy, clock=clock
