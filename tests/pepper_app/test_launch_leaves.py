@@ -26,5 +26,5 @@ def test_an_extra_leaf_may_not_shadow_a_shipped_one() -> None:
 
 
 def test_an_extra_leaf_must_be_a_pepper_leaf() -> None:
-    with pytest.raises(UsageError, match="is not a behaviours.base.PepperLeaf"):
+    with pytest.raises(UsageError, match=r"is not a behaviours\.base\.PepperLeaf"):
         leaf_registry({"Thing": dict})  # type: ignore[dict-item]
