@@ -1,6 +1,6 @@
 """zenoh access control for a fleet: read an ACL file, or build the default one.
 
-`fleet_acl` is the policy the README and `pepper_app/serve/data/router-acl.json5`
+`fleet_acl` is the policy the README and `examples/fleet/acl.json5`
 describe: default deny; each robot's certificate (common name = robot id) may
 publish, subscribe and hold liveliness tokens under its own `pepper/<robot_id>/**`
 only, query `pepper/policy/**` and `pepper/affect/**` and see the servers'

@@ -172,3 +172,22 @@ def test_a_robot_cannot_publish_as_another_or_serve_the_policy(fleet: tuple[Path
         assert b"evil" not in answers
         assert len(errors) == 1  # the real server's error reply to an empty request
         evil.undeclare()
+
+
+def test_the_shipped_examples_parse_and_match_the_fleet_acl() -> None:
+    from pepper_app.serve.acl import fleet_acl
+
+    examples = REPO / "examples" / "fleet"
+    acl = read_acl(examples / "acl.json5")
+    servers = {"policy-server": "policy", "affect-server": "affect"}
+    assert acl == read_acl_of(fleet_acl(["pepper1", "pepper2"], servers))
+    router = zenoh.Config.from_json5((examples / "router.json5").read_text(encoding="utf-8"))
+    assert json.loads(router.get_json("access_control/default_permission")) == "deny"
+
+
+def read_acl_of(acl: dict[str, object]) -> dict[str, object]:
+    """`acl` as zenoh normalises it (the form read_acl returns)."""
+    config = zenoh.Config()
+    config.insert_json5("access_control", json.dumps(acl))
+    result: dict[str, object] = json.loads(config.get_json("access_control"))
+    return result
