@@ -14,7 +14,6 @@ APT_PACKAGES := espeak-ng chromium chromium-driver
 
 $(STAMP): pyproject.toml
 	python3 -m venv $(VENV)
-	$(PY) -m pip install -q --upgrade pip
 	# torch first, pinned: this pin takes the CPU wheel (any other spec pulls a CUDA build)
 	$(PY) -m pip install -q torch==2.13.0
 	$(PY) -m pip install -q -e '.[dev,vision]'
