@@ -161,10 +161,29 @@ ANONYMOUS = "anonymous"
 
 
 class Conversation:
-    """One session's conversation; used from the tick thread only.
+    """One session's conversation: what the leaves hand each other beyond their ports.
 
-    `user_id` names whom the policy personalises for: the configured id, or,
-    when that is ANONYMOUS, the id of the person the robot perceives.
+    The runtime injects one per session (`Services.conversation`); only the tick
+    thread touches it. Leaves write what later leaves and the runtime read:
+
+    Attributes:
+        budget: the turn budget.
+        user_id: whom the policy personalises for: the configured id, or, when
+            that is ANONYMOUS, the id of the person the robot perceives.
+        completed: turns closed so far.
+        draft: the record of the turn in progress (None between turns).
+        history: what was said, in order (the policy's context).
+        topic_rewards: the scores each topic earned (PromptTopic's choice reads them).
+        topics_used: the topics introduced so far, in order.
+        end_reason / end_detail: why it ended (`end`); None while it goes on.
+        affect_mark: EstimateAffect's perception mark (observations after it are new).
+        learnt: the response Learn last scored (it is not scored twice).
+        reaction_affect / reaction_value: the last affect Learn saw and its
+            `policy.reaction.reaction_value`: what the next reaction is measured
+            against (shared by the turn's and the final Learn).
+
+    Notes (`note`, `say`, `end_turn`) queue for the runtime, which drains them each
+    tick into the transcript, the recording and the store.
     """
 
     def __init__(self, *, budget: int, user_id: str = ANONYMOUS) -> None:
@@ -179,9 +198,6 @@ class Conversation:
         self.end_detail = ""
         self.affect_mark = 0
         self.learnt: PolicyResponse | None = None
-        # The last affect a Learn leaf saw and its value (reward or valence, by [reward]
-        # reaction): what the next response's reaction is measured against (shared by
-        # the turn's and the final Learn).
         self.reaction_affect: FusedAffect | None = None
         self.reaction_value: float | None = None
         self._notes: list[Note] = []
