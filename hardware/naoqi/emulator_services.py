@@ -240,7 +240,7 @@ class ALLeds(Service):
 
 @qi.multiThreaded()
 class ALSpeechRecognition(Service):
-    """Word spotting on the core's vocabulary; the vocabulary is set only while paused."""
+    """Word spotting on the core's vocabulary, which can change only while ASR is not running."""
 
     NAME = "ALSpeechRecognition"
 
@@ -334,7 +334,7 @@ class ALFaceCharacteristics(Service):
 
 @qi.multiThreaded()
 class ALMood(Service):
-    """The engaged person's state as ALMood reports it (valence, attention, ...)."""
+    """The state of the person nearest the robot, as ALMood reports it (valence, attention)."""
 
     NAME = "ALMood"
 
