@@ -17,7 +17,9 @@ from pepper_app.policy.topic_choice import TopicChooser, introduction
 
 
 class PromptTopic(SpeakingLeaf, register=False):
-    """Open the turn, choose its topic and introduce a new topic; SUCCESS once said.
+    """Open the turn, choose its topic and introduce a new one; RUNNING while speaking.
+
+    SUCCESS once the introduction is said, or at once when the topic stays.
 
     Args:
         name: the node's name in the tree.
