@@ -16,7 +16,7 @@ from typing import ClassVar, Literal, ParamSpec, TypeVar
 
 from hardware.capabilities import Capabilities
 from hardware.errors import RobotNotConnected
-from hardware.world import WorldSnapshot
+from hardware.world_snapshot import WorldSnapshot
 from pepper_app.clock import Clock
 from pepper_app.events import RobotEvent
 

@@ -33,7 +33,7 @@ from py_trees.common import Access, Status
 
 from behaviours.services import Services
 from hardware.robot import Robot
-from hardware.world import WorldSnapshot
+from hardware.world_snapshot import WorldSnapshot
 from pepper_app.bus import Bus
 from pepper_app.clock import Clock, VirtualClock
 from pepper_app.config import AppConfig
@@ -282,6 +282,10 @@ class Runtime:
         notes = self.conversation.drain_notes()
         if notes:
             self._route(notes)
+        if (drained or notes) and self.session_id:
+            # Events join an open transaction: commit them now, so the write lock is
+            # never held across ticks (another process may write the same database).
+            self.store.flush()
         if viz.enabled and self.ticks % self._world_every == 0:
             self._log_world()
         for callback in self._on_tick:

@@ -32,7 +32,7 @@ import py_trees
 import rerun as rr
 import rerun.blueprint as rrb
 
-from hardware.world import WorldSnapshot
+from hardware.world_snapshot import WorldSnapshot
 from pepper_app.affect_types import MODALITIES, FusedAffect
 from pepper_app.errors import PepperAppError
 

@@ -38,7 +38,7 @@ from hardware.robot import (
     RobotConfig,
     requires_connection,
 )
-from hardware.world import WorldSnapshot
+from hardware.world_snapshot import WorldSnapshot
 from pepper_app.clock import Clock
 from pepper_app.events import (
     ConnectionChanged,

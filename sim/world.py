@@ -17,7 +17,7 @@ from enum import Enum
 
 import pymunk
 
-from hardware.world import PersonPose, WorldSnapshot
+from hardware.world_snapshot import PersonPose, WorldSnapshot
 
 ROOM_W_M = 8.0
 ROOM_H_M = 6.0

@@ -11,7 +11,7 @@ import py_trees
 import pytest
 import rerun.chunk as rc
 
-from hardware.world import PersonPose, WorldSnapshot
+from hardware.world_snapshot import PersonPose, WorldSnapshot
 from pepper_app.affect_types import Affect, FusedAffect
 from pepper_app.viz import AFFECT_SOURCES, Viz, VizError
 
