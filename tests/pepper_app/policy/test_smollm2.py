@@ -62,5 +62,5 @@ def test_smollm2_answers_in_its_chat_format_and_learns_with_lora(smol: LoadedLM)
 def test_smollm2_is_not_mistaken_for_a_directory(tmp_path, monkeypatch) -> None:
     monkeypatch.chdir(tmp_path)
     (tmp_path / "smollm2").mkdir()
-    with pytest.raises(LMLoadError, match="no config.json"):
+    with pytest.raises(LMLoadError, match=r"no config\.json"):
         load_lm("smollm2")
