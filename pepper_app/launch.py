@@ -221,6 +221,10 @@ def open_session(
     # One session per process at a time: a fresh blackboard, so nothing of a
     # previous session's keys leaks into this one.
     py_trees.blackboard.Blackboard.clear()
+    db = options.db or config.output.db or config.output.runs_dir / DEFAULT_DB_PATH.name
+    # A store this run could not write (directory, full disk, another writer's lock)
+    # ends it now, before models load and before the robot is touched.
+    SessionStore(db, preflight=True).close()
     tree = load_tree(rt.tree, leaf_registry(options.extra_leaves))
     robot_options = _listening(config, backend)
     import torch
@@ -231,7 +235,7 @@ def open_session(
         if config.affect.remote is not None:
             from pepper_app.remote.factory import remote_estimator
 
-            estimator = remote_estimator(config.affect, config.remote)
+            estimator = remote_estimator(config.affect, config.remote, robot_config.robot_id)
             remote_links.append(getattr(estimator, "text_model", None))
         else:
             from pepper_app.affect.factory import build_estimator
@@ -243,7 +247,7 @@ def open_session(
         if not uses_configured_policy(tree.root):
             policy = RulePolicy(seed=rt.seed)
         elif uses_remote_policy(config.policy):
-            policy = remote_policy(config.policy, config.remote, rt.user_id)
+            policy = remote_policy(config.policy, config.remote, rt.user_id, robot_config.robot_id)
             remote_links.append(policy)
         else:
             policy = build_policy(
@@ -256,14 +260,12 @@ def open_session(
     else:
         record = options.record or config.output.record
         record = record or default_record_path(config, tree.name, persona)
-    db = options.db or config.output.db or config.output.runs_dir / DEFAULT_DB_PATH.name
     with ExitStack() as stack:
         for link in remote_links:
             stack.callback(link.close)
         worker = PolicyWorker()
         stack.callback(worker.close, False)
         store = stack.enter_context(SessionStore(db))
-        store.preflight()  # a store it cannot write ends the run before the robot is touched
         bus = stack.enter_context(Bus(config.bus, robot_config.robot_id))
         viz = stack.enter_context(
             Viz(

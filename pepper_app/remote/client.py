@@ -60,10 +60,17 @@ def server_token_key(service: str, zid: str) -> str:
     return f"pepper/servers/{service}/{zid}"
 
 
+def robot_token_key(robot_id: str, service: str, zid: str) -> str:
+    """The liveliness token a robot's link to `service` declares."""
+    return f"pepper/{robot_id}/remote/{service}/{zid}"
+
+
 class RemoteLink:
     """One zenoh session calling the queryables of one service (`pepper/<service>/<op>`)."""
 
-    def __init__(self, service: Service, endpoint: str, config: RemoteConfig) -> None:
+    def __init__(
+        self, service: Service, endpoint: str, config: RemoteConfig, *, robot_id: str | None = None
+    ) -> None:
         config.validate()
         where = f"[{service}]"
         check_endpoints(where, "remote", (endpoint,), tls=config.tls, insecure=config.insecure)
@@ -80,6 +87,8 @@ class RemoteLink:
         self._closed = False
         self._session: zenoh.Session | None = None
         self._watch: Any = None
+        self._token: Any = None
+        self.robot_id = robot_id
         zenoh_config = session_config(mode="client", connect=(endpoint,), tls=config.tls)
         self._opener = threading.Thread(
             target=self._open, args=(zenoh_config,), name=f"{service}-link", daemon=True
@@ -102,6 +111,12 @@ class RemoteLink:
         self._watch = session.liveliness().declare_subscriber(
             f"pepper/servers/{self.service}/*", self._on_token, history=True
         )
+        if self.robot_id is not None:
+            # What `pepper-app serve status` counts as a robot using the service.
+            zid = session.info.zid()
+            self._token = session.liveliness().declare_token(
+                robot_token_key(self.robot_id, self.service, str(zid))
+            )
 
     @property
     def available(self) -> bool:
@@ -187,6 +202,8 @@ class RemoteLink:
             session, self._session = self._session, None
             self._alive.clear()
         if session is not None:
+            if self._token is not None:
+                self._token.undeclare()
             if self._watch is not None:
                 self._watch.undeclare()
             session.close()

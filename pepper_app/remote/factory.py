@@ -18,22 +18,26 @@ def uses_remote_policy(config: PolicyConfig) -> bool:
     return config.kind == "remote" or config.remote is not None
 
 
-def remote_policy(config: PolicyConfig, remote: RemoteConfig, user_id: str) -> RemotePolicy:
+def remote_policy(
+    config: PolicyConfig, remote: RemoteConfig, user_id: str, robot_id: str | None = None
+) -> RemotePolicy:
     """The served policy at `[policy] remote` (default: loopback port 7447), `user_id` loaded.
 
     The session does not need the server to start: without one alive within
     `CONNECT_WAIT_S` it begins on the rule fallback and switches when it comes.
     """
-    link = RemoteLink("policy", config.remote or DEFAULT_ENDPOINT, remote)
+    link = RemoteLink("policy", config.remote or DEFAULT_ENDPOINT, remote, robot_id=robot_id)
     policy = RemotePolicy(link, deadline_s=config.deadline_ms / 1000.0)
     if link.wait_available(CONNECT_WAIT_S):
         policy.load_user(user_id)
     return policy
 
 
-def remote_estimator(config: AffectConfig, remote: RemoteConfig) -> MultimodalEstimator:
+def remote_estimator(
+    config: AffectConfig, remote: RemoteConfig, robot_id: str | None = None
+) -> MultimodalEstimator:
     """The estimator with its text modality served at `[affect] remote`; the others local."""
     assert config.remote is not None
-    link = RemoteLink("affect", config.remote, remote)
+    link = RemoteLink("affect", config.remote, remote, robot_id=robot_id)
     link.wait_available(CONNECT_WAIT_S)
     return build_estimator(config, text_model=RemoteTextModel(link, timeout_s=remote.timeout_s))

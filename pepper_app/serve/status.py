@@ -1,8 +1,11 @@
 """`pepper-app serve status`: which servers and robots are alive, from their liveliness tokens.
 
-Servers declare `pepper/servers/<service>/<zid>`; every robot's bus declares
-`pepper/<robot_id>/buses/<zid>`. Each live server is then asked for
-`pepper/<service>/status` (its requests per second, the users it holds).
+Servers declare `pepper/servers/<service>/<zid>`; a robot's link to a served
+model declares `pepper/<robot_id>/remote/<service>/<zid>` (and a robot bus joined
+to the same network `pepper/<robot_id>/buses/<zid>`). Under the fleet ACL the
+querying certificate needs liveliness-query and query rights on those keys.
+Each live server is then asked for `pepper/<service>/status` (its requests per
+second, the users it holds).
 """
 
 from __future__ import annotations
@@ -44,9 +47,11 @@ def fleet_status(endpoints: tuple[str, ...], config: ServeConfig) -> dict[str, A
                         continue
                     statuses[str(body.get("zid"))] = body
         robots = set()
-        for reply in session.liveliness().get("pepper/*/buses/*", timeout=TIMEOUT_S):
-            if reply.ok is not None:
-                robots.add(str(reply.ok.key_expr).split("/")[1])
+        for pattern in ("pepper/*/remote/**", "pepper/*/buses/*"):
+            for reply in session.liveliness().get(pattern, timeout=TIMEOUT_S):
+                if reply.ok is not None:
+                    robots.add(str(reply.ok.key_expr).split("/")[1])
+        robots.discard("servers")
     finally:
         session.close()
     merged = [{**s, **statuses.get(s["zid"], {})} for s in servers]

@@ -271,3 +271,31 @@ def test_learn_calls_while_away_are_queued_bounded_and_replayed() -> None:
             server.close()
     finally:
         link.close()
+
+
+def test_serve_status_lists_servers_robots_users_and_rates(
+    servers: list[ServerProcess], capsys: pytest.CaptureFixture[str]
+) -> None:
+    import json
+
+    from pepper_app.cli.main import main
+
+    port = free_port()
+    servers.append(policy_server(port))
+    endpoint = f"tcp/127.0.0.1:{port}"
+    link = RemoteLink("policy", endpoint, RemoteConfig(), robot_id="pepper7")
+    try:
+        assert link.wait_available(10.0)
+        policy = RemotePolicy(link, deadline_s=2.0)
+        for turn in range(3):
+            policy.respond(ctx("dana", turn))
+        assert main(["serve", "status", "--connect", endpoint, "--json"]) == 0
+    finally:
+        link.close()
+    out = capsys.readouterr().out.strip().splitlines()
+    report = json.loads(out[-1])
+    (server,) = report["servers"]
+    assert server["service"] == "policy" and server["users"] == {"dana": 3}
+    assert server["requests"] >= 3 and server["requests_per_s"] > 0
+    assert report["robots"] == ["pepper7"]
+    assert any("1 users (dana)" in line for line in out)
