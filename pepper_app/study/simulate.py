@@ -8,14 +8,19 @@ database exactly as `study run` stores a real participant's, so export and
 report cannot tell the difference (the participants table records the persona).
 
 Parallelism: `jobs` worker processes (spawned, so no torch state is forked),
-each loading the affect estimator once and running its share of participants;
-they write to the one SQLite file (WAL; each write is a short transaction).
-A participant already finished is skipped, so an interrupted simulation resumes.
+each loading the affect estimator once and running its share of participants.
+SQLite has one writer and a running session holds the write lock between its
+turns, so each participant runs into their own file under `.simulate/`, which
+this process then merges into the study's database in one transaction
+(sessions renumbered) and deletes. A participant already finished in the study
+database is skipped, and an unfinished one resumes from their own file, so an
+interrupted simulation resumes.
 """
 
 from __future__ import annotations
 
 import multiprocessing
+import sqlite3
 import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
@@ -36,6 +41,15 @@ from pepper_app.study.simulated import (
 )
 
 FINISHED = "finished"
+PARTS_DIR = ".simulate"
+_SESSION_COLUMNS = (
+    "robot_id, user_id, persona, tree, condition, seed, config_json, started_at, ended_at,"
+    " status, summary_json"
+)
+_TURN_COLUMNS = (
+    "idx, started_at, ended_at, topic, user_text, user_affect_json, robot_text,"
+    " response_source, reward, listen_latency_s, respond_latency_s, extras_json"
+)
 
 
 @dataclass(frozen=True)
@@ -81,8 +95,15 @@ def _estimator() -> Any:
     return _ESTIMATOR
 
 
+def part_path(root: Path, participant: str) -> Path:
+    """Where a worker keeps one simulated participant's sessions and answers."""
+    return root / PARTS_DIR / f"{participant}.sqlite"
+
+
 def simulate_participant(root: Path, index: int) -> ParticipantResult:
-    """Run participant number `index` (0-based in the assignment) through the study."""
+    """Run participant number `index` (0-based in the assignment) through the study,
+    into their own database file (`part_path`), which `merge_part` then moves into
+    the study's database."""
     from pepper_app.config import AppConfig
     from pepper_app.launch import NO_RECORD, LaunchOptions, run_session
     from pepper_app.store import SessionStore
@@ -93,7 +114,9 @@ def simulate_participant(root: Path, index: int) -> ParticipantResult:
     condition = study.condition_of(pid)
     persona = persona_of(study, index)
     started = time.perf_counter()
-    with StudyDB(study.db_path) as db:
+    db_path = part_path(root, pid)
+    db_path.parent.mkdir(parents=True, exist_ok=True)
+    with StudyDB(db_path) as db:
         db.enrol(pid, condition.name, persona)
         if db.status(pid) == FINISHED:
             return ParticipantResult(pid, condition.name, persona, 0, 0, 0.0, True)
@@ -131,10 +154,10 @@ def simulate_participant(root: Path, index: int) -> ParticipantResult:
                     "person_id": pid,
                 },
                 record=NO_RECORD,
-                db=study.db_path,
+                db=db_path,
             )
             summary = run_session(config, options, out=None, estimator=_estimator())
-            with SessionStore(study.db_path) as store:
+            with SessionStore(db_path) as store:
                 record = store.turns(summary.session_id)
             experiences.append(Experience.from_turns(record, summary.fallbacks))
             turns += summary.turns
@@ -166,6 +189,53 @@ def simulate_participant(root: Path, index: int) -> ParticipantResult:
     )
 
 
+def merge_part(part: Path, main: Path) -> None:
+    """Move one participant's sessions, turns, events and study rows from `part`
+    into `main` (session ids renumbered), in one transaction; then delete `part`."""
+    StudyDB(main).close()
+    conn = sqlite3.connect(str(main), isolation_level=None, timeout=60.0)
+    try:
+        conn.execute("ATTACH DATABASE ? AS part", (str(part),))
+        conn.execute("BEGIN IMMEDIATE")
+        try:
+            ids: dict[int, int] = {}
+            rows = conn.execute(f"SELECT id, {_SESSION_COLUMNS} FROM part.sessions ORDER BY id")
+            for old, *values in rows.fetchall():
+                cursor = conn.execute(
+                    f"INSERT INTO sessions ({_SESSION_COLUMNS}) VALUES ({', '.join('?' * 11)})",
+                    values,
+                )
+                ids[old] = int(cursor.lastrowid or 0)
+                conn.execute(
+                    f"INSERT INTO turns (session_id, {_TURN_COLUMNS}) SELECT ?, {_TURN_COLUMNS}"
+                    " FROM part.turns WHERE session_id = ?",
+                    (ids[old], old),
+                )
+                conn.execute(
+                    "INSERT INTO events (session_id, t, kind, payload_json)"
+                    " SELECT ?, t, kind, payload_json FROM part.events WHERE session_id = ?",
+                    (ids[old], old),
+                )
+            conn.execute(
+                "INSERT OR REPLACE INTO study_participants SELECT * FROM part.study_participants"
+            )
+            answers = conn.execute("SELECT * FROM part.study_answers").fetchall()
+            conn.executemany(
+                "INSERT OR REPLACE INTO study_answers VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+                [(*a[:6], None if a[6] is None else ids.get(a[6]), a[7]) for a in answers],
+            )
+            conn.execute("INSERT OR REPLACE INTO study_steps SELECT * FROM part.study_steps")
+        except BaseException:
+            conn.execute("ROLLBACK")
+            raise
+        conn.execute("COMMIT")
+        conn.execute("DETACH DATABASE part")
+    finally:
+        conn.close()
+    for suffix in ("", "-wal", "-shm"):
+        Path(f"{part}{suffix}").unlink(missing_ok=True)
+
+
 def _worker_init() -> None:
     import torch
 
@@ -180,22 +250,39 @@ def simulate_study(
 ) -> list[ParticipantResult]:
     """Simulate every participant of the study at `root`; results in assignment order."""
     study = load_study(root)
-    StudyDB(study.db_path).close()
-    indices = list(range(len(study.assignment)))
+    with StudyDB(study.db_path) as db:
+        finished = {p for p, _, _, status in db.participants() if status == FINISHED}
     results: dict[int, ParticipantResult] = {}
-    if jobs <= 1:
-        for i in indices:
-            results[i] = simulate_participant(root, i)
+    todo: list[int] = []
+    for i, a in enumerate(study.assignment):
+        if a.participant in finished:
+            cond = study.condition_of(a.participant).name
+            results[i] = ParticipantResult(
+                a.participant, cond, persona_of(study, i), 0, 0, 0.0, True
+            )
             if on_done is not None:
                 on_done(results[i])
+        else:
+            todo.append(i)
+
+    def collect(i: int, result: ParticipantResult) -> None:
+        merge_part(part_path(root, result.participant), study.db_path)
+        results[i] = result
+        if on_done is not None:
+            on_done(result)
+
+    if jobs <= 1:
+        for i in todo:
+            collect(i, simulate_participant(root, i))
     else:
         ctx = multiprocessing.get_context("spawn")
         with ProcessPoolExecutor(
             max_workers=jobs, mp_context=ctx, initializer=_worker_init
         ) as pool:
-            futures = {pool.submit(simulate_participant, root, i): i for i in indices}
+            futures = {pool.submit(simulate_participant, root, i): i for i in todo}
             for future, i in futures.items():
-                results[i] = future.result()
-                if on_done is not None:
-                    on_done(results[i])
-    return [results[i] for i in indices]
+                collect(i, future.result())
+    parts = root / PARTS_DIR
+    if parts.is_dir() and not any(parts.iterdir()):
+        parts.rmdir()
+    return [results[i] for i in sorted(results)]

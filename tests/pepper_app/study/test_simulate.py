@@ -28,6 +28,7 @@ def test_simulated_study_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixtur
     assert main(["study", "simulate", str(root), "--json"]) == 0
     assert _last_json(capsys.readouterr().out)["simulated"] == 4
     study = load_study(root)
+    assert not (root / ".simulate").exists()  # every participant's file was merged
     with StudyDB(study.db_path) as db:
         people = db.participants()
         assert [p[3] for p in people] == ["finished"] * 4
