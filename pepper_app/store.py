@@ -15,18 +15,28 @@ to i + 1, each in its own transaction.
 
 Thread-safety: one `SessionStore` may be shared by the threads of a process
 (every method holds an internal lock). Several processes may read one file at
-once (WAL); only one should write.
+once (WAL), and several may write it (two robots, one study): SQLite serialises
+the writers, each write waits up to `lock_timeout_s` for the lock (the runtime
+commits its events every tick, so it never holds the lock long), and a writer
+kept out longer gets a `StoreError` saying so; a transaction is whole or absent.
+
+Failures: an unwritable directory, a full disk, a file-size limit and a lock held
+past the timeout are `StoreError`s with one line saying which (`preflight()`
+checks them all before a session starts); a failed write rolls its transaction
+back, so no torn row is left.
 """
 
 from __future__ import annotations
 
+import contextlib
 import csv
+import errno
 import json
 import math
 import os
 import sqlite3
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
@@ -42,6 +52,10 @@ APPLICATION_ID = 0x50505052
 
 SCHEMA_VERSION = 2
 EVENT_BATCH = 256
+LOCK_TIMEOUT_S = 5.0
+"""How long a write waits for another process's write lock before a StoreError."""
+PROBE_BYTES = 1 << 20
+"""What `preflight` writes to prove the disk takes a session's worth of rows."""
 _T = TypeVar("_T")
 
 _MIGRATIONS: tuple[str, ...] = (
@@ -126,9 +140,36 @@ _MIGRATIONS: tuple[str, ...] = (
 
 
 class StoreError(PepperAppError):
-    """The database is missing, foreign, corrupt or newer, or an id is unknown."""
+    """The database is missing, foreign, corrupt, newer, locked, unwritable, or an id is unknown."""
 
     exit_code = 3
+
+
+def _os_reason(exc: OSError) -> str:
+    if exc.errno in (errno.ENOSPC, errno.EDQUOT):
+        return "the disk is full"
+    if exc.errno == errno.EFBIG:
+        return "the file size limit is reached"
+    if exc.errno in (errno.EACCES, errno.EPERM, errno.EROFS):
+        return "the directory is not writable"
+    return exc.strerror or str(exc)
+
+
+def _explain(path: Path, exc: sqlite3.Error, timeout_s: float) -> str:
+    """One line saying what an SQLite failure means for the user."""
+    text = str(exc).lower()
+    if "locked" in text or "busy" in text:
+        return (
+            f"{path}: the database is locked by another writer for more than {timeout_s:g} s; "
+            "try again, or give this run its own --db"
+        )
+    if "full" in text or "too large" in text:
+        return f"{path}: the disk is full ({exc}); free space or choose another --db"
+    if "readonly" in text or "read-only" in text or "unable to open" in text:
+        return f"{path}: cannot write the database or its directory ({exc}); check permissions"
+    if "disk i/o" in text:
+        return f"{path}: disk I/O error ({exc}); is the disk full or failing?"
+    return f"{path}: database error ({exc})"
 
 
 @dataclass(frozen=True)
@@ -220,11 +261,21 @@ class SessionStore:
 
     With `readonly=True` the file must exist and nothing is ever written (the
     `sessions` CLI); otherwise the schema is created or migrated on open.
+    `preflight=True` also runs `preflight()`, its disk probe before the file is
+    even opened (a full disk then fails the probe, not the schema migration).
     """
 
-    def __init__(self, path: Path, *, readonly: bool = False) -> None:
+    def __init__(
+        self,
+        path: Path,
+        *,
+        readonly: bool = False,
+        lock_timeout_s: float = LOCK_TIMEOUT_S,
+        preflight: bool = False,
+    ) -> None:
         self.path = Path(path)
         self.readonly = readonly
+        self.lock_timeout_s = lock_timeout_s
         self._lock = threading.Lock()
         self._pending_events = 0
         exists = self.path.exists()
@@ -238,8 +289,17 @@ class SessionStore:
         if exists:
             self._inspect_read_only()
         elif not readonly:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
+            try:
+                self.path.parent.mkdir(parents=True, exist_ok=True)
+            except OSError as exc:
+                raise StoreError(
+                    f"{self.path.parent}: cannot create the store directory ({exc.strerror})"
+                ) from None
+        if preflight and not readonly:
+            self._probe_disk(PROBE_BYTES)
         self._conn: sqlite3.Connection | None = self._connect()
+        if preflight:
+            self.preflight(probe_bytes=0)
 
     def _inspect_read_only(self) -> None:
         """Check identity and version without any chance of writing to the file."""
@@ -278,7 +338,16 @@ class SessionStore:
             target, uri = f"{self.path.resolve().as_uri()}?mode=ro", True
         else:
             target, uri = str(self.path), False
-        conn = sqlite3.connect(target, uri=uri, isolation_level=None, check_same_thread=False)
+        try:
+            conn = sqlite3.connect(
+                target,
+                uri=uri,
+                isolation_level=None,
+                check_same_thread=False,
+                timeout=self.lock_timeout_s,
+            )
+        except sqlite3.Error as exc:
+            raise StoreError(_explain(self.path, exc, self.lock_timeout_s)) from None
         try:
             conn.execute("PRAGMA foreign_keys = ON")
             if not self.readonly:
@@ -287,8 +356,59 @@ class SessionStore:
                 self._migrate(conn)
         except sqlite3.Error as exc:
             conn.close()
-            raise StoreError(f"{self.path}: cannot prepare the database ({exc})") from exc
+            raise StoreError(_explain(self.path, exc, self.lock_timeout_s)) from None
         return conn
+
+    @contextlib.contextmanager
+    def _writing(self) -> Iterator[None]:
+        """Hold the store's lock; an SQLite failure (locked, disk full, read-only) undoes
+        the open transaction and becomes a StoreError saying which."""
+        with self._lock:
+            try:
+                yield
+            except sqlite3.OperationalError as exc:
+                conn = self._conn
+                if conn is not None and conn.in_transaction:
+                    with contextlib.suppress(sqlite3.Error):
+                        conn.execute("ROLLBACK")
+                self._pending_events = 0
+                raise StoreError(_explain(self.path, exc, self.lock_timeout_s)) from None
+
+    def preflight(self, probe_bytes: int = PROBE_BYTES) -> None:
+        """Refuse, before a session starts, a store the session could not write to.
+
+        Takes the write lock once (waiting up to `lock_timeout_s` for another
+        writer), and writes and removes a `probe_bytes` file beside the
+        database, so a full disk or a file-size limit shows now, not mid-session.
+
+        Raises:
+            StoreError: the directory is not writable, the disk is full, or another
+                writer holds the database locked past the timeout.
+        """
+        if self.readonly:
+            return
+        if probe_bytes:
+            self._probe_disk(probe_bytes)
+        with self._writing():
+            conn = self._writable()
+            self._begin(conn)
+            self._commit(conn)
+
+    def _probe_disk(self, probe_bytes: int) -> None:
+        probe = self.path.with_name(f".{self.path.name}.{os.getpid()}.probe")
+        try:
+            with open(probe, "wb") as fh:
+                fh.write(b"\0" * probe_bytes)
+                fh.flush()
+                os.fsync(fh.fileno())
+        except OSError as exc:
+            raise StoreError(
+                f"{self.path}: cannot write beside the database "
+                f"({_os_reason(exc)}); free space or choose another --db"
+            ) from None
+        finally:
+            with contextlib.suppress(OSError):
+                probe.unlink()
 
     @staticmethod
     def _migrate(conn: sqlite3.Connection) -> None:
@@ -348,7 +468,7 @@ class SessionStore:
         started_at: float,
     ) -> int:
         """Create a session (status 'running'), committed; returns its id."""
-        with self._lock:
+        with self._writing():
             conn = self._writable()
             self._begin(conn)
             cursor = conn.execute(
@@ -391,7 +511,7 @@ class SessionStore:
             _finite(turn.respond_latency_s, "respond_latency_s"),
             extras,
         )
-        with self._lock:
+        with self._writing():
             conn = self._writable()
             self._require_session(session_id)
             self._begin(conn)
@@ -409,7 +529,7 @@ class SessionStore:
     def add_event(self, session_id: int, t: float, kind: str, payload: dict[str, Any]) -> None:
         """Record an event; committed with the next turn or every EVENT_BATCH events."""
         text = _json(payload, f"event {kind!r} payload")
-        with self._lock:
+        with self._writing():
             conn = self._writable()
             self._require_session(session_id)
             self._begin(conn)
@@ -426,7 +546,7 @@ class SessionStore:
     ) -> None:
         """Close a session with its final status and summary, committed."""
         text = _json(summary, "summary")
-        with self._lock:
+        with self._writing():
             conn = self._writable()
             self._require_session(session_id)
             self._begin(conn)
@@ -445,7 +565,7 @@ class SessionStore:
         runs under a savepoint: if it raises, only its own changes are undone
         (pending events stay) and the exception propagates.
         """
-        with self._lock:
+        with self._writing():
             conn = self._writable()
             self._begin(conn)
             conn.execute("SAVEPOINT work")
@@ -461,7 +581,7 @@ class SessionStore:
 
     def flush(self) -> None:
         """Commit pending events now."""
-        with self._lock:
+        with self._writing():
             if not self.readonly:
                 self._commit(self._db())
 
@@ -601,14 +721,16 @@ class SessionStore:
         return len(turns)
 
     def close(self) -> None:
-        """Commit pending events and close (idempotent)."""
-        with self._lock:
-            if self._conn is None:
-                return
-            if not self.readonly:
-                self._commit(self._conn)
-            self._conn.close()
-            self._conn = None
+        """Commit pending events and close (idempotent; closed even if the commit fails)."""
+        try:
+            with self._writing():
+                if self._conn is not None and not self.readonly:
+                    self._commit(self._conn)
+        finally:
+            with self._lock:
+                if self._conn is not None:
+                    self._conn.close()
+                    self._conn = None
 
     def __enter__(self) -> SessionStore:
         return self
