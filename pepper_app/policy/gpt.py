@@ -315,33 +315,42 @@ class GptPolicy(Policy):
 
     @torch.no_grad()
     def candidate_logprobs(self, prompt_ids: Sequence[int], texts: Sequence[str]) -> list[float]:
-        """Mean log-probability per token of each text and its eos, given the prompt.
-
-        One batched pass; it is the coherence term's fluency.
-        """
+        """Mean log-probability per token of each text, and of the eos after it, given the
+        prompt (the coherence term's fluency). The prompt runs once and its cache is
+        copied to the rows, as in `sample_ids`."""
+        if not texts:
+            return []
         tokenizer = self.lm.tokenizer
+        model, device = self.lm.model, self.lm.device
         ends = [] if self._eos_id is None else [int(self._eos_id)]
-        rows = [tokenizer(" " + t, add_special_tokens=False)["input_ids"] + ends for t in texts]
-        budget = self._context - len(prompt_ids)
-        rows = [r[: max(1, budget)] for r in rows]
-        width = len(prompt_ids) + max(len(r) for r in rows)
-        ids = torch.full((len(rows), width), self._pad_id, dtype=torch.long)
-        mask = torch.zeros((len(rows), width), dtype=torch.long)
-        for i, row in enumerate(rows):
-            seq = list(prompt_ids) + row
-            ids[i, : len(seq)] = torch.tensor(seq)
-            mask[i, : len(seq)] = 1
-        device = self.lm.device
-        logits = self.lm.model(input_ids=ids.to(device), attention_mask=mask.to(device)).logits
-        logp = torch.log_softmax(logits.float(), dim=-1).cpu()
-        start = len(prompt_ids)
-        out: list[float] = []
-        for i, row in enumerate(rows):
-            picked = logp[i, start - 1 : start - 1 + len(row)].gather(
-                -1, torch.tensor(row).unsqueeze(-1)
-            )
-            out.append(float(picked.mean()))
-        return out
+        budget = max(1, self._context - len(prompt_ids))
+        rows = [
+            (tokenizer(" " + t, add_special_tokens=False)["input_ids"] + ends)[:budget] or ends
+            for t in texts
+        ]
+        prompt = torch.tensor([list(prompt_ids)], dtype=torch.long, device=device)
+        out = model(input_ids=prompt, use_cache=True, logits_to_keep=1)
+        first = torch.log_softmax(out.logits[0, -1].float(), dim=-1).cpu()
+        width = max(len(r) for r in rows)
+        sums = [float(first[r[0]]) if r else 0.0 for r in rows]
+        if width > 1:
+            cache = out.cache
+            cache.batch_repeat_interleave(len(rows))
+            ids = torch.full((len(rows), width - 1), self._pad_id, dtype=torch.long)
+            mask = torch.zeros((len(rows), len(prompt_ids) + width - 1), dtype=torch.long)
+            mask[:, : len(prompt_ids)] = 1
+            for i, row in enumerate(rows):
+                if len(row) > 1:
+                    ids[i, : len(row) - 1] = torch.tensor(row[:-1])
+                    mask[i, len(prompt_ids) : len(prompt_ids) + len(row) - 1] = 1
+            logits = model(
+                input_ids=ids.to(device), attention_mask=mask.to(device), cache=cache
+            ).logits
+            logp = torch.log_softmax(logits.float(), dim=-1).cpu()
+            for i, row in enumerate(rows):
+                for j, token in enumerate(row[1:]):
+                    sums[i] += float(logp[i, j, token])
+        return [total / max(1, len(row)) for total, row in zip(sums, rows, strict=True)]
 
     def sample(self, prompt_ids: Sequence[int], n: int) -> list[str]:
         """`n` responses to one prompt, each cut after its last complete sentence."""
