@@ -9,6 +9,7 @@ Examples:
   pepper-app run --backend sim --lm pepper_app/policy/models/tiny-gpt
   pepper-app run --backend sim --policy remote --remote tcp/127.0.0.1:7447
   pepper-app run --backend naoqi --url tcps://192.168.1.10:9503 --user nao --token SECRET
+  pepper-app run --backend naoqi --url tcp://192.168.1.10:9559 --sessions 0   # all day
 
 The transcript streams as the session runs (who said what, the estimated affect,
 the reward); a summary follows (turns, mean valence, mean reward, the rerun
@@ -45,6 +46,16 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _sessions(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"{value} must be 0 (until Ctrl-C) or more")
+    return value
+
+
 def _seed(text: str) -> int:
     try:
         value = int(text)
@@ -69,6 +80,12 @@ def add_parser(sub: Any) -> None:
         "--tree", metavar="NAME|PATH", help="tree name (session, baseline) or XML file"
     )
     parser.add_argument("--turns", type=_positive_int, metavar="N", help="turn budget")
+    parser.add_argument(
+        "--sessions",
+        type=_sessions,
+        metavar="N",
+        help="hold N conversations one after another, models loaded once (0: until Ctrl-C)",
+    )
     parser.add_argument("--seed", type=_seed, metavar="N", help="seed (policy and simulator)")
     parser.add_argument("--persona", metavar="NAME", help="simulated person (sim backend only)")
     parser.add_argument(
@@ -195,6 +212,8 @@ def run(args: argparse.Namespace) -> int:
         viewer=args.viewer,
     )
     out = None if args.quiet else sys.stdout
+    if args.sessions is not None:
+        return _run_many(config, options, args, out)
     summary = run_session(config, options, out=out)
     mv = "n/a" if summary.mean_valence is None else f"{summary.mean_valence:+.3f}"
     mr = "n/a" if summary.mean_reward is None else f"{summary.mean_reward:+.3f}"
@@ -222,3 +241,29 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         emit_json(summary.to_dict())
     return summary.exit_code
+
+
+def _run_many(config: Any, options: Any, args: argparse.Namespace, out: Any) -> int:
+    """`--sessions N`: the lobby loop, one summary line per session and a total."""
+    from pepper_app.cli.output import emit_json
+    from pepper_app.lobby import run_sessions
+
+    def line(s: Any) -> None:
+        sys.stdout.write(
+            f"session {s.session_id} {s.status} ({s.end_reason}): {s.turns} turns with "
+            f"{s.user_id}, {s.wall_s:.1f} s wall\n"
+        )
+        sys.stdout.flush()
+
+    lobby = run_sessions(config, options, args.sessions, out=out, on_session=line)
+    totals = lobby.to_dict()
+    sys.stdout.write(
+        f"{totals['sessions']} sessions, {totals['turns']} turns, "
+        + ", ".join(f"{k} {v}" for k, v in sorted(totals["statuses"].items()))
+        + f"; {lobby.wall_s:.1f} s wall; db: {options.db or config.output.db or 'runs/'}\n"
+    )
+    if lobby.interrupted:
+        sys.stderr.write("pepper-app run: interrupted\n")
+    if args.json:
+        emit_json(totals)
+    return lobby.exit_code
