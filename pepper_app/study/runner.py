@@ -164,6 +164,14 @@ def run_participant(
         traits = Traits.draw(persona or "", np.random.default_rng([study.seed, index, 1]))
         rng = np.random.default_rng([study.seed, index, 2])
         experiences: list[Experience] = []
+        if any(step.startswith("session:") for step in done):
+            # Resuming after the sessions: what they lived through is in the record.
+            with SessionStore(study.db_path, readonly=True) as store:
+                for sid in db.session_ids(participant):
+                    row = store.get_session(sid)
+                    if row.tree == condition.tree and row.turns:
+                        fallbacks = int(row.summary.get("fallbacks", 0))
+                        experiences.append(Experience.from_turns(store.turns(sid), fallbacks))
 
         def fill(form: Form, local_url: str) -> None:
             q = study.questionnaires[form.questionnaire]

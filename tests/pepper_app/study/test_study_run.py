@@ -81,3 +81,31 @@ def test_an_interrupted_run_resumes_where_it_stopped(study_root: Path) -> None:
         with SessionStore(study.db_path, readonly=True) as store:
             trees = [store.get_session(s).tree for s in db.session_ids("P02")]
     assert "study_pre" not in trees
+
+
+def test_the_tablet_table_of_study_toml_binds_the_server(study_root: Path) -> None:
+    import socket
+
+    from pepper_app.errors import DataError
+    from pepper_app.study.runner import StudyForms, tablet_settings
+    from pepper_app.study.server import TabletServer
+
+    study = load_study(study_root)
+    assert tablet_settings(study) == tablet_settings(study).__class__("127.0.0.1", 0, None)
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        free = probe.getsockname()[1]
+    text = (study_root / "study.toml").read_text()
+    (study_root / "study.toml").write_text(
+        text + f'\n[tablet]\nhost = "127.0.0.1"\nport = {free}\npublic_host = "192.168.1.20"\n'
+    )
+    settings = tablet_settings(study)
+    with StudyDB(study.db_path) as db:
+        db.enrol("P01", "test")
+        with TabletServer(db, study.questionnaires, host=settings.host, port=settings.port) as srv:
+            assert srv.port == free
+            form = StudyForms(srv, "P01", 1, settings.public_host).open("nars")
+            assert form.url.startswith(f"http://192.168.1.20:{free}/q/nars?token=")
+    (study_root / "study.toml").write_text(text + "\n[tablet]\nport = 70000\n")
+    with pytest.raises(DataError, match="port"):
+        tablet_settings(study)
