@@ -1,6 +1,8 @@
 """Several robots, one model server: remote overhead, batching, a fleet of simulated robots.
 
-Three measurements, side by side in one run, servers in subprocesses on loopback:
+Four measurements, side by side in one run, servers in subprocesses on loopback:
+  transport the rule policy in process vs served: the link's own cost (codec, zenoh,
+            the server's worker hand-off), with no model competing for the CPU.
   overhead  Respond p50 of the GPT policy in process vs the same policy served
             (`pepper-app serve policy`, batching off) through `RemotePolicy`
             (target: <= 5 ms extra at p50).
@@ -129,6 +131,48 @@ def overhead(serve_toml: Path, lm: str, requests: int) -> dict[str, float]:
     print(
         f"overhead   in process p50 {result['local_p50_ms']:7.2f} ms   served p50 "
         f"{result['remote_p50_ms']:7.2f} ms   extra {result['extra_p50_ms']:+6.2f} ms"
+    )
+    return result
+
+
+def transport_overhead(requests: int) -> dict[str, float]:
+    """The rule policy in process vs served: the link's own cost, with no model to share CPU."""
+    from pepper_app.policy.rules import RulePolicy
+    from pepper_app.remote.client import RemoteLink, RemotePolicy
+    from pepper_app.remote.config import RemoteConfig
+
+    with tempfile.TemporaryDirectory() as tmp:
+        toml = Path(tmp) / "rules.toml"
+        toml.write_text('[policy]\nkind = "rules"\n', encoding="utf-8")
+        server = Server(toml, batching=False)
+    local = RulePolicy(seed=0)
+    link = RemoteLink("policy", server.endpoint, RemoteConfig())
+    try:
+        link.wait_available(30.0)
+        remote = RemotePolicy(link, deadline_s=10.0)
+        local_ms: list[float] = []
+        remote_ms: list[float] = []
+        for i in range(requests * 5):
+            ctx = _context("transport", i)
+            start = time.perf_counter()
+            local.respond(ctx)
+            local_ms.append((time.perf_counter() - start) * 1000)
+            start = time.perf_counter()
+            remote.respond(ctx)
+            remote_ms.append((time.perf_counter() - start) * 1000)
+    finally:
+        link.close()
+        server.stop()
+    result = {
+        "local_p50_ms": statistics.median(local_ms),
+        "remote_p50_ms": statistics.median(remote_ms),
+        "remote_p95_ms": pct(remote_ms, 0.95),
+    }
+    result["extra_p50_ms"] = result["remote_p50_ms"] - result["local_p50_ms"]
+    print(
+        f"transport  rules in process p50 {result['local_p50_ms']:6.3f} ms   served p50 "
+        f"{result['remote_p50_ms']:6.3f} ms (p95 {result['remote_p95_ms']:.2f})"
+        f"   extra {result['extra_p50_ms']:+6.3f} ms"
     )
     return result
 
@@ -269,12 +313,14 @@ def main() -> int:
             encoding="utf-8",
         )
         summary: dict[str, Any] = {"bench": "fleet", "machine": f"{os.cpu_count()} CPU cores"}
+        summary["transport"] = transport_overhead(args.requests)
         summary["overhead"] = overhead(serve_toml, args.lm, args.requests)
         summary["batching"] = batching(serve_toml, args.requests)
         sizes = tuple(int(n) for n in args.robots.split(","))
         summary["fleet"] = fleet(serve_toml, args.turns, sizes)
     summary["targets"] = {
         "extra_p50_ms<=5": summary["overhead"]["extra_p50_ms"] <= 5.0,
+        "transport_extra_p50_ms<=5": summary["transport"]["extra_p50_ms"] <= 5.0,
         "batched_8>=2x": summary["batching"]["ratio_8"] >= 2.0,
     }
     print(json.dumps(summary, sort_keys=True, default=lambda v: round(v, 4)))
