@@ -361,8 +361,11 @@ class SessionStore:
 
     @contextlib.contextmanager
     def _writing(self) -> Iterator[None]:
-        """Hold the store's lock; an SQLite failure (locked, disk full, read-only) undoes
-        the open transaction and becomes a StoreError saying which."""
+        """Hold the store's lock around a write.
+
+        An SQLite failure (locked, disk full, read-only) undoes the open transaction
+        and becomes a StoreError saying which.
+        """
         with self._lock:
             try:
                 yield

@@ -315,9 +315,11 @@ class GptPolicy(Policy):
 
     @torch.no_grad()
     def candidate_logprobs(self, prompt_ids: Sequence[int], texts: Sequence[str]) -> list[float]:
-        """Mean log-probability per token of each text, and of the eos after it, given the
-        prompt (the coherence term's fluency). The prompt runs once and its cache is
-        copied to the rows, as in `sample_ids`."""
+        """Mean log-probability per token of each text and its eos, given the prompt.
+
+        It is the coherence term's fluency. The prompt runs once and its cache is
+        copied to the rows, as in `sample_ids`.
+        """
         if not texts:
             return []
         tokenizer = self.lm.tokenizer
