@@ -228,6 +228,8 @@ class Batcher:
             for ctx, future in batch:
                 policy = entries[ctx.user_id].policy
                 (shared if fusable(policy, service.shared_model) else alone).append((ctx, future))
+            if len(shared) == 1:  # nothing to share the call with: the unbatched path
+                alone, shared = shared + alone, []
             generators = [
                 torch.Generator().manual_seed(request_seed(service.seed, c.user_id, c.turn_index))
                 for c, _ in shared
