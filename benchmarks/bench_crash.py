@@ -1,0 +1,219 @@
+"""Crash test: `kill -9` running sessions at seeded random moments, then check what survived.
+
+Each run starts `pepper-app run --sessions 0` on the simulator (GPT policy with
+a deadline long enough that it answers and learns on a busy CPU, personalisation
+on, one participant, adapters in a persistent users directory, one database
+shared by all runs) and SIGKILLs it at a random moment between
+model load and a few turns in. After each kill:
+  - `PRAGMA integrity_check` is ok;
+  - every turn whose "stored" line the process printed is in the database
+    (the database may hold one more: committed, not yet printed);
+  - the participant's adapter directory is whole: its metadata, weights and
+    optimiser state all load (the old version or the new one, never a mix).
+A last run is not killed: it must load the adapter and complete with exit 0.
+
+    python benchmarks/bench_crash.py --runs 50 --seed 0
+
+Prints one line per run and a one-line JSON summary last.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import random
+import re
+import signal
+import sqlite3
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+STORED = re.compile(r"-- turn \d+ \(.*\) stored")
+PARTICIPANT = "P-crash"
+
+
+def _config(work: Path) -> Path:
+    path = work / "crash.toml"
+    path.write_text(
+        f'[policy]\nkind = "gpt"\ndeadline_ms = 10000.0\nusers_dir = "{work / "users"}"\n'
+        "[runtime]\nwait_for_person_s = 30.0\n",
+        encoding="utf-8",
+    )
+    return path
+
+
+def _command(work: Path, seed: int, sessions: int, turns: int) -> list[str]:
+    return [
+        sys.executable,
+        "-m",
+        "pepper_app.cli.main",
+        "run",
+        "--config",
+        str(_config(work)),
+        "--db",
+        str(work / "crash.sqlite"),
+        "--participant",
+        PARTICIPANT,
+        "--sessions",
+        str(sessions),
+        "--turns",
+        str(turns),
+        "--seed",
+        str(seed),
+        "--no-record",
+    ]
+
+
+def _db_turns(db: Path) -> int:
+    if not db.exists():
+        return 0
+    conn = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
+    try:
+        return int(conn.execute("SELECT count(*) FROM turns").fetchone()[0])
+    except sqlite3.Error:
+        return 0
+    finally:
+        conn.close()
+
+
+def _integrity(db: Path) -> str:
+    if not db.exists():
+        return "ok"
+    conn = sqlite3.connect(db)
+    try:
+        return str(conn.execute("PRAGMA integrity_check").fetchone()[0])
+    finally:
+        conn.close()
+
+
+def check_adapter(users: Path) -> str:
+    """'none', 'ok' or what is broken about the participant's saved adapter."""
+    import torch
+    from safetensors.torch import load_file
+
+    from pepper_app.atomic import recover_dir
+    from pepper_app.policy.gpt import user_slug
+    from pepper_app.policy.online import META_FILE, STATE_FILE, WEIGHTS_FILE
+
+    path = users / user_slug(PARTICIPANT)
+    recover_dir(path)
+    if not path.exists():
+        return "none"
+    try:
+        meta = json.loads((path / META_FILE).read_text())
+        load_file(str(path / WEIGHTS_FILE))
+        torch.load(path / STATE_FILE, weights_only=True)
+    except Exception as exc:
+        return f"broken: {type(exc).__name__}: {exc}"
+    return "ok" if isinstance(meta, dict) else "broken: metadata is not an object"
+
+
+def one_run(work: Path, rng: random.Random, index: int, max_delay_s: float) -> dict[str, Any]:
+    """Start a lobby run, SIGKILL it after a random delay past model load, check the remains."""
+    db = work / "crash.sqlite"
+    before = _db_turns(db)
+    proc = subprocess.Popen(
+        _command(work, seed=index, sessions=0, turns=3),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        cwd=work,
+    )
+    assert proc.stdout is not None
+    printed = 0
+    started = threading.Event()
+    lines: list[str] = []
+
+    def read() -> None:
+        nonlocal printed
+        assert proc.stdout is not None
+        for line in proc.stdout:
+            lines.append(line)
+            if "waiting for someone" in line:
+                started.set()
+            if STORED.search(line):
+                printed += 1
+
+    reader = threading.Thread(target=read, daemon=True)
+    reader.start()
+    started.wait(timeout=300)
+    delay = rng.random() * max_delay_s
+    time.sleep(delay)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait(timeout=60)
+    reader.join(timeout=10)
+    after = _db_turns(db)
+    return {
+        "run": index,
+        "delay_s": round(delay, 2),
+        "printed": printed,
+        "stored": after - before,
+        "integrity": _integrity(db),
+        "adapter": check_adapter(work / "users"),
+        "ok": after - before >= printed and _integrity(db) == "ok",
+    }
+
+
+def final_run(work: Path) -> dict[str, Any]:
+    done = subprocess.run(
+        _command(work, seed=999, sessions=1, turns=2),
+        capture_output=True,
+        text=True,
+        cwd=work,
+        timeout=600,
+    )
+    return {
+        "exit": done.returncode,
+        "adapter": check_adapter(work / "users"),
+        "tail": done.stdout[-300:],
+    }
+
+
+def crash_runs(runs: int, seed: int, work: Path, max_delay_s: float = 8.0) -> dict[str, Any]:
+    """`runs` seeded kills then one clean run; the figures the script prints."""
+    rng = random.Random(seed)
+    results = [one_run(work, rng, i, max_delay_s) for i in range(runs)]
+    last = final_run(work)
+    adapters = [r["adapter"] for r in results]
+    return {
+        "runs": runs,
+        "seed": seed,
+        "kills_ok": sum(r["ok"] for r in results),
+        "turns_printed": sum(r["printed"] for r in results),
+        "turns_stored": sum(r["stored"] for r in results),
+        "turns_lost": sum(max(0, r["printed"] - r["stored"]) for r in results),
+        "integrity_failures": sum(r["integrity"] != "ok" for r in results),
+        "adapters_broken": sum(a.startswith("broken") for a in adapters),
+        "adapters_saved": sum(a == "ok" for a in adapters),
+        "final_exit": last["exit"],
+        "final_adapter": last["adapter"],
+        "results": results,
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--runs", type=int, default=50)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--max-delay", type=float, default=8.0, help="seconds after model load")
+    args = parser.parse_args()
+    started = time.perf_counter()
+    with tempfile.TemporaryDirectory(prefix="pepper-crash-") as tmp:
+        report = crash_runs(args.runs, args.seed, Path(tmp), args.max_delay)
+    for r in report.pop("results"):
+        print(
+            f"run {r['run']:3d}: killed at +{r['delay_s']:5.2f} s  printed {r['printed']}  "
+            f"stored {r['stored']}  integrity {r['integrity']}  adapter {r['adapter']}"
+        )
+    report["wall_s"] = round(time.perf_counter() - started, 1)
+    print(json.dumps(report, sort_keys=True))
+
+
+if __name__ == "__main__":
+    main()
