@@ -299,3 +299,24 @@ def test_serve_status_lists_servers_robots_users_and_rates(
     assert server["requests"] >= 3 and server["requests_per_s"] > 0
     assert report["robots"] == ["pepper7"]
     assert any("1 users (dana)" in line for line in out)
+
+
+def test_run_policy_remote_on_the_command_line(
+    servers: list[ServerProcess], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import json
+
+    from pepper_app.cli.main import main
+
+    port = free_port()
+    servers.append(policy_server(port))
+    endpoint = f"tcp/127.0.0.1:{port}"
+    assert main(["run", "--remote", endpoint, "--policy", "rules"]) == 2
+    assert main(["run", "--remote", "tcp/192.0.2.1:7447", "--turns", "1"]) == 2
+    argv = ["run", "--policy", "remote", "--remote", endpoint, "--turns", "2", "--no-record"]
+    code = main([*argv, "--quiet", "--db", str(tmp_path / "s.sqlite"), "--json"])
+    out = capsys.readouterr().out.strip().splitlines()
+    assert code == 0
+    summary = json.loads(out[-1])
+    assert summary["turns"] == 2 and summary["remote"]["failures"] == 0
+    assert any(line.startswith("  served policy: ") for line in out)
