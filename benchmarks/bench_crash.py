@@ -142,7 +142,12 @@ def one_run(work: Path, rng: random.Random, index: int, max_delay_s: float) -> d
 
     reader = threading.Thread(target=read, daemon=True)
     reader.start()
-    started.wait(timeout=300)
+    deadline = time.monotonic() + 300
+    while not started.wait(timeout=0.2):
+        if proc.poll() is not None or time.monotonic() > deadline:
+            proc.kill()
+            proc.wait()
+            raise RuntimeError("the session never started: " + "".join(lines[-5:]))
     delay = rng.random() * max_delay_s
     time.sleep(delay)
     os.kill(proc.pid, signal.SIGKILL)
