@@ -16,7 +16,8 @@ in 170 ms chunks, as the robot's frames arrive. Conditions, side by side:
 - whisper / vosk on a local model directory, when given.
 
 Per condition: WER, end of speech -> transcript latency p50/p95 (the audio the
-endpointer needs after the speech ends, plus the decoder's finish), decoding
+endpointer needs after the speech ends, plus the decoder's finish) and the
+finish alone (p95), decoding
 real-time factor (wall time of feeding and finishing / audio time), and the
 affect cost of recognition errors: the text model's valence on the transcript
 against on the true sentence (mean absolute difference) and how often its
@@ -61,6 +62,7 @@ def run_condition(
     listener = StreamListener(recogniser, listen)
     hypotheses: list[str] = []
     latencies: list[float] = []
+    decodes: list[float] = []
     busy = 0.0
     audio = 0.0
     for pcm in clips:
@@ -76,7 +78,8 @@ def run_condition(
         audio += len(pcm) / 32000
         hypotheses.append(" ".join(f.transcript.text for f in finals))
         latencies += [f.endpoint_delay_s + f.decode_s for f in finals]
-    return {"hyps": hypotheses, "latencies": latencies, "rtf": busy / audio}
+        decodes += [f.decode_s for f in finals]
+    return {"hyps": hypotheses, "latencies": latencies, "decodes": decodes, "rtf": busy / audio}
 
 
 def affect_cost(truths: list[str], hyps: list[str], model: Any) -> tuple[float, float]:
@@ -149,7 +152,7 @@ def main() -> int:
         results: dict[str, dict[str, Any]] = {}
         print(
             f"{'condition':30} {'WER':>6} {'lat p50':>8} {'lat p95':>8} {'RTF':>6} "
-            f"{'dV MAE':>7} {'emo agree':>9}"
+            f"{'finish95':>8} {'dV MAE':>7} {'emo agree':>9}"
         )
         for name, recogniser in conditions:
             assert recogniser is not None
@@ -157,10 +160,12 @@ def main() -> int:
             wer = word_error_rate(list(zip(chosen, out["hyps"], strict=True)))
             mae, agree = affect_cost(chosen, out["hyps"], model)
             p50, p95 = _percentile(out["latencies"], 50), _percentile(out["latencies"], 95)
+            finish95 = _percentile(out["decodes"], 95)
             results[name] = {
                 "wer": round(wer, 4),
                 "latency_p50_ms": None if p50 is None else round(1000 * p50, 1),
                 "latency_p95_ms": None if p95 is None else round(1000 * p95, 1),
+                "finish_p95_ms": None if finish95 is None else round(1000 * finish95, 1),
                 "rtf": round(out["rtf"], 4),
                 "valence_mae": round(mae, 4),
                 "emotion_agreement": round(agree, 4),
@@ -168,7 +173,7 @@ def main() -> int:
             r = results[name]
             print(
                 f"{name:30} {wer:6.3f} {r['latency_p50_ms']!s:>8} {r['latency_p95_ms']!s:>8} "
-                f"{out['rtf']:6.3f} {mae:7.3f} {agree:9.3f}"
+                f"{out['rtf']:6.3f} {r['finish_p95_ms']!s:>8} {mae:7.3f} {agree:9.3f}"
             )
     general = results["pocketsphinx general"]["wer"]
     held_wer = results["pocketsphinx domain held out"]["wer"]
