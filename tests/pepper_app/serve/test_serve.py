@@ -320,3 +320,32 @@ def test_run_policy_remote_on_the_command_line(
     summary = json.loads(out[-1])
     assert summary["turns"] == 2 and summary["remote"]["failures"] == 0
     assert any(line.startswith("  served policy: ") for line in out)
+
+
+def test_a_frozen_server_is_seen_gone_within_the_lease_and_back_after(
+    servers: list[ServerProcess],
+) -> None:
+    """SIGSTOP keeps the socket open, as a pulled cable does: only the lease can tell."""
+    import signal
+
+    from pepper_app.remote.link import LEASE_MS
+
+    port = free_port()
+    servers.append(policy_server(port))
+    proc = servers[0].proc
+    assert proc is not None
+    link = RemoteLink("policy", f"tcp/127.0.0.1:{port}", RemoteConfig())
+    try:
+        assert link.wait_available(10.0)
+        start = time.monotonic()
+        proc.send_signal(signal.SIGSTOP)
+        assert wait_until(lambda: not link.available, LEASE_MS / 1000 + 3.0)
+        assert time.monotonic() - start >= LEASE_MS / 1000 * 0.5  # the lease, not a crash
+        with pytest.raises(ServerAway):
+            RemotePolicy(link, deadline_s=1.0).respond(ctx("u"))
+        proc.send_signal(signal.SIGCONT)
+        assert link.wait_available(15.0)
+        assert RemotePolicy(link, deadline_s=2.0).respond(ctx("u")).source == "rules"
+    finally:
+        proc.send_signal(signal.SIGCONT)
+        link.close()
