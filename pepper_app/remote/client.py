@@ -29,11 +29,13 @@ import logging
 import threading
 import time
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any, Literal
 
 import zenoh
 
+from pepper_app.affect.fusion import Fusion
+from pepper_app.affect.modality import ModalityReading
 from pepper_app.affect_types import Affect
 from pepper_app.dialogue import LearnStats, PolicyContext, PolicyResponse
 from pepper_app.errors import PepperAppError
@@ -354,3 +356,24 @@ class RemoteTextModel:
 
     def close(self) -> None:
         self.link.close()
+
+
+class RemoteFusion(Fusion):
+    """The fusion served by `pepper-app serve affect` (`pepper/affect/fuse`).
+
+    A failure raises: the estimator then fuses with its local decision fusion
+    (and logs it), so a turn never goes without an estimate.
+    """
+
+    def __init__(self, link: RemoteLink, *, kind: str, timeout_s: float) -> None:
+        self.link = link
+        self.kind = f"remote-{kind}"
+        self.timeout_s = timeout_s
+
+    def _fuse(self, readings: Mapping[str, ModalityReading]) -> Affect:
+        body = {"readings": wire.readings_to_wire(readings)}
+        reply = self.link.call("fuse", body, self.timeout_s)
+        try:
+            return wire.affect_from_wire(reply.get("affect"), "affect")
+        except wire.WireError as exc:
+            raise RemoteError(f"malformed fuse reply: {exc}") from exc

@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 from pepper_app.affect.config import AffectConfig
-from pepper_app.affect.factory import MultimodalEstimator, build_estimator
+from pepper_app.affect.factory import MultimodalEstimator
 from pepper_app.policy.config import PolicyConfig
-from pepper_app.remote.client import RemoteLink, RemotePolicy, RemoteTextModel
+from pepper_app.remote.client import RemoteFusion, RemoteLink, RemotePolicy, RemoteTextModel
 from pepper_app.remote.config import RemoteConfig
 from pepper_app.remote.link import DEFAULT_PORT
 
@@ -36,8 +36,17 @@ def remote_policy(
 def remote_estimator(
     config: AffectConfig, remote: RemoteConfig, robot_id: str | None = None
 ) -> MultimodalEstimator:
-    """The estimator with its text modality served at `[affect] remote`; the others local."""
+    """The estimator whose text model and fusion are served at `[affect] remote`.
+
+    Face, body and voice are read here (their per-user baselines stay with the
+    robot). While the server is away the text modality is left out and the
+    readings are fused by the local decision fusion.
+    """
     assert config.remote is not None
     link = RemoteLink("affect", config.remote, remote, robot_id=robot_id)
     link.wait_available(CONNECT_WAIT_S)
-    return build_estimator(config, text_model=RemoteTextModel(link, timeout_s=remote.timeout_s))
+    return MultimodalEstimator(
+        config,
+        RemoteFusion(link, kind=config.fusion, timeout_s=remote.timeout_s),
+        text_model=RemoteTextModel(link, timeout_s=remote.timeout_s),
+    )

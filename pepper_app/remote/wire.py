@@ -226,3 +226,43 @@ def stats_from_wire(body: Any, where: str = "stats") -> LearnStats:
         loss=field(body, "loss", float, where),
         buffer_size=field(body, "buffer_size", int, where),
     )
+
+
+MAX_FEATURES = 4096
+
+
+def readings_to_wire(readings: Any) -> dict[str, Any]:
+    """Per-modality `ModalityReading`s (affect, normalised features, extras) as JSON."""
+    return {
+        str(m): {
+            "affect": affect_to_wire(r.affect),
+            "features": [float(x) for x in r.features],
+            "extras": {str(k): float(v) for k, v in r.extras.items()},
+        }
+        for m, r in readings.items()
+    }
+
+
+def readings_from_wire(body: Any, where: str = "readings") -> dict[str, Any]:
+    import numpy as np
+
+    from pepper_app.affect.modality import ModalityReading
+
+    if not isinstance(body, dict):
+        raise WireError(f"{where}: expected an object")
+    out: dict[str, Any] = {}
+    for modality, raw in body.items():
+        at = f"{where}.{modality}"
+        if not isinstance(raw, dict):
+            raise WireError(f"{at}: expected an object")
+        features = field(raw, "features", list, at)
+        if len(features) > MAX_FEATURES:
+            raise WireError(f"{at}.features: {len(features)} values, at most {MAX_FEATURES}")
+        values = [field({"f": f}, "f", float, f"{at}.features") for f in features]
+        extras = field(raw, "extras", dict, at)
+        out[str(modality)] = ModalityReading(
+            affect=affect_from_wire(raw.get("affect"), f"{at}.affect"),
+            features=np.asarray(values, dtype=np.float32),
+            extras={str(k): field(extras, k, float, f"{at}.extras") for k in extras},
+        )
+    return out

@@ -63,7 +63,9 @@ def start_affect_server(config: ServeConfig, *, model: Any = None) -> tuple[Mode
         model = load_text_model(config.affect)
         if model is None:
             raise DataError("no text affect model could be loaded: set [affect] text_model")
-    service = AffectService(model)
+    from pepper_app.affect.fusion import build_fusion
+
+    service = AffectService(model, build_fusion(config.affect.fusion, config.affect.fusion_model))
     server = ModelServer(
         "affect",
         config,

@@ -133,6 +133,10 @@ def test_a_simulated_session_against_served_policy_and_affect(
     assert {t.response_source for t in turns} == {"rules"}
     texts = [t for t in turns if t.user_text]
     assert texts and all("text" in (t.user_affect or {}).get("per_modality", {}) for t in texts)
+    kind, status = _raw_get(f"tcp/127.0.0.1:{affect_port}", "pepper/affect/status", b"")
+    assert kind == "ok" and status["predictions"] >= len(texts)
+    assert status["fusions"] >= len(texts)  # the fusion was served too
+    assert status["malformed"] == 0 and status["errors"] == 0
     out = servers[1].stop()
     assert "affect server stopped" in out
 

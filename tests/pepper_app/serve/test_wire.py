@@ -103,3 +103,24 @@ def test_any_json_context_is_a_context_or_a_wire_error(value: object) -> None:
     payload = wire.MAGIC + bytes([wire.WIRE_VERSION]) + json.dumps({"context": value}).encode()
     with contextlib.suppress(wire.WireError):
         wire.context_from_wire(wire.decode(payload)["context"])
+
+
+def test_modality_readings_round_trip_and_bad_features_are_refused() -> None:
+    import numpy as np
+
+    from pepper_app.affect.modality import ModalityReading
+
+    face = Affect((0.2, 0.4, 0.1, 0.1, 0.1, 0.05, 0.05), 0.3, 0.1, 0.6, "face")
+    readings = {
+        "face": ModalityReading(face, np.array([0.5, -1.25], dtype=np.float32), {"frames": 12.0})
+    }
+    back = wire.readings_from_wire(wire.decode(wire.encode(wire.readings_to_wire(readings))))
+    assert back["face"].affect == face and back["face"].extras == {"frames": 12.0}
+    assert back["face"].features.tolist() == [0.5, -1.25]
+    raw = wire.readings_to_wire(readings)
+    raw["face"]["features"] = ["x"]
+    with pytest.raises(wire.WireError, match="features"):
+        wire.readings_from_wire(raw)
+    raw["face"]["features"] = [0.0] * (wire.MAX_FEATURES + 1)
+    with pytest.raises(wire.WireError, match="at most"):
+        wire.readings_from_wire(raw)
