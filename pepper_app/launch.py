@@ -222,10 +222,10 @@ def open_session(
     # previous session's keys leaks into this one.
     py_trees.blackboard.Blackboard.clear()
     db = options.db or config.output.db or config.output.runs_dir / DEFAULT_DB_PATH.name
+    tree = load_tree(rt.tree, leaf_registry(options.extra_leaves))
     # A store this run could not write (directory, full disk, another writer's lock)
     # ends it now, before models load and before the robot is touched.
     SessionStore(db, preflight=True).close()
-    tree = load_tree(rt.tree, leaf_registry(options.extra_leaves))
     robot_options = _listening(config, backend)
     import torch
 
