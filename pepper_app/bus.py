@@ -84,6 +84,9 @@ class BusConfig:
         # Read-only admin space: the only way to learn the port bound for ":0".
         config.insert_json5("adminspace/enabled", "true")
         config.insert_json5("adminspace/permissions", json.dumps({"read": True, "write": False}))
+        # Events are small; zenoh's shared-memory transport keeps one /dev/shm file
+        # descriptor open per closed session, which an all-day process runs out of.
+        config.insert_json5("transport/shared_memory/enabled", "false")
         return config
 
 

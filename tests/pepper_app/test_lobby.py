@@ -18,6 +18,7 @@ from pepper_app.config import AppConfig, RuntimeConfig
 from pepper_app.launch import LaunchOptions
 from pepper_app.lobby import run_sessions
 from pepper_app.policy.config import PolicyConfig
+from pepper_app.runner import SessionSummary
 from pepper_app.store import SessionStore
 
 
@@ -36,7 +37,14 @@ def test_three_sessions_load_the_models_once_and_store_each_apart(
     record = tmp_path / "lobby.rrd"
     options = LaunchOptions(backend="sim", record=record, db=tmp_path / "s.sqlite")
     seen: list[int] = []
-    lobby = run_sessions(config, options, 3, out=None, on_session=lambda s: seen.append(s.seed))
+    fds: list[int] = []
+
+    def ended(summary: SessionSummary) -> None:
+        seen.append(summary.seed)
+        fds.append(len(os.listdir("/proc/self/fd")))
+
+    lobby = run_sessions(config, options, 3, out=None, on_session=ended)
+    assert fds[1] == fds[2], f"file descriptors leak per session: {fds}"
     assert len(loads) == 1, "the text model loaded once for all sessions"
     assert not lobby.interrupted and lobby.exit_code == 0
     assert [s.status for s in lobby.sessions] == ["completed"] * 3
