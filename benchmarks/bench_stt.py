@@ -13,6 +13,7 @@ in 170 ms chunks, as the robot's frames arrive. Conditions, side by side:
   project's text, which contains the bank's sentences;
 - pocketsphinx, domain held out: the same build without the benchmark's
   sentences, the honest figure for sentences the text never saw;
+- pocketsphinx, domain with the second pass (`[listen] second_pass`);
 - whisper / vosk on a local model directory, when given.
 
 Per condition: WER, end of speech -> transcript latency p50/p95 (the audio the
@@ -137,6 +138,10 @@ def main() -> int:
             ("pocketsphinx general", build_recogniser(replace(listen, domain_lm=False))),
             ("pocketsphinx domain", build_recogniser(replace(listen, lm_dir=domain_dir))),
             ("pocketsphinx domain held out", build_recogniser(replace(listen, lm_dir=held_dir))),
+            (
+                "pocketsphinx domain 2nd pass",
+                build_recogniser(replace(listen, lm_dir=domain_dir, second_pass=True)),
+            ),
         ]
         if args.whisper is not None:
             conditions.append(

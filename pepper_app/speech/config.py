@@ -13,7 +13,9 @@ Times are seconds of audio. Speech starts and ends where pocketsphinx's
 endpointer says (`vad_window_s`, `vad_ratio` of voiced frames in the window);
 utterances shorter than `min_speech_s` are dropped as noise, longer than
 `max_utterance_s` are cut. After the robot stops talking, `self_hearing_tail_s`
-more of audio is ignored (echo, the end of its own sentence).
+more of audio is ignored (echo, the end of its own sentence). `second_pass`
+runs pocketsphinx's second decoding pass when an utterance ends: off by default,
+since it multiplies the end-of-speech -> transcript latency for a small gain.
 """
 
 from __future__ import annotations
@@ -46,6 +48,7 @@ class ListenConfig:
     max_utterance_s: float = 20.0
     self_hearing_tail_s: float = 0.4
     partial_every_s: float = 0.3
+    second_pass: bool = False
 
     def validate(self) -> None:
         if self.engine not in ENGINES:

@@ -42,5 +42,8 @@ def build_recogniser(config: ListenConfig) -> Recogniser | None:
 
     lm = domain_lm(config)
     return PocketsphinxRecogniser(
-        config.model, lm=lm[0] if lm else None, dictionary=lm[1] if lm else None
+        config.model,
+        lm=lm[0] if lm else None,
+        dictionary=lm[1] if lm else None,
+        second_pass=config.second_pass,
     )

@@ -37,6 +37,8 @@ class PocketsphinxRecogniser(Recogniser):
         model: an acoustic model directory instead of the wheel's en-us one.
         lm: an n-gram language model (ARPA or binary) instead of the general one.
         dictionary: the pronunciation dictionary that goes with `lm`.
+        second_pass: run pocketsphinx's flat-lexicon second pass at the end of each
+            utterance (`fwdflat`): a few errors fewer, a finish many times slower.
 
     Raises:
         ConfigError: pocketsphinx is not installed, or a given file is missing.
@@ -45,10 +47,19 @@ class PocketsphinxRecogniser(Recogniser):
     engine = "pocketsphinx"
 
     def __init__(
-        self, model: Path | None = None, lm: Path | None = None, dictionary: Path | None = None
+        self,
+        model: Path | None = None,
+        lm: Path | None = None,
+        dictionary: Path | None = None,
+        *,
+        second_pass: bool = True,
     ) -> None:
         ps = import_pocketsphinx()
-        options: dict[str, Any] = {"samprate": SAMPLE_RATE, "loglevel": "FATAL"}
+        options: dict[str, Any] = {
+            "samprate": SAMPLE_RATE,
+            "loglevel": "FATAL",
+            "fwdflat": second_pass,
+        }
         for field, path, key in (
             ("model", model, "hmm"),
             ("lm_dir", lm, "lm"),
