@@ -185,7 +185,7 @@ def run(args: argparse.Namespace) -> int:
     config = config.with_runtime(**runtime)
     policy = config.policy
     if args.lm is not None:
-        policy = replace(policy, kind="gpt", lm=args.lm)
+        policy = replace(policy, kind="gpt", lm=args.lm, remote=None)
     elif args.remote is not None:
         policy = replace(policy, kind="remote", remote=args.remote)
     elif args.policy is not None:

@@ -32,6 +32,10 @@ class PolicyConfig:
     congruence_weight: float = 3.0
     fluency_weight: float = 1.0
 
+    def __post_init__(self) -> None:
+        if self.remote is not None and self.kind == "gpt":
+            object.__setattr__(self, "kind", "remote")  # `remote` alone names a served policy
+
     def validate(self) -> None:
         check_range("[policy]", "deadline_ms", self.deadline_ms, 1.0, 60_000.0)
         check_range("[policy]", "candidates", self.candidates, 1, 16)

@@ -32,7 +32,7 @@ def build_policy(
     """
     if config.kind == "rules":
         return RulePolicy(seed=seed)
-    if config.kind == "remote" or config.remote is not None:
+    if config.kind == "remote":
         raise PolicyUnavailable(
             "[policy] kind = 'remote' is a served policy: the runtime reaches it through"
             " pepper_app.remote (pepper-app run), not build_policy"

@@ -15,7 +15,7 @@ CONNECT_WAIT_S = 2.0
 
 
 def uses_remote_policy(config: PolicyConfig) -> bool:
-    return config.kind == "remote" or config.remote is not None
+    return config.kind == "remote"
 
 
 def remote_policy(

@@ -353,3 +353,16 @@ def test_a_frozen_server_is_seen_gone_within_the_lease_and_back_after(
     finally:
         proc.send_signal(signal.SIGCONT)
         link.close()
+
+
+def test_policy_remote_in_a_config_file_names_the_served_policy(tmp_path: Path) -> None:
+    from pepper_app.config import load_config
+    from pepper_app.errors import ConfigError
+
+    path = tmp_path / "robot.toml"
+    path.write_text('[policy]\nremote = "tcp/127.0.0.1:7447"\n[remote]\nlearn_queue = 8\n')
+    config = load_config(path)
+    assert config.policy.kind == "remote" and config.remote.learn_queue == 8
+    path.write_text('[remote]\nca = "/nonexistent/ca.pem"\n')
+    with pytest.raises(ConfigError, match="an existing PEM file"):
+        load_config(path)
