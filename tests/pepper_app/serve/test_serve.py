@@ -47,6 +47,7 @@ def _raw_get(endpoint: str, key: str, payload: bytes) -> tuple[str, dict[str, An
         for reply in session.get(key, payload=payload, timeout=5.0):
             if reply.ok is not None:
                 return "ok", wire.decode(reply.ok.payload.to_bytes())
+            assert reply.err is not None
             return "err", wire.decode(reply.err.payload.to_bytes())
     raise AssertionError("no reply")
 
@@ -132,7 +133,8 @@ def test_a_simulated_session_against_served_policy_and_affect(
         turns = store.turns(summary.session_id)
     assert {t.response_source for t in turns} == {"rules"}
     texts = [t for t in turns if t.user_text]
-    assert texts and all("text" in (t.user_affect or {}).get("per_modality", {}) for t in texts)
+    per_turn = [dict((t.user_affect or {}).get("per_modality") or {}) for t in texts]  # type: ignore[call-overload]
+    assert texts and all("text" in modalities for modalities in per_turn)
     kind, status = _raw_get(f"tcp/127.0.0.1:{affect_port}", "pepper/affect/status", b"")
     assert kind == "ok" and status["predictions"] >= len(texts)
     assert status["fusions"] >= len(texts)  # the fusion was served too
