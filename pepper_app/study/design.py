@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from pepper_app.atomic import atomic_path, write_text
 from pepper_app.errors import DataError, UsageError
 from pepper_app.study.questionnaires import Questionnaire, load_questionnaires
 
@@ -150,8 +151,11 @@ def write_study(
         f"post = {_toml_list(['ues_sf'])}       # after the last session\n\n"
         f"{conditions}"
     )
-    (root / STUDY_FILE).write_text(text, encoding="utf-8")
-    with (root / ASSIGNMENT_FILE).open("w", newline="", encoding="utf-8") as fh:
+    write_text(root / STUDY_FILE, text)
+    with (
+        atomic_path(root / ASSIGNMENT_FILE) as tmp,
+        tmp.open("w", newline="", encoding="utf-8") as fh,
+    ):
         writer = csv.writer(fh)
         writer.writerow(["participant", "condition", "block"])
         for a in assignment:
