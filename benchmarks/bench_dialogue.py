@@ -157,7 +157,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--ablate", action="store_true", help="add rows with one coherence term each"
     )
+    parser.add_argument(
+        "--weights",
+        metavar="R,C,F",
+        help="the embedded row's relevance, congruence and fluency weights (default: [policy])",
+    )
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--skip",
+        action="append",
+        default=[],
+        help="leave out a row by its name (repeatable; the reference and embedded stay)",
+    )
     parser.add_argument("--examples", type=int, default=3, help="exchanges shown per policy")
     args = parser.parse_args(argv)
     torch.manual_seed(args.seed)
@@ -176,6 +187,12 @@ def main(argv: list[str] | None = None) -> int:
     print(f"judge: {judge_note}; {len(items)} utterances; affect from {args.affect}", flush=True)
 
     base = PolicyConfig(candidates=args.candidates, personalise=False)
+    if args.weights is not None:
+        try:
+            rel, cong, flu = (float(w) for w in args.weights.split(","))
+        except ValueError:
+            parser.error(f"--weights {args.weights!r}: expected three numbers R,C,F")
+        base = weighted(base, rel, cong, flu)
     setups: list[tuple[str, PolicyConfig]] = [
         ("rules", replace(base, kind="rules")),
         ("embedded (reward only)", weighted(base, 0.0, 0.0, 0.0)),
@@ -193,6 +210,7 @@ def main(argv: list[str] | None = None) -> int:
 
         setups.append(("PPO-tuned", replace(base, lm=str(args.ppo / POLICY_DIR))))
     setups += [(f"lm {lm}", replace(base, lm=lm)) for lm in args.lm]
+    setups = [(n, c) for n, c in setups if n == "embedded" or n not in args.skip]
 
     references = [it.reference for it in items if it.reference is not None]
     ref_items = [it for it in items if it.reference is not None]
