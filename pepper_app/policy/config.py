@@ -28,7 +28,7 @@ class PolicyConfig:
     remote: str | None = None
     # The coherence ranking term beside the reward (pepper_app.policy.coherence);
     # all 0 switches it off.
-    relevance_weight: float = 2.0
+    relevance_weight: float = 3.0
     congruence_weight: float = 3.0
     fluency_weight: float = 1.0
 
