@@ -290,7 +290,6 @@ class NaoqiEmulator(FaultInjection, PeopleScript, RemoteAudio):
             self.animations.extend(animations)
         if self._backing is not None and spoken:
             self._backing.robot_speaks(spoken)
-        self.raise_event("ALTextToSpeech/TextDone", 0)
         self.raise_event("ALTextToSpeech/TextStarted", 1)
         self.raise_event("ALTextToSpeech/CurrentSentence", spoken)
         if self.audio_clients():
@@ -302,7 +301,6 @@ class NaoqiEmulator(FaultInjection, PeopleScript, RemoteAudio):
                 self.said.append(spoken)
         if stopped:
             self.microphone.clear("robot")
-        self.raise_event("ALTextToSpeech/TextStarted", 0)
         self.raise_event("ALTextToSpeech/TextDone", 1)
         if not stopped and spoken:
             for listener in list(self._said_listeners):

@@ -17,7 +17,6 @@ import time
 from typing import Any, Protocol
 
 import numpy as np
-from scipy.signal import resample_poly
 
 from hardware.naoqi.emulator_people import EmulatedPerson
 from hardware.naoqi.emulator_voice import Microphone
@@ -90,6 +89,8 @@ class RemoteAudio:
             now = time.time()
             pcm = self.microphone.frame(samples)
             if rate != SAMPLE_RATE:
+                from scipy.signal import resample_poly
+
                 wave = resample_poly(np.frombuffer(pcm, "<i2"), rate // g, SAMPLE_RATE // g)
                 pcm = np.clip(wave, -32768, 32767).astype("<i2").tobytes()
             try:

@@ -16,8 +16,6 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
-from scipy.io import wavfile
-
 from pepper_app.errors import PepperAppError
 from pepper_app.speech.wav import to_pcm16
 
@@ -69,6 +67,8 @@ def render(text: str, voice: Voice = Voice()) -> bytes:
     """
     if not available():
         raise SynthesisUnavailable(f"{ESPEAK} is not installed (apt-get install espeak-ng)")
+    from scipy.io import wavfile
+
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "speech.wav"
         command = [ESPEAK, "-v", voice.name, "-s", str(voice.rate_wpm), "-p", str(voice.pitch)]

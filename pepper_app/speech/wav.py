@@ -14,8 +14,6 @@ import wave
 from pathlib import Path
 
 import numpy as np
-from scipy.io import wavfile
-from scipy.signal import resample_poly
 
 from pepper_app.errors import DataError
 from pepper_app.speech.types import SAMPLE_RATE
@@ -40,6 +38,8 @@ def to_pcm16(audio: np.ndarray, rate: int) -> bytes:
     if floats.ndim == 2:
         floats = floats.mean(axis=1)
     if rate != SAMPLE_RATE and floats.size:
+        from scipy.signal import resample_poly  # seconds to import: only when resampling
+
         g = math.gcd(SAMPLE_RATE, rate)
         floats = resample_poly(floats, SAMPLE_RATE // g, rate // g)
     return np.clip(np.round(floats * 32768.0), -32768, 32767).astype("<i2").tobytes()
@@ -60,6 +60,8 @@ def read_speech_wav(path: Path) -> bytes:
     if head[:4] not in (b"RIFF", b"RIFX") or head[8:12] != b"WAVE":
         raise DataError(f"{path}: not a WAV file (no RIFF/WAVE header)")
     _check_complete(path)
+    from scipy.io import wavfile
+
     try:
         rate, data = wavfile.read(path)
     except (OSError, ValueError) as exc:
