@@ -11,8 +11,10 @@ model load and a few turns in. After each kill:
   - the participant's adapter directory is whole: its metadata, weights and
     optimiser state all load (the old version or the new one, never a mix).
 A last run is not killed: it must load the adapter and complete with exit 0.
+With `--backend naoqi` each run talks to its own `pepper-app emulate` process.
 
     python benchmarks/bench_crash.py --runs 50 --seed 0
+    python benchmarks/bench_crash.py --runs 50 --seed 0 --backend naoqi
 
 Prints one line per run and a one-line JSON summary last.
 """
@@ -48,7 +50,9 @@ def _config(work: Path) -> Path:
     return path
 
 
-def _command(work: Path, seed: int, sessions: int, turns: int) -> list[str]:
+def _command(work: Path, seed: int, sessions: int, turns: int, url: str | None = None) -> list[str]:
+    backend = ["--backend", "sim"] if url is None else ["--backend", "naoqi", "--url", url]
+    seed_flag = ["--seed", str(seed)]
     return [
         sys.executable,
         "-m",
@@ -64,10 +68,42 @@ def _command(work: Path, seed: int, sessions: int, turns: int) -> list[str]:
         str(sessions),
         "--turns",
         str(turns),
-        "--seed",
-        str(seed),
+        *seed_flag,
+        *backend,
         "--no-record",
     ]
+
+
+class Emulator:
+    """`pepper-app emulate` in its own process (a fresh simulated person each start)."""
+
+    def __init__(self, seed: int) -> None:
+        import socket
+
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            port = s.getsockname()[1]
+        self.url = f"tcp://127.0.0.1:{port}"
+        self.proc = subprocess.Popen(
+            [
+                *[sys.executable, "-m", "pepper_app.cli.main", "emulate", "--listen", self.url],
+                *["--speed", "10", "--seed", str(seed)],
+            ],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.DEVNULL,
+            text=True,
+        )
+        assert self.proc.stdout is not None
+        if "tcp://" not in self.proc.stdout.readline():
+            raise RuntimeError("pepper-app emulate did not start")
+
+    def stop(self) -> None:
+        self.proc.send_signal(signal.SIGINT)
+        try:
+            self.proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
 
 
 def _db_turns(db: Path) -> int:
@@ -114,12 +150,25 @@ def check_adapter(users: Path) -> str:
     return "ok" if isinstance(meta, dict) else "broken: metadata is not an object"
 
 
-def one_run(work: Path, rng: random.Random, index: int, max_delay_s: float) -> dict[str, Any]:
+def one_run(
+    work: Path, rng: random.Random, index: int, max_delay_s: float, backend: str = "sim"
+) -> dict[str, Any]:
     """Start a lobby run, SIGKILL it after a random delay past model load, check the remains."""
+    emulator = Emulator(seed=index) if backend == "naoqi" else None
+    try:
+        return _one_run(work, rng, index, max_delay_s, None if emulator is None else emulator.url)
+    finally:
+        if emulator is not None:
+            emulator.stop()
+
+
+def _one_run(
+    work: Path, rng: random.Random, index: int, max_delay_s: float, url: str | None
+) -> dict[str, Any]:
     db = work / "crash.sqlite"
     before = _db_turns(db)
     proc = subprocess.Popen(
-        _command(work, seed=index, sessions=0, turns=3),
+        _command(work, seed=index, sessions=0, turns=3, url=url),
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
         text=True,
@@ -165,14 +214,21 @@ def one_run(work: Path, rng: random.Random, index: int, max_delay_s: float) -> d
     }
 
 
-def final_run(work: Path) -> dict[str, Any]:
-    done = subprocess.run(
-        _command(work, seed=999, sessions=1, turns=2),
-        capture_output=True,
-        text=True,
-        cwd=work,
-        timeout=600,
-    )
+def final_run(work: Path, backend: str = "sim") -> dict[str, Any]:
+    emulator = Emulator(seed=999) if backend == "naoqi" else None
+    try:
+        done = subprocess.run(
+            _command(
+                work, seed=999, sessions=1, turns=2, url=None if emulator is None else emulator.url
+            ),
+            capture_output=True,
+            text=True,
+            cwd=work,
+            timeout=600,
+        )
+    finally:
+        if emulator is not None:
+            emulator.stop()
     return {
         "exit": done.returncode,
         "adapter": check_adapter(work / "users"),
@@ -180,15 +236,18 @@ def final_run(work: Path) -> dict[str, Any]:
     }
 
 
-def crash_runs(runs: int, seed: int, work: Path, max_delay_s: float = 8.0) -> dict[str, Any]:
+def crash_runs(
+    runs: int, seed: int, work: Path, max_delay_s: float = 8.0, backend: str = "sim"
+) -> dict[str, Any]:
     """`runs` seeded kills then one clean run; the figures the script prints."""
     rng = random.Random(seed)
-    results = [one_run(work, rng, i, max_delay_s) for i in range(runs)]
-    last = final_run(work)
+    results = [one_run(work, rng, i, max_delay_s, backend) for i in range(runs)]
+    last = final_run(work, backend)
     adapters = [r["adapter"] for r in results]
     return {
         "runs": runs,
         "seed": seed,
+        "backend": backend,
         "kills_ok": sum(r["ok"] for r in results),
         "turns_printed": sum(r["printed"] for r in results),
         "turns_stored": sum(r["stored"] for r in results),
@@ -207,10 +266,11 @@ def main() -> None:
     parser.add_argument("--runs", type=int, default=50)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--max-delay", type=float, default=8.0, help="seconds after model load")
+    parser.add_argument("--backend", choices=("sim", "naoqi"), default="sim")
     args = parser.parse_args()
     started = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="pepper-crash-") as tmp:
-        report = crash_runs(args.runs, args.seed, Path(tmp), args.max_delay)
+        report = crash_runs(args.runs, args.seed, Path(tmp), args.max_delay, args.backend)
     for r in report.pop("results"):
         print(
             f"run {r['run']:3d}: killed at +{r['delay_s']:5.2f} s  printed {r['printed']}  "
