@@ -221,11 +221,11 @@ def relevance(utterances: np.ndarray, replies: np.ndarray, *, seed: int = 0) -> 
 
 
 def judge_pairs(tokenizer: Any, user: str, reply: str, system: str) -> tuple[list[int], list[int]]:
-    """(context ids, reply ids) for scoring `reply` to `user` under a judge LM.
+    r"""(context ids, reply ids) for scoring `reply` to `user` under a judge LM.
 
     A tokenizer with a chat template gets `system` and `user` as chat turns and the
     assistant's header as context, the reply and the end-of-turn text as the scored
-    part; one without gets "User: ...\\nRobot:" and the reply plus eos.
+    part; one without gets "User: ...\nRobot:" and the reply plus eos.
     """
     template = getattr(tokenizer, "chat_template", None)
     if template:
@@ -259,7 +259,8 @@ def judge_perplexity(
     Args:
         model: a causal LM (transformers) on CPU or GPU, in eval mode.
         tokenizer: its tokenizer.
-        users, replies: the utterances and the replies to score, pairwise.
+        users: the user utterances, one per reply.
+        replies: the replies to score, pairwise with `users`.
         system: the judge's system turn when its tokenizer has a chat template.
         batch_size: pairs per forward pass.
 

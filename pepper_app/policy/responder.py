@@ -74,8 +74,10 @@ def text_affect_reader(model: TextAffectModel) -> AffectReader:
 
 
 def topic_guesser(encode: Callable[[Sequence[str]], np.ndarray]) -> TopicGuesser:
-    """The topic (of `TOPICS`) with a phrase nearest an utterance under `encode`
-    (L2-normalised sentence embeddings, e.g. `pepper_app.policy.coherence.embed`).
+    """A guesser of an utterance's topic: the topic with the phrase nearest it under `encode`.
+
+    `encode` gives L2-normalised sentence embeddings (e.g.
+    `pepper_app.policy.coherence.embed`); the guess is one of `TOPICS`.
 
     A topic's phrases are its name and its things in the corpus's phrase banks
     (`data/templates.json`: "the snow", "my dog" ...).

@@ -15,6 +15,7 @@ CONNECT_WAIT_S = 2.0
 
 
 def uses_remote_policy(config: PolicyConfig) -> bool:
+    """Whether `[policy]` asks for a served policy (kind "remote")."""
     return config.kind == "remote"
 
 

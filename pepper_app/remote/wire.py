@@ -88,6 +88,7 @@ def _names(kinds: tuple[type, ...]) -> str:
 
 
 def affect_to_wire(affect: Affect) -> dict[str, Any]:
+    """An `Affect` as a JSON object (the inverse of `affect_from_wire`)."""
     return {
         "probs": list(affect.probs),
         "valence": affect.valence,
@@ -98,6 +99,7 @@ def affect_to_wire(affect: Affect) -> dict[str, Any]:
 
 
 def affect_from_wire(body: Any, where: str = "affect") -> Affect:
+    """Parse an `Affect`; `WireError` naming `where` and the field on anything malformed."""
     if not isinstance(body, dict):
         raise WireError(f"{where}: expected an object")
     probs = field(body, "probs", list, where)
@@ -117,6 +119,7 @@ def affect_from_wire(body: Any, where: str = "affect") -> Affect:
 
 
 def context_to_wire(ctx: PolicyContext) -> dict[str, Any]:
+    """A `PolicyContext` as a JSON object (the inverse of `context_from_wire`)."""
     affect = None
     if ctx.affect is not None:
         affect = {
@@ -134,6 +137,7 @@ def context_to_wire(ctx: PolicyContext) -> dict[str, Any]:
 
 
 def context_from_wire(body: Any, where: str = "context") -> PolicyContext:
+    """Parse a `PolicyContext`; `WireError` on a malformed field or an empty user id."""
     if not isinstance(body, dict):
         raise WireError(f"{where}: expected an object")
     history: list[DialogueTurn] = []
@@ -171,6 +175,7 @@ def context_from_wire(body: Any, where: str = "context") -> PolicyContext:
 
 
 def response_to_wire(response: PolicyResponse) -> dict[str, Any]:
+    """A `PolicyResponse` as a JSON object (the inverse of `response_from_wire`)."""
     return {
         "text": response.text,
         "source": response.source,
@@ -183,6 +188,7 @@ def response_to_wire(response: PolicyResponse) -> dict[str, Any]:
 
 
 def response_from_wire(body: Any, where: str = "response") -> PolicyResponse:
+    """Parse a `PolicyResponse`; `WireError` naming `where` and the field if malformed."""
     if not isinstance(body, dict):
         raise WireError(f"{where}: expected an object")
     extras = field(body, "extras", dict, where)
@@ -205,6 +211,7 @@ def response_from_wire(body: Any, where: str = "response") -> PolicyResponse:
 
 
 def stats_to_wire(stats: LearnStats) -> dict[str, Any]:
+    """`LearnStats` as a JSON object (the inverse of `stats_from_wire`)."""
     return {
         "updated": stats.updated,
         "score": stats.score,
@@ -216,6 +223,7 @@ def stats_to_wire(stats: LearnStats) -> dict[str, Any]:
 
 
 def stats_from_wire(body: Any, where: str = "stats") -> LearnStats:
+    """Parse `LearnStats`; `WireError` naming `where` and the field if malformed."""
     if not isinstance(body, dict):
         raise WireError(f"{where}: expected an object")
     return LearnStats(
@@ -244,6 +252,7 @@ def readings_to_wire(readings: Any) -> dict[str, Any]:
 
 
 def readings_from_wire(body: Any, where: str = "readings") -> dict[str, Any]:
+    """Parse per-modality readings; `WireError` if malformed or over `MAX_FEATURES` long."""
     import numpy as np
 
     from pepper_app.affect.modality import ModalityReading
