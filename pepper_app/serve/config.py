@@ -62,6 +62,11 @@ class ServeSettings:
 
 @dataclass(frozen=True)
 class ServeConfig:
+    """The whole `serve.toml`: the `[serve]` settings, TLS files and the models served.
+
+    `[policy]` and `[affect]` are the runtime's own tables, validated the same way.
+    """
+
     serve: ServeSettings = field(default_factory=ServeSettings)
     tls: TlsFiles = field(default_factory=TlsFiles)
     policy: PolicyConfig = field(default_factory=PolicyConfig)

@@ -111,6 +111,7 @@ class UserTable:
 
 
 def rules_factory(seed: int) -> PolicyFactory:
+    """Per-user rule-based policies, each seeded from `seed` and the user id."""
     return lambda user_id: RulePolicy(seed=request_seed(seed, user_id, -1))
 
 

@@ -66,7 +66,7 @@ def split_sentences(texts: Iterable[str]) -> list[list[str]]:
 
 
 def read_cmudict(path: Path) -> dict[str, list[str]]:
-    """word -> its pronunciation lines ("word PH ON ES", "word(2) ...")."""
+    """Read a CMU dictionary: each word's pronunciation lines ("word PH ON ES", "word(2) ...")."""
     prons: dict[str, list[str]] = defaultdict(list)
     for line in path.read_text(encoding="utf-8", errors="replace").splitlines():
         head, _, rest = line.partition(" ")

@@ -33,6 +33,8 @@ DEFAULT_VOICE = "en-us+f2"
 
 @dataclass(frozen=True)
 class Voice:
+    """An espeak-ng voice: its name, speaking rate (words per minute) and pitch (0..99)."""
+
     name: str = DEFAULT_VOICE
     rate_wpm: int = 150
     pitch: int = 50

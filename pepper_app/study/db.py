@@ -36,6 +36,8 @@ _T = TypeVar("_T")
 
 @dataclass(frozen=True)
 class Answer:
+    """One questionnaire item's answer by a participant in a session (None: not answered)."""
+
     participant: str
     condition: str
     session: int
@@ -307,4 +309,5 @@ class StudyDB:
 
 
 def canonical_json(values: dict[str, int | None]) -> str:
+    """The answers as compact JSON with sorted keys, so equal answers give equal text."""
     return json.dumps(values, sort_keys=True, separators=(",", ":"))

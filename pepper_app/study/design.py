@@ -35,12 +35,16 @@ TEST, CONTROL = "test", "control"
 
 @dataclass(frozen=True)
 class Condition:
+    """One arm of the study: its name and the tree its sessions run."""
+
     name: str
     tree: str
 
 
 @dataclass(frozen=True)
 class Assignment:
+    """Which condition a participant is in, and the randomisation block that put them there."""
+
     participant: str
     condition: str
     block: int
@@ -84,6 +88,7 @@ class Study:
 
 
 def participant_ids(n: int) -> list[str]:
+    """`n` participant ids, "P01" onwards (zero-padded to a common width)."""
     width = max(2, len(str(n)))
     return [f"P{i:0{width}d}" for i in range(1, n + 1)]
 

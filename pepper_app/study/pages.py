@@ -23,6 +23,7 @@ STATIC_FILES = {"app.js": "application/javascript", "style.css": "text/css"}
 
 
 def page_file(name: str) -> str:
+    """The text of one of the study's shipped page files (`PAGES_DIR`)."""
     return (PAGES_DIR / name).read_text(encoding="utf-8")
 
 

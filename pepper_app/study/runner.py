@@ -46,6 +46,11 @@ PRE_TREE, POST_TREE = "study_pre", "study_post"
 
 @dataclass(frozen=True)
 class TabletSettings:
+    """Where the study's tablet server listens, and the host name the tablet is given.
+
+    `port` 0 picks a free port; `public_host` None gives the tablet `host`.
+    """
+
     host: str = "127.0.0.1"
     port: int = 0
     public_host: str | None = None

@@ -54,6 +54,8 @@ _TURN_COLUMNS = (
 
 @dataclass(frozen=True)
 class ParticipantResult:
+    """One simulated participant's run: who, in which condition, how much, how long."""
+
     participant: str
     condition: str
     persona: str
@@ -101,9 +103,11 @@ def part_path(root: Path, participant: str) -> Path:
 
 
 def simulate_participant(root: Path, index: int) -> ParticipantResult:
-    """Run participant number `index` (0-based in the assignment) through the study,
-    into their own database file (`part_path`), which `merge_part` then moves into
-    the study's database."""
+    """Run participant number `index` (0-based in the assignment) through the study.
+
+    The sessions go into their own database file (`part_path`), which `merge_part`
+    then moves into the study's database.
+    """
     from pepper_app.config import AppConfig
     from pepper_app.launch import NO_RECORD, LaunchOptions, run_session
     from pepper_app.store import SessionStore
@@ -190,8 +194,11 @@ def simulate_participant(root: Path, index: int) -> ParticipantResult:
 
 
 def merge_part(part: Path, main: Path) -> None:
-    """Move one participant's sessions, turns, events and study rows from `part`
-    into `main` (session ids renumbered), in one transaction; then delete `part`."""
+    """Move one participant's database `part` into the study's database `main`.
+
+    Sessions, turns, events and study rows move in one transaction (session ids
+    renumbered); then `part` is deleted.
+    """
     StudyDB(main).close()
     conn = sqlite3.connect(str(main), isolation_level=None, timeout=60.0)
     try:

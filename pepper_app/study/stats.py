@@ -73,6 +73,7 @@ def _finite(x: float) -> float | None:
 
 
 def mean_sd(xs: Sequence[float]) -> tuple[float | None, float | None]:
+    """Mean and sample SD (ddof 1) of `xs`; None for what is undefined (no value, one value)."""
     if not xs:
         return None, None
     sd = float(np.std(xs, ddof=1)) if len(xs) >= 2 else None
