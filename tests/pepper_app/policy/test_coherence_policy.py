@@ -49,7 +49,7 @@ def _sad(user_text: str) -> PolicyContext:
 
 def test_the_ranking_term_turns_the_choice_from_cheer_to_comfort(policy: GptPolicy) -> None:
     cheer, comfort = "Brilliant! How lovely!", "I'm so sorry about your cat."
-    policy.sample = lambda ids, n: [cheer, comfort]  # type: ignore[method-assign]
+    policy.sample = lambda prompt_ids, n: [cheer, comfort]  # type: ignore[method-assign]
     policy.scorer = lambda texts: [1.0 if t == cheer else -0.5 for t in texts]
     ctx = _sad("My cat has been ill all week.")
     assert policy.respond(ctx).text == cheer  # the psychological reward alone likes cheer

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 import pytest
@@ -136,7 +137,7 @@ def test_coherence_term_prefers_the_relevant_congruent_fluent_candidate() -> Non
         "Many people change careers.": [0.0, 0.0, 1.0],
     }
 
-    def encode(texts: list[str]) -> np.ndarray:
+    def encode(texts: Sequence[str]) -> np.ndarray:
         rows = np.asarray([vectors[t] for t in texts])
         return rows / np.linalg.norm(rows, axis=1, keepdims=True)
 
