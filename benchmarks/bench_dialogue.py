@@ -216,7 +216,8 @@ def main(argv: list[str] | None = None) -> int:
     ref_items = [it for it in items if it.reference is not None]
     rows = [score_row("reference", ref_items, references, None, None, text_model, judge)]
     examples: dict[str, list[dict[str, str]]] = {}
-    picks = [0, len(ref_items) // 2, len(items) - 1][: args.examples]
+    # corpus items first (they have a reference reply), so the reference row shows as many
+    picks = [0, len(ref_items) // 2, max(0, len(ref_items) - 1)][: args.examples]
     for name, config in setups:
         policy = build_policy(config, seed=args.seed, user_id="bench", text_model=text_model)
         answered = answer_all(policy, contexts)
