@@ -7,7 +7,12 @@ starting the next turn) and is cut after its last complete sentence. With
 `candidates` > 1, several responses are sampled in one batch and the one with
 the highest predicted reward is spoken: this user's own predicted reaction
 (`pepper_app.policy.preference`) once they have reacted often enough, the global
-reward model (an injected scorer; by default the MiniLM one) until then.
+reward model (an injected scorer; by default the MiniLM one) until then. The
+coherence term (`pepper_app.policy.coherence`, `[policy]` weights) is added to
+that prediction for the ranking only: relevance to the utterance, congruence with
+the person's emotion, fluency under this LM. An LM whose tokenizer has a chat
+template is prompted in it (`pepper_app.policy.chat_format`), others in the
+corpus's plain format (`pepper_app.policy.prompting`).
 
 Personalisation delegates to `pepper_app.policy.online.OnlineLearner`, whose
 model is the one sampled from; when the user changes it is reset to the base
