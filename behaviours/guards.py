@@ -94,7 +94,11 @@ class RobotConnected(PepperLeaf, register=False):
     fresh turn. Only a link down for `wait_s` (default: `[runtime]
     reconnect_wait_s`) ends the conversation, as "robot disconnected"; after
     that no guard waits again.
+    A link that keeps dropping ends it the same way: `MAX_LOSSES` losses without a
+    turn completed between them.
     """
+
+    MAX_LOSSES = 5
 
     INPUT_PORTS = ports()
     OUTPUT_PORTS = ports()
@@ -106,6 +110,7 @@ class RobotConnected(PepperLeaf, register=False):
         self.wait_s = wait_s
         self._lost_at: float | None = None
         self._losses_seen: int | None = None
+        self._progress: tuple[int, int] = (0, 0)  # (turns completed, losses since then)
 
     @property
     def window_s(self) -> float:
@@ -124,12 +129,21 @@ class RobotConnected(PepperLeaf, register=False):
             else:
                 self.feedback_message = "connected"
             return Status.SUCCESS
+        new_losses = losses - self._losses_seen
         self._losses_seen = losses
         now = self.now()
         if self._lost_at is None:
             self._lost_at = now
         down = now - self._lost_at
         conversation = self.services.conversation
+        completed, since = self._progress
+        since = since + new_losses if completed == conversation.completed else new_losses
+        self._progress = (conversation.completed, since)
+        if since >= self.MAX_LOSSES:
+            # A link that keeps dropping cuts every turn: the conversation would never move on.
+            conversation.end(EndReason.ROBOT_DISCONNECTED)
+            self.feedback_message = f"link lost {since} times without a turn completing"
+            return Status.FAILURE
         if down >= self.window_s or conversation.end_reason == EndReason.ROBOT_DISCONNECTED:
             conversation.end(EndReason.ROBOT_DISCONNECTED)
             self.feedback_message = f"robot disconnected for {down:.1f} s"
