@@ -186,7 +186,8 @@ def main(argv: list[str] | None = None) -> int:
             judge_note = f"missing: {smollm2.INSTALL_HINT}"
     print(f"judge: {judge_note}; {len(items)} utterances; affect from {args.affect}", flush=True)
 
-    base = PolicyConfig(candidates=args.candidates, personalise=False)
+    # A deadline no turn reaches: the rows measure the whole ranking, however busy the CPU.
+    base = PolicyConfig(candidates=args.candidates, personalise=False, deadline_ms=60_000.0)
     if args.weights is not None:
         try:
             rel, cong, flu = (float(w) for w in args.weights.split(","))

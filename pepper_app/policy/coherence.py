@@ -19,7 +19,11 @@ the mean per-token log-probability of the candidate (and its end) under the
 policy's own LM, which the policy computes (`GptPolicy.candidate_logprobs`): it
 disfavours the garbled samples full-distribution sampling sometimes draws.
 `[policy] relevance_weight`, `congruence_weight` and `fluency_weight` set the
-weights; all 0 switches the term off.
+weights; all 0 switches the term off. When sampling and the reward have already
+used half of the Respond deadline (`[policy] deadline_ms`), the GPT policy keeps
+only the congruence part, which reuses the reward's text-model pass, and skips the
+relevance and fluency passes, so that a slow machine answers with the LM's
+candidates rather than with the rule-based fallback.
 """
 
 from __future__ import annotations
@@ -105,6 +109,8 @@ class CoherenceTerm:
         user_emotions: Sequence[float] | None,
         candidates: Sequence[str],
         logprobs: Sequence[float] | None = None,
+        *,
+        relevance: bool = True,
     ) -> list[float]:
         """What to add to each candidate's reward for the ranking.
 
@@ -115,11 +121,13 @@ class CoherenceTerm:
             candidates: the candidate replies.
             logprobs: each candidate's mean token log-probability under the
                 policy's LM (None: no fluency term).
+            relevance: False skips the relevance part (its encoder pass), as the
+                policy does when the turn is already late.
         """
         if not candidates or not self.active:
             return [0.0] * len(candidates)
         bonus = np.zeros(len(candidates))
-        if self.relevance_weight != 0.0 and user_text.strip():
+        if relevance and self.relevance_weight != 0.0 and user_text.strip():
             rows = np.asarray(self.encode([user_text, *candidates]), dtype=np.float64)
             bonus += self.relevance_weight * (rows[1:] @ rows[0])
         if self.congruence_weight != 0.0:

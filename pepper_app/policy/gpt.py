@@ -55,6 +55,8 @@ Scorer = Callable[[Sequence[str]], Sequence[float]]
 MAX_NEW_TOKENS = 24
 # Up to this size an LM is sampled with one CPU thread (see `_use_one_thread`).
 SINGLE_THREAD_PARAMS = 50_000_000
+# The share of the Respond deadline after which the coherence term skips its passes.
+COHERENCE_BUDGET_SHARE = 0.5
 log = logging.getLogger(__name__)
 _UNSAFE_ID = re.compile(r"[^A-Za-z0-9_.-]+")
 
@@ -162,6 +164,7 @@ class GptPolicy(Policy):
         users_dir: Path | None = None,
         embed: Embedder | None = None,
         coherence: CoherenceTerm | None = None,
+        coherence_budget_s: float | None = None,
     ) -> None:
         if candidates < 1:
             raise ValueError(f"candidates must be >= 1, got {candidates}")
@@ -185,6 +188,8 @@ class GptPolicy(Policy):
         self._user: str | None = None
         # Ranking by a user's taste needs candidates to choose from and an embedder.
         self.coherence = coherence if coherence is not None and coherence.active else None
+        # Past this much of a turn, the coherence term skips its model passes (None: never).
+        self.coherence_budget_s = coherence_budget_s
         self.preference = (
             PreferenceModel(embed) if personalise and embed is not None and candidates > 1 else None
         )
@@ -222,6 +227,7 @@ class GptPolicy(Policy):
             users_dir=config.users_dir,
             embed=embed,
             coherence=_coherence_term(config, reading),
+            coherence_budget_s=config.deadline_ms * COHERENCE_BUDGET_SHARE / 1000.0,
         )
         if lm.device.type == "cpu" and parameter_count(lm.model) <= SINGLE_THREAD_PARAMS:
             _use_one_thread()
@@ -388,12 +394,16 @@ class GptPolicy(Policy):
         elif self.scorer is not None:
             scores = [float(s) for s in self.scorer(texts)]
         order = list(range(len(texts)))
+        late = False
         if self.coherence is not None and len(texts) > 1:
-            logprobs = (
-                self.candidate_logprobs(ids, texts) if self.coherence.fluency_weight else None
-            )
+            budget = self.coherence_budget_s
+            late = budget is not None and time.perf_counter() - start > budget
+            fluent = self.coherence.fluency_weight != 0.0 and not late
+            logprobs = self.candidate_logprobs(ids, texts) if fluent else None
             feeling = None if ctx.affect is None else ctx.affect.fused.probs
-            bonus = self.coherence.bonus(ctx.user_text, feeling, texts, logprobs)
+            bonus = self.coherence.bonus(
+                ctx.user_text, feeling, texts, logprobs, relevance=not late
+            )
             base = scores if scores is not None else [0.0] * len(texts)
             ranking = [b + s for b, s in zip(bonus, base, strict=True)]
             order.sort(key=lambda i: -ranking[i])
@@ -418,6 +428,7 @@ class GptPolicy(Policy):
                 "candidates": float(len(texts)),
                 "prompt_tokens": float(len(ids)),
                 "ranked_by_preference": float(by_preference),
+                "coherence_late": float(late),
             },
             alternatives=alternatives,
         )

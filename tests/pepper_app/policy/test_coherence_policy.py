@@ -70,3 +70,25 @@ def test_all_zero_weights_or_one_candidate_switch_the_term_off() -> None:
     assert _coherence_term(PolicyConfig(candidates=1), None) is None
     term = _coherence_term(PolicyConfig(), None)
     assert term is not None and term.congruence_weight == PolicyConfig().congruence_weight
+
+
+def test_a_late_turn_keeps_only_the_congruence_part(policy: GptPolicy) -> None:
+    cheer, comfort = "Brilliant! How lovely!", "I'm so sorry about your cat."
+    policy.sample = lambda prompt_ids, n: [cheer, comfort]  # type: ignore[method-assign]
+    policy.scorer = lambda texts: [1.0 if t == cheer else -0.5 for t in texts]
+    encoded: list[Sequence[str]] = []
+
+    def encode(texts: Sequence[str]) -> np.ndarray:
+        encoded.append(texts)
+        return np.ones((len(texts), 2)) / np.sqrt(2.0)
+
+    policy.coherence = CoherenceTerm(
+        relevance_weight=1.0, congruence_weight=3.0, fluency_weight=1.0, encode=encode
+    )
+    policy.coherence_budget_s = 0.0  # every turn is late
+    response = policy.respond(_sad("My cat has been ill all week."))
+    assert response.text == comfort and response.extras["coherence_late"] == 1.0
+    assert encoded == []
+    policy.coherence_budget_s = None
+    assert policy.respond(_sad("My cat is ill.")).extras["coherence_late"] == 0.0
+    assert len(encoded) == 1
