@@ -351,13 +351,10 @@ class NaoqiEmulator(FaultInjection, PeopleScript, RemoteAudio):
             return bool(self.asr_subscribers) and not self.asr_paused
 
     def asr_changed(self) -> None:
-        """Tell the backing whether the robot now listens.
-
-        It listens while ASR is subscribed and unpaused, or while the microphone
-        streams to a client.
-        """
+        """Tell the backing whether the robot now listens (ASR subscribed and unpaused;
+        `RemoteAudio` tells it when a client starts or stops streaming the microphone)."""
         if self._backing is not None:
-            self._backing.robot_listens(self.asr_running() or self.audio_clients())
+            self._backing.robot_listens(self.asr_running())
 
     def recognise(self, text: str) -> list[Any] | None:
         """What ALSpeechRecognition would report for `text` with the current vocabulary."""

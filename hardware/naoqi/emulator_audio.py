@@ -39,7 +39,11 @@ class _Host(Protocol):
     @staticmethod
     def require(condition: bool, message: str) -> None: ...
 
-    def asr_changed(self) -> None: ...
+    _backing: Any
+
+    def asr_running(self) -> bool: ...
+
+    def audio_clients(self) -> bool: ...
 
     def _stream_audio(self, session: Any, name: str, rate: int, stop: threading.Event) -> None: ...
 
@@ -59,14 +63,16 @@ class RemoteAudio:
         threading.Thread(
             target=self._stream_audio, args=(session, name, rate, stop), daemon=True
         ).start()
-        self.asr_changed()
+        if self._backing is not None:
+            self._backing.robot_listens(True)
 
     def stop_audio(self: _Host, name: str) -> None:
         with self._lock:
             stop = self._audio.pop(name, None)
         if stop is not None:
             stop.set()
-            self.asr_changed()
+            if self._backing is not None:
+                self._backing.robot_listens(self.asr_running() or self.audio_clients())
 
     def audio_clients(self: _Host) -> bool:
         """Whether some client streams the microphone (ALAudioDevice subscribed)."""
