@@ -43,6 +43,7 @@ if TYPE_CHECKING:
 
 EmotionReader = Callable[[Sequence[str]], np.ndarray]
 _LOCK = threading.Lock()
+_ENCODE_LOCK = threading.Lock()
 
 
 @functools.cache
@@ -63,8 +64,14 @@ def semantic_encoder() -> SentenceEncoder:
 
 
 def embed(texts: Sequence[str]) -> np.ndarray:
-    """(n, 384) L2-normalised sentence embeddings of `texts` under `semantic_encoder`."""
-    return np.asarray(semantic_encoder().encode(list(texts)), dtype=np.float64)
+    """(n, 384) L2-normalised sentence embeddings of `texts` under `semantic_encoder`.
+
+    Serialised: the policy worker and the simulator's tick thread share the encoder,
+    and a fast tokenizer must not be called from two threads at once.
+    """
+    encoder = semantic_encoder()
+    with _ENCODE_LOCK:
+        return np.asarray(encoder.encode(list(texts)), dtype=np.float64)
 
 
 class CoherenceTerm:
