@@ -191,7 +191,7 @@ def _load(path: Path) -> AppConfig:
 
     robot = dict(data.get("robot", {}))
     backend = robot.pop("backend", "sim")
-    if backend not in BACKENDS:
+    if not isinstance(backend, str) or backend not in BACKENDS:
         raise ConfigError(
             f"{path}: [robot]", "backend", backend, "one of " + ", ".join(sorted(BACKENDS))
         )

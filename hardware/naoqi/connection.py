@@ -205,12 +205,34 @@ class Connection:
         return proxy
 
     def call(self, service: str, method: str, *args: Any, timeout_s: float | None = None) -> Any:
-        """Call `service.method(*args)` and wait at most `timeout_s` (call_timeout_s)."""
-        return _wait(
-            self.call_async(service, method, *args),
-            self.config.call_timeout_s if timeout_s is None else timeout_s,
-            f"{service}.{method}",
-        )
+        """Call `service.method(*args)` and wait at most `timeout_s` (call_timeout_s).
+
+        A call still waiting when the link is lost (NAOqi killed or restarted under
+        it) raises `RobotNotConnected`, not `RobotTimeout`: the caller waits for the
+        link as for any other loss instead of treating it as a failing robot.
+
+        Raises:
+            RobotNotConnected: the link is down, or was lost during the call.
+            RobotTimeout: the robot, still connected, did not answer in time.
+            RobotError: the call failed on the robot.
+        """
+        before = self._generation_now()
+        try:
+            return _wait(
+                self.call_async(service, method, *args),
+                self.config.call_timeout_s if timeout_s is None else timeout_s,
+                f"{service}.{method}",
+            )
+        except RobotTimeout as exc:
+            if self._generation_now() != before:
+                raise RobotNotConnected(
+                    f"{service}.{method}: the link to the robot was lost during the call"
+                ) from exc
+            raise
+
+    def _generation_now(self) -> int | None:
+        with self._lock:
+            return None if self._link is None else self._link.generation
 
     def call_async(self, service: str, method: str, *args: Any) -> Any:
         """Start `service.method(*args)`; the qi future is the caller's to wait on.

@@ -34,6 +34,21 @@ VERBS: tuple[str, ...] = (
 class _Parser(argparse.ArgumentParser):
     """argparse that exits 2 with a one-line message naming the bad argument."""
 
+    def parse_known_args(  # type: ignore[override]
+        self, args: Sequence[str] | None = None, namespace: argparse.Namespace | None = None
+    ) -> tuple[argparse.Namespace, list[str]]:
+        """Refuse `--option=--` before argparse sees it.
+
+        argparse drops a `--` value as if it were the end-of-options marker, so
+        `--seed=--` would silently run with the default seed.
+        """
+        argv = list(sys.argv[1:] if args is None else args)
+        for arg in argv:
+            name, sep, value = arg.partition("=")
+            if arg.startswith("--") and sep and value == "--":
+                self.error(f"argument {name}: expected a value, got '--'")
+        return super().parse_known_args(argv, namespace)
+
     def error(self, message: str) -> None:  # type: ignore[override]
         self.print_usage(sys.stderr)
         sys.stderr.write(f"pepper-app: error: {message}\n")
