@@ -257,8 +257,11 @@ def test_the_factory_and_run_lm_flag_reach_the_gpt_policy(tiny_dir: Path, tmp_pa
 
     policy = build_policy(PolicyConfig(lm=str(tiny_dir)), seed=0, user_id="u")
     assert isinstance(policy, GptPolicy) and policy.lm.name == str(tiny_dir)
-    argv = ["run", "--backend", "sim", "--turns", "2", "--seed", "1", "--lm", str(tiny_dir)]
-    argv += ["--db", str(tmp_path / "s.sqlite"), "--no-record", "--quiet"]
+    # A generous deadline: the point is which policy answers, not how fast a busy CI box is.
+    config = tmp_path / "slow_ok.toml"
+    config.write_text("[policy]\ndeadline_ms = 5000\n", encoding="utf-8")
+    argv = ["run", "--backend", "sim", "--turns", "2", "--seed", "1", "--config", str(config)]
+    argv += ["--db", str(tmp_path / "s.sqlite"), "--no-record", "--quiet", "--lm", str(tiny_dir)]
     assert main(argv) == 0
     from pepper_app.store import SessionStore
 
