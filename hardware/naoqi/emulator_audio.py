@@ -75,9 +75,12 @@ class RemoteAudio:
                 self._backing.robot_listens(self.asr_running() or self.audio_clients())
 
     def audio_clients(self: _Host) -> bool:
-        """Whether some client streams the microphone (ALAudioDevice subscribed)."""
-        with self._lock:
-            return bool(self._audio)
+        """Whether some client streams the microphone (ALAudioDevice subscribed).
+
+        Read without the emulator's lock (a dict's truth is atomic): speech and the
+        people call it on every utterance and must not queue behind a service call.
+        """
+        return bool(self._audio)
 
     def _stream_audio(
         self: _Host, session: Any, name: str, rate: int, stop: threading.Event

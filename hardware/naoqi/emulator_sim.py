@@ -189,9 +189,10 @@ class SimBacking:
             emulator.person_leaves(self._id(event.person_id))
         elif isinstance(event, Heard):
             self.heard.append(event.text)
-            humans = self._sim.humans
-            arousal = humans[0].arousal if humans else 0.0
-            voice = voice_for(self.config.persona, arousal)
+            voice = None
+            if emulator.audio_clients():
+                humans = self._sim.humans
+                voice = voice_for(self.config.persona, humans[0].arousal if humans else 0.0)
             emulator.person_says(event.text, event.confidence, self._id(event.person_id), voice)
             if self._last_affect is not None:
                 levels, excitement = voice_levels(self._last_affect)
