@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 import subprocess
 import wave
 from pathlib import Path
@@ -117,6 +118,8 @@ def test_a_missing_model_or_package_is_a_config_error_naming_the_engine(tmp_path
 def test_transcribe_verb_resamples_48k_stereo_and_prints_json_last(
     tmp_path: Path, speech: dict[str, bytes], domain_lm: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
+    if shutil.which("sox") is None:
+        pytest.skip("sox is not installed (apt-get install sox)")
     sentence = "I went to the coast last summer."
     mono = tmp_path / "mono.wav"
     write_wav(mono, speech[sentence])
