@@ -351,8 +351,10 @@ class NaoqiEmulator(FaultInjection, PeopleScript, RemoteAudio):
             return bool(self.asr_subscribers) and not self.asr_paused
 
     def asr_changed(self) -> None:
-        """Tell the backing whether the robot now listens (ASR subscribed and unpaused;
-        `RemoteAudio` tells it when a client starts or stops streaming the microphone)."""
+        """Tell the backing whether the robot now listens (ASR subscribed and unpaused).
+
+        `RemoteAudio` tells it when a client starts or stops streaming the microphone.
+        """
         if self._backing is not None:
             self._backing.robot_listens(self.asr_running())
 
