@@ -12,6 +12,7 @@ import socket
 import subprocess
 import sys
 import threading
+import time
 from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
@@ -38,17 +39,28 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def _serve(port: int, preexec: Callable[[], None]) -> subprocess.Popen[str]:
-    proc = subprocess.Popen(
-        [*CLI, "--listen", f"tcp://127.0.0.1:{port}", "--speed", "20", "--seed", "2"],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        preexec_fn=preexec,
-    )
-    assert proc.stdout is not None
-    line = proc.stdout.readline()
-    assert "tcp://" in line, proc.stderr.read() if proc.stderr else line
+def _serve(port: int, preexec: Callable[[], None], logs: Path) -> subprocess.Popen[str]:
+    """Start `pepper-app emulate` and wait for its serving line.
+
+    Its output goes to files, not pipes: a pipe nobody reads fills up and blocks
+    the emulator mid-call (the robot then sees calls time out).
+    """
+    logs.mkdir(parents=True, exist_ok=True)
+    n = len(list(logs.glob("emulate-*.out")))
+    out_path, err_path = logs / f"emulate-{n}.out", logs / f"emulate-{n}.err"
+    with out_path.open("w") as out, err_path.open("w") as err:
+        proc = subprocess.Popen(
+            [*CLI, "--listen", f"tcp://127.0.0.1:{port}", "--speed", "20", "--seed", "2"],
+            stdout=out,
+            stderr=err,
+            text=True,
+            preexec_fn=preexec,
+        )
+    deadline = time.monotonic() + 60
+    while "tcp://" not in out_path.read_text():
+        assert proc.poll() is None, err_path.read_text()
+        assert time.monotonic() < deadline, err_path.read_text()
+        time.sleep(0.05)
     return proc
 
 
@@ -56,11 +68,12 @@ def _session_with_a_restart(
     tmp_path: Path, interruptible: Callable[[], None], grace_s: float
 ) -> tuple[SessionSummary, Path]:
     port = _free_port()
-    procs = [_serve(port, interruptible)]
+    logs = tmp_path / "emulator"
+    procs = [_serve(port, interruptible, logs)]
     killed = threading.Event()
 
     def restart() -> None:
-        procs.append(_serve(port, interruptible))
+        procs.append(_serve(port, interruptible, logs))
 
     def kill_after_first_turn(runtime: Runtime) -> None:
         if not killed.is_set() and runtime.turns:
