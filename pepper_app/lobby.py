@@ -17,7 +17,9 @@ Single-threaded: call it from the main thread (that is where Ctrl-C lands).
 
 from __future__ import annotations
 
+import signal
 import sys
+import threading
 import time
 from collections import Counter
 from collections.abc import Callable
@@ -26,6 +28,7 @@ from typing import Any, TextIO
 
 from pepper_app.affect.base import AffectEstimator
 from pepper_app.config import AppConfig
+from pepper_app.errors import PepperAppError
 from pepper_app.launch import (
     NO_RECORD,
     LaunchOptions,
@@ -132,6 +135,8 @@ def run_sessions(
     base_seed = options.robot_overrides.get("seed", rt.seed) if backend == "sim" else None
     summary = LobbySummary()
     k = 0
+    interrupt = threading.Event()
+    previous = _watch_sigint(interrupt)
     try:
         while count == 0 or k < count:
             seed = None if base_seed is None else (int(base_seed) + k) % SEED_LIMIT
@@ -149,6 +154,33 @@ def run_sessions(
             k += 1
     except KeyboardInterrupt:
         summary.interrupted = True
+    except PepperAppError:
+        # A Ctrl-C that lands inside a C extension (a model being loaded) can come
+        # out as that library's own error; the person asked to stop, so it is one.
+        if not interrupt.is_set():
+            raise
+        summary.interrupted = True
     finally:
         summary.wall_s = time.perf_counter() - started
+        if previous is not None:
+            signal.signal(signal.SIGINT, previous)
     return summary
+
+
+def _watch_sigint(interrupt: threading.Event) -> Any:
+    """Note every Ctrl-C in `interrupt`, then raise KeyboardInterrupt as usual.
+
+    Returns the previous handler to restore, or None where nothing is changed: off
+    the main thread (handlers cannot be installed there) or where Ctrl-C is not
+    Python's default KeyboardInterrupt (ignored, or handled by the embedding program).
+    """
+    if threading.current_thread() is not threading.main_thread():
+        return None
+    if signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
+        return None
+
+    def on_sigint(signum: int, frame: Any) -> None:
+        interrupt.set()
+        raise KeyboardInterrupt
+
+    return signal.signal(signal.SIGINT, on_sigint)

@@ -16,6 +16,7 @@ import re
 import threading
 import time
 from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 from urllib.parse import urlsplit
@@ -116,6 +117,7 @@ class NaoqiEmulator(FaultInjection, PeopleScript, RemoteAudio):
         self._audio: dict[str, threading.Event] = {}
         self.microphone = Microphone()
         self._backing = backing
+        self._notifier: ThreadPoolExecutor | None = None
         self._said_listeners: list[Callable[[str], None]] = []
         # Robot state the services read and write.
         self.data: dict[str, Any] = {}
@@ -185,6 +187,10 @@ class NaoqiEmulator(FaultInjection, PeopleScript, RemoteAudio):
     def stop(self) -> None:
         """Stop serving for good (faults, audio and the backing included)."""
         self.stop_dropping()
+        with self._lock:
+            notifier, self._notifier = self._notifier, None
+        if notifier is not None:
+            notifier.shutdown(wait=True)
         if self._backing is not None:
             self._backing.detach()
         self.resume()
@@ -354,9 +360,18 @@ class NaoqiEmulator(FaultInjection, PeopleScript, RemoteAudio):
         """Tell the backing whether the robot now listens (ASR subscribed and unpaused).
 
         `RemoteAudio` tells it when a client starts or stops streaming the microphone.
+        The backing is told on the emulator's notifier thread, in order, so the ASR
+        call that changed the state answers at once: a backing that makes its
+        person speak (raising ALMemory events to the same client) never runs inside
+        a call the client is still waiting on.
         """
         if self._backing is not None:
-            self._backing.robot_listens(self.asr_running())
+            listening = self.asr_running()
+            with self._lock:
+                if self._notifier is None:
+                    self._notifier = ThreadPoolExecutor(1, thread_name_prefix="emulator-backing")
+                notifier = self._notifier
+            notifier.submit(self._backing.robot_listens, listening)
 
     def recognise(self, text: str) -> list[Any] | None:
         """What ALSpeechRecognition would report for `text` with the current vocabulary."""
