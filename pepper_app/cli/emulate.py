@@ -13,10 +13,7 @@ a whole session on a laptop:
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
-import threading
-import time
 from typing import Any
 from urllib.parse import urlsplit
 
@@ -77,6 +74,7 @@ def run(args: argparse.Namespace) -> int:
     _check(args)
     from hardware.naoqi.emulator import NaoqiEmulator
     from hardware.naoqi.emulator_sim import SimBacking
+    from pepper_app.cli.foreground import Foreground
     from pepper_app.cli.output import emit_json
 
     backing = None if args.no_sim else SimBacking(args.persona, args.seed, args.speed)
@@ -85,22 +83,18 @@ def run(args: argparse.Namespace) -> int:
         emulator.start()
     except OSError as exc:
         raise PepperAppError(f"{exc} (is another NAOqi or emulator using that port?)") from exc
-    stop = threading.Event()
-    previous = signal.signal(signal.SIGTERM, lambda *_: stop.set())
     who = "nobody" if backing is None else f"persona {args.persona}, seed {args.seed}"
-    sys.stdout.write(
-        f"NAOqi emulator serving on {emulator.url} ({who}, speed {args.speed:g}x); Ctrl-C to stop\n"
-    )
-    sys.stdout.flush()
-    started = time.monotonic()
-    try:
-        stop.wait(args.duration)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        signal.signal(signal.SIGTERM, previous)
-        emulator.stop()
-    served = time.monotonic() - started
+    with Foreground() as foreground:
+        sys.stdout.write(
+            f"NAOqi emulator serving on {emulator.url} ({who}, speed {args.speed:g}x); "
+            "Ctrl-C to stop\n"
+        )
+        sys.stdout.flush()
+        try:
+            foreground.wait(args.duration)
+        finally:
+            emulator.stop()
+    served = foreground.served_s
     sys.stdout.write(f"NAOqi emulator stopped after {served:.1f} s\n")
     if args.json:
         emit_json(

@@ -15,10 +15,7 @@ TLS is refused unless --insecure. Runs until Ctrl-C or SIGTERM.
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
-import threading
-import time
 from pathlib import Path
 from typing import Any
 
@@ -64,25 +61,23 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--config {args.config}: no such file (expected a JSON5 file)")
     if args.duration is not None and not args.duration > 0:
         raise UsageError(f"--duration {args.duration}: expected a number of seconds > 0")
+    from pepper_app.cli.foreground import Foreground
     from pepper_app.cli.output import emit_json
     from pepper_app.serve.router import Router, router_config
 
     config = router_config(args.config, listen=tuple(args.listen or ()), insecure=args.insecure)
     router = Router(config)
-    stop = threading.Event()
-    previous = signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    endpoints = router.endpoints()
-    sys.stdout.write(f"zenoh router on {', '.join(endpoints)} (zid {router.zid}); Ctrl-C to stop\n")
-    sys.stdout.flush()
-    started = time.monotonic()
-    try:
-        stop.wait(args.duration)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        signal.signal(signal.SIGTERM, previous)
-        router.close()
-    served = time.monotonic() - started
+    with Foreground() as foreground:
+        endpoints = router.endpoints()
+        sys.stdout.write(
+            f"zenoh router on {', '.join(endpoints)} (zid {router.zid}); Ctrl-C to stop\n"
+        )
+        sys.stdout.flush()
+        try:
+            foreground.wait(args.duration)
+        finally:
+            router.close()
+    served = foreground.served_s
     sys.stdout.write(f"router stopped after {served:.1f} s\n")
     if args.json:
         emit_json(

@@ -19,10 +19,7 @@ that cannot load.
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
-import threading
-import time
 from pathlib import Path
 from typing import Any
 
@@ -106,6 +103,7 @@ def run(args: argparse.Namespace) -> int:
     config = _config(args)
     if args.what == "status":
         return _status(config, args)
+    from pepper_app.cli.foreground import Foreground
     from pepper_app.cli.output import emit_json
     from pepper_app.serve import start_affect_server, start_policy_server
 
@@ -113,25 +111,20 @@ def run(args: argparse.Namespace) -> int:
         server, service = start_policy_server(config, seed=args.seed)
     else:
         server, service = start_affect_server(config)
-    stop = threading.Event()
-    previous = signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    endpoints = ", ".join(server.endpoints()) or ", ".join(config.serve.connect)
-    sys.stdout.write(f"serving {args.what} on {endpoints} (zid {server.zid}); Ctrl-C to stop\n")
-    sys.stdout.flush()
-    started = time.monotonic()
-    try:
-        stop.wait(args.duration)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        signal.signal(signal.SIGTERM, previous)
-        if args.what == "policy":
-            service.save_all()
-            if service.batcher is not None:
-                service.batcher.close()
-        status = server.status()
-        server.close()
-    served = time.monotonic() - started
+    with Foreground() as foreground:
+        endpoints = ", ".join(server.endpoints()) or ", ".join(config.serve.connect)
+        sys.stdout.write(f"serving {args.what} on {endpoints} (zid {server.zid}); Ctrl-C to stop\n")
+        sys.stdout.flush()
+        try:
+            foreground.wait(args.duration)
+        finally:
+            if args.what == "policy":
+                service.save_all()
+                if service.batcher is not None:
+                    service.batcher.close()
+            status = server.status()
+            server.close()
+    served = foreground.served_s
     sys.stdout.write(
         f"{args.what} server stopped after {served:.1f} s ({status['requests']} requests)\n"
     )
