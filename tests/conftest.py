@@ -7,14 +7,17 @@ from __future__ import annotations
 import random
 import signal
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pytest
-from tokenizers import Tokenizer, decoders, models, pre_tokenizers, trainers
-from transformers import PreTrainedTokenizerFast
 
-from pepper_app.affect.text import TextAffectModel
 from pepper_app.clock import VirtualClock
+
+if TYPE_CHECKING:
+    from transformers import PreTrainedTokenizerFast
+
+    from pepper_app.affect.text import TextAffectModel
 
 EOS = "<|endoftext|>"
 TOKENIZER_TEXT = [
@@ -54,12 +57,17 @@ def interruptible() -> Callable[[], None]:
 @pytest.fixture(scope="session")
 def text_model() -> TextAffectModel:
     """The shipped MiniLM text emotion model, loaded once for the whole run (read-only)."""
+    from pepper_app.affect.text import TextAffectModel
+
     return TextAffectModel.load_default()
 
 
 @pytest.fixture(scope="session")
 def tiny_tokenizer() -> PreTrainedTokenizerFast:
     """A 300-token byte-level BPE tokenizer with `<|endoftext|>` as BOS/EOS (no pad)."""
+    from tokenizers import Tokenizer, decoders, models, pre_tokenizers, trainers
+    from transformers import PreTrainedTokenizerFast
+
     tok = Tokenizer(models.BPE())
     tok.pre_tokenizer = pre_tokenizers.ByteLevel(add_prefix_space=False)
     tok.decoder = decoders.ByteLevel()
