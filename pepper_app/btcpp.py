@@ -27,7 +27,7 @@ from __future__ import annotations
 import inspect
 import sys
 import xml.etree.ElementTree as ET
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any
 
 from py_trees.ports import PortsMixin
@@ -91,7 +91,9 @@ def _rename(elem: ET.Element, renames: Mapping[str, str]) -> None:
 
 
 def nodes_model(
-    registry: Mapping[str, type[PortsMixin]], params: Mapping[str, Mapping[str, Any]]
+    registry: Mapping[str, type[PortsMixin]],
+    params: Mapping[str, Mapping[str, Any]],
+    type_name: Callable[[Any], str],
 ) -> str:
     """The BT.CPP v4 `<TreeNodesModel>` of `registry`, as an XML document.
 
@@ -99,6 +101,9 @@ def nodes_model(
         registry: XML tag -> leaf class.
         params: XML tag -> the leaf's constructor parameters (`inspect.Parameter`
             by name), written as input ports with their defaults.
+        type_name: how a port's or parameter's type is named (the tree loader's
+            `type_name`, so Groot2 shows the names its error messages use); an
+            unannotated parameter is a "string".
 
     Returns:
         `<root BTCPP_format="4"><TreeNodesModel>...</TreeNodesModel></root>`, indented.
@@ -109,15 +114,17 @@ def nodes_model(
         kind = "Condition" if tag in CONDITIONS else "Action"
         node = ET.SubElement(model, kind, {"ID": tag})
         for name, info in cls.input_ports().items():
-            attrs = {"name": name, "type": _type(info.data_type)}
+            attrs = {"name": name, "type": type_name(info.data_type)}
             if info.has_default:
                 attrs["default"] = str(info.default_value)
             ET.SubElement(node, "input_port", attrs).text = info.description or None
         for name, info in cls.output_ports().items():
-            attrs = {"name": name, "type": _type(info.data_type)}
+            attrs = {"name": name, "type": type_name(info.data_type)}
             ET.SubElement(node, "output_port", attrs).text = info.description or None
         for name, param in params.get(tag, {}).items():
-            attrs = {"name": name, "type": _type(param.annotation)}
+            annotation = param.annotation
+            kind = "string" if annotation is inspect.Parameter.empty else type_name(annotation)
+            attrs = {"name": name, "type": kind}
             if param.default is not inspect.Parameter.empty:
                 attrs["default"] = str(param.default)
             ET.SubElement(node, "input_port", attrs).text = "parameter"
@@ -134,9 +141,3 @@ def _summary(cls: type) -> str:
     """The leaf's one-line description: its own docstring's, else its module's."""
     own = cls.__dict__.get("__doc__") or sys.modules[cls.__module__].__doc__ or ""
     return " ".join(own.strip().split("\n\n")[0].split())
-
-
-def _type(tp: Any) -> str:
-    if tp is inspect.Parameter.empty:
-        return "string"
-    return str(getattr(tp, "__name__", tp))

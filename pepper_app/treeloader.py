@@ -313,11 +313,11 @@ def leaf_attributes(cls: type[PortsMixin]) -> dict[str, list[str]]:
     def port(name: str, info: Any) -> str:
         need = "" if info.required and not info.has_default else " (optional)"
         default = f" = {info.default_value!r}" if info.has_default else ""
-        return f"{name}: {_type_name(info.data_type)}{default}{need}"
+        return f"{name}: {type_name(info.data_type)}{default}{need}"
 
     def param(name: str, p: Any) -> str:
         default = "" if p.default is inspect.Parameter.empty else f" = {p.default!r}"
-        return f"{name}: {_type_name(p.annotation)}{default}"
+        return f"{name}: {type_name(p.annotation)}{default}"
 
     return {
         "inputs": [port(n, i) for n, i in cls.input_ports().items()],
@@ -340,12 +340,13 @@ def port_keys(root: py_trees.behaviour.Behaviour) -> list[tuple[str, str, str]]:
     return rows
 
 
-def _type_name(tp: Any) -> str:
+def type_name(tp: Any) -> str:
+    """A type as a person reads it (`str`, `int | None`, `list[str]`): error messages, models."""
     origin = get_origin(tp)
     if origin in (typing.Union, types.UnionType):
-        return " | ".join(_type_name(a) for a in get_args(tp))
+        return " | ".join(type_name(a) for a in get_args(tp))
     if origin is not None:
-        return f"{origin.__name__}[{', '.join(_type_name(a) for a in get_args(tp))}]"
+        return f"{origin.__name__}[{', '.join(type_name(a) for a in get_args(tp))}]"
     if tp is type(None):
         return "None"
     return getattr(tp, "__name__", str(tp))
@@ -444,7 +445,7 @@ class _Checker:
                     raise self._fail(
                         doc,
                         elem,
-                        f"port {key!r} = {value!r}: expected a {_type_name(port.data_type)} "
+                        f"port {key!r} = {value!r}: expected a {type_name(port.data_type)} "
                         f"value or a {{key}}",
                     )
             elif key in params:
@@ -457,7 +458,7 @@ class _Checker:
                     raise self._fail(
                         doc,
                         elem,
-                        f"parameter {key!r} = {value!r}: expected a {_type_name(annotation)}",
+                        f"parameter {key!r} = {value!r}: expected a {type_name(annotation)}",
                     )
             else:
                 known = sorted(set(inputs) | set(outputs))
@@ -473,7 +474,7 @@ class _Checker:
                     doc,
                     elem,
                     f'missing input port {key!r}: expected {key}="{{key}}" or a '
-                    f"{_type_name(port.data_type)} value",
+                    f"{type_name(port.data_type)} value",
                 )
 
     def _check_composite(self, doc: _Document, elem: ET.Element, low: str) -> None:
@@ -519,7 +520,7 @@ class _Checker:
             annotation = params[key].annotation
             if annotation is not inspect.Parameter.empty and not _converts(value, annotation):
                 raise self._fail(
-                    doc, elem, f"parameter {key!r} = {value!r}: expected a {_type_name(annotation)}"
+                    doc, elem, f"parameter {key!r} = {value!r}: expected a {type_name(annotation)}"
                 )
         for key, param in params.items():
             if param.default is inspect.Parameter.empty and key not in elem.attrib:
@@ -578,8 +579,8 @@ def _check_wiring(path: Path, root: py_trees.behaviour.Behaviour) -> None:
                 if not _accepts(r_type, w_type):
                     raise TreeError(
                         path,
-                        f"port {r_port!r} reads {key} as {_type_name(r_type)}, but "
-                        f"'{w_node}' writes it from port {w_port!r} as {_type_name(w_type)}",
+                        f"port {r_port!r} reads {key} as {type_name(r_type)}, but "
+                        f"'{w_node}' writes it from port {w_port!r} as {type_name(w_type)}",
                         node=f"'{r_node}'",
                     )
     for key, reads in readers.items():

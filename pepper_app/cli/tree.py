@@ -141,10 +141,10 @@ def _models(args: argparse.Namespace) -> int:
     from pepper_app.btcpp import nodes_model
     from pepper_app.cli.output import emit_json
     from pepper_app.errors import UsageError
-    from pepper_app.treeloader import leaf_parameters
+    from pepper_app.treeloader import leaf_parameters, type_name
 
     params = {tag: leaf_parameters(cls) for tag, cls in REGISTRY.items()}
-    text = nodes_model(REGISTRY, params)
+    text = nodes_model(REGISTRY, params, type_name)
     if args.out is None:
         sys.stdout.write(text)
     else:
