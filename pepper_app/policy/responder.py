@@ -2,9 +2,10 @@
 
 `Responder` builds the policy's context the way a live turn does (topic, recent
 turns, the person's affect as the text model reads it), asks the policy, and
-passes the answer through the same safety cascade as the Respond leaf: the chosen
-candidate, else the policy's next candidate the `SafetyFilter` accepts, else the
-rule-based fallback. There is no deadline here: the latency is measured, not
+passes the answer through the Respond leaf's own safety cascade
+(`pepper_app.policy.safety.choose_safe`: the chosen candidate, else the policy's
+next candidate the `SafetyFilter` accepts, else the rule-based fallback, else a
+safe line). There is no deadline here: the latency is measured, not
 enforced. Not thread-safe: one Responder per conversation.
 """
 
@@ -23,7 +24,7 @@ from pepper_app.dialogue import DialogueTurn, PolicyContext
 from pepper_app.policy.base import Policy
 from pepper_app.policy.prompting import emotion_tag
 from pepper_app.policy.rules import RulePolicy
-from pepper_app.policy.safety import SafetyFilter
+from pepper_app.policy.safety import SafetyFilter, choose_safe
 from pepper_app.policy.vocabulary import TOPICS
 
 if TYPE_CHECKING:
@@ -32,7 +33,6 @@ if TYPE_CHECKING:
 AffectReader = Callable[[str, Sequence[str]], FusedAffect | None]
 TopicGuesser = Callable[[str], str]
 HISTORY_TURNS = 8
-SAFE_LINE = "Tell me more about that."
 
 
 @dataclass(frozen=True)
@@ -163,20 +163,8 @@ class Responder:
         start = time.perf_counter()
         response = self.policy.respond(ctx)
         candidates = ((response.text, response.predicted_reward), *response.alternatives)
-        text, source, rejected = response.text, response.source, []
-        reason = self.safety.check(text)
-        for alternative, _ in response.alternatives if reason is not None else ():
-            rejected.append(f"{source}: {reason}")
-            text = alternative
-            reason = self.safety.check(text)
-            if reason is None:
-                break
-        if reason is not None:
-            rejected.append(f"{source}: {reason}")
-            text = self.fallback.respond(ctx).text
-            source = f"fallback(safety: {reason})"
-            if self.safety.check(text) is not None:
-                text, source = SAFE_LINE, "safe-line"
+        choice = choose_safe(response, self.safety, lambda: self.fallback.respond(ctx))
+        text, source = choice.response.text, choice.response.source
         latency_ms = (time.perf_counter() - start) * 1000.0
         if self.keep_history:
             self.safety.remember(text)
@@ -190,5 +178,5 @@ class Responder:
             candidates=tuple(candidates),
             source=source,
             latency_ms=latency_ms,
-            rejected=tuple(rejected),
+            rejected=choice.rejected,
         )
