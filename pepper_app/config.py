@@ -27,7 +27,7 @@ from hardware.factory import BACKENDS, make_config
 from hardware.robot import RobotConfig
 from pepper_app.affect.config import AffectConfig
 from pepper_app.bus import BusConfig
-from pepper_app.configfile import check_range, from_table, read_toml
+from pepper_app.configfile import check_range, from_table, read_sections
 from pepper_app.conversation import ANONYMOUS
 from pepper_app.errors import ConfigError
 from pepper_app.policy.config import PolicyConfig
@@ -179,12 +179,7 @@ def load_config(path: Path | None) -> AppConfig:
 
 
 def _load(path: Path) -> AppConfig:
-    data = read_toml(path)
-    for key, value in data.items():
-        if key not in SECTIONS:
-            raise ConfigError(str(path), key, value, f"a known section ({', '.join(SECTIONS)})")
-        if not isinstance(value, dict):
-            raise ConfigError(str(path), key, value, f"a table [{key}]")
+    data = read_sections(path, SECTIONS)
 
     def table(name: str, cls: type[Any]) -> Any:
         return from_table(cls, data.get(name, {}), f"{path}: [{name}]")

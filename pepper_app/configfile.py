@@ -11,6 +11,7 @@ import dataclasses
 import tomllib
 import types
 import typing
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, Literal, TypeVar, get_args, get_origin, get_type_hints
 
@@ -33,6 +34,22 @@ def read_toml(path: Path) -> dict[str, Any]:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(str(path), "<syntax>", str(exc), "valid TOML") from exc
+
+
+def read_sections(path: Path, sections: Sequence[str]) -> dict[str, Any]:
+    """Read a TOML file whose top level may only hold the tables `sections`.
+
+    Raises:
+        ConfigError: the file is unreadable or not TOML (see `read_toml`), names a
+            table not in `sections`, or gives a section as a value, not a table.
+    """
+    data = read_toml(path)
+    for key, value in data.items():
+        if key not in sections:
+            raise ConfigError(str(path), key, value, f"a known section ({', '.join(sections)})")
+        if not isinstance(value, dict):
+            raise ConfigError(str(path), key, value, f"a table [{key}]")
+    return data
 
 
 def _describe(tp: Any) -> str:

@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from pepper_app.affect.config import AffectConfig
-from pepper_app.configfile import check_range, from_table, read_toml
+from pepper_app.configfile import check_range, from_table, read_sections
 from pepper_app.errors import ConfigError
 from pepper_app.policy.config import PolicyConfig
 from pepper_app.remote import wire
@@ -94,12 +94,7 @@ def load_serve_config(path: Path | None) -> ServeConfig:
     """Read and validate `path` (None: the defaults)."""
     if path is None:
         return ServeConfig()
-    data = read_toml(path)
-    for key, value in data.items():
-        if key not in SECTIONS:
-            raise ConfigError(str(path), key, value, f"a known section ({', '.join(SECTIONS)})")
-        if not isinstance(value, dict):
-            raise ConfigError(str(path), key, value, f"a table [{key}]")
+    data = read_sections(path, SECTIONS)
 
     def table(name: str, cls: type[Any]) -> Any:
         try:
