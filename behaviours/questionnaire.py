@@ -3,10 +3,12 @@
 Which questionnaire is the XML attribute `questionnaire` (an id of a study
 questionnaire file, e.g. `nars`, `ues_sf`). The form comes from the study's
 `services.forms`; the leaf says `text`, shows the form's URL and polls for the
-submitted answers, which the study stores itself. Outside a study, without a
-tablet, or without an answer within `timeout_s`, the leaf succeeds without
-one (the study then records those answers as missing) and says why in its
-feedback message.
+submitted answers, which the study stores itself. Outside a study or without
+a tablet the leaf succeeds at once. Without an answer within `timeout_s`, or
+with the form unanswerable (server down, page not loading) for the study's
+`outage_wait_s` (`behaviours.tablet_page`), it succeeds without one: the form
+is closed and recorded as missing with the reason, and the feedback message
+says which.
 """
 
 from typing import Any
@@ -15,7 +17,7 @@ from py_trees.common import Status
 
 from behaviours.base import ports
 from behaviours.speech import SpeakingLeaf
-from behaviours.tablet_forms import Form
+from behaviours.tablet_page import TabletPage
 from hardware.errors import RobotError
 
 
@@ -54,7 +56,7 @@ class Questionnaire(SpeakingLeaf, register=False):
         self.questionnaire = questionnaire
         self.text = text
         self.timeout_s = timeout_s
-        self._form: Form | None = None
+        self._page: TabletPage | None = None
         self._started = 0.0
         self.answered: dict[str, int | None] | None = None
 
@@ -67,40 +69,57 @@ class Questionnaire(SpeakingLeaf, register=False):
             self.feedback_message = "no tablet: skipped"
             return Status.SUCCESS
         self.answered = None
-        self._form = forms.open(self.questionnaire)
+        self._abandon()
+        self._page = TabletPage(self.services, forms.open(self.questionnaire))
         self._started = self.now()
         self.start_speech(self.text)
-        self.services.robot.show_tablet(self._form.url)
+        self._page.show()
         return None
 
     def step(self) -> Status:
         self.speech_step()
-        forms = self.services.forms
-        if self._form is not None and forms is not None:
-            answers = forms.answers(self._form)
-            if answers is not None:
-                self.answered = answers
-                self._hide()
-                given = sum(1 for v in answers.values() if v is not None)
-                self.feedback_message = f"{self.questionnaire}: {given}/{len(answers)} answered"
-                return Status.SUCCESS
-        waited = self.now() - self._started
-        if waited >= self.timeout_s:
-            self._hide()
-            self.feedback_message = f"{self.questionnaire}: no answer within {self.timeout_s:.0f} s"
+        page = self._page
+        if page is None:
             return Status.SUCCESS
-        self.feedback_message = f"waiting for {self.questionnaire} ({waited:.0f} s)"
+        answers = page.answers()
+        if answers is not None:
+            self.answered = answers
+            self._page = None
+            self.services.robot.hide_tablet()
+            given = sum(1 for v in answers.values() if v is not None)
+            self.feedback_message = f"{self.questionnaire}: {given}/{len(answers)} answered"
+            return Status.SUCCESS
+        gave_up = page.watch()
+        waited = self.now() - self._started
+        if gave_up is None and waited >= self.timeout_s:
+            gave_up = f"no answer within {self.timeout_s:.0f} s"
+            if page.down_reason is not None:
+                gave_up += f" ({page.down_reason})"
+        if gave_up is not None:
+            self._page = None
+            page.give_up(gave_up)
+            self.services.robot.hide_tablet()
+            self.feedback_message = f"{self.questionnaire}: recorded as missing: {gave_up}"
+            return Status.SUCCESS
+        down = page.down_reason
+        self.feedback_message = (
+            f"waiting for {self.questionnaire} ({waited:.0f} s)"
+            if down is None
+            else f"waiting for {self.questionnaire}: {down}"
+        )
         return Status.RUNNING
 
-    def _hide(self) -> None:
-        if self._form is not None:
-            self._form = None
+    def _abandon(self) -> None:
+        """Close a form still open (pre-empted, or begun again after a lost link)."""
+        if self._page is not None:
+            page, self._page = self._page, None
+            page.abandon()
             self.services.robot.hide_tablet()
 
     def terminate(self, new_status: Status) -> None:
         super().terminate(new_status)
         if new_status == Status.INVALID:
             try:
-                self._hide()
+                self._abandon()
             except RobotError as exc:
                 self.feedback_message = f"could not hide the tablet: {exc}"

@@ -6,6 +6,9 @@ Without a tablet, or without an answer in time, the leaf succeeds without one.
 In a study (`services.forms` set) the tablet shows the study's SAM form, and its
 submitted answer becomes the `SamRating` event this leaf consumes; a report the
 backend perceives itself (the simulator's person) is taken too, whichever comes first.
+A study form that cannot be answered (server down, page not loading) is
+watched, shown again and given up as `behaviours.tablet_page` says; one given
+up or timed out is closed and recorded as missing with the reason.
 """
 
 from typing import Any
@@ -15,7 +18,8 @@ from py_trees.ports import PortInformation
 
 from behaviours.base import ports
 from behaviours.speech import SpeakingLeaf
-from behaviours.tablet_forms import SAM_ITEMS, SAM_QUESTIONNAIRE, Form
+from behaviours.tablet_forms import SAM_ITEMS, SAM_QUESTIONNAIRE
+from behaviours.tablet_page import TabletPage
 from hardware.errors import RobotError
 from pepper_app.conversation import SelfReported
 from pepper_app.events import SamRating
@@ -51,28 +55,31 @@ class SelfReport(SpeakingLeaf, register=False):
         self._mark = 0
         self._started = 0.0
         self._shown = False
-        self._form: Form | None = None
+        self._page: TabletPage | None = None
 
     def begin(self) -> Status | None:
         robot = self.services.robot
         if not robot.capabilities.tablet:
             self.feedback_message = "no tablet: skipped"
             return Status.SUCCESS
+        self._abandon()
         self._mark = self.perception.mark()
         self._started = self.now()
         self.start_speech(self.text)
         forms = self.services.forms
-        self._form = None if forms is None else forms.open(SAM_QUESTIONNAIRE)
-        robot.show_tablet(self.url if self._form is None else self._form.url)
+        if forms is None:
+            robot.show_tablet(self.url)
+        else:
+            self._page = TabletPage(self.services, forms.open(SAM_QUESTIONNAIRE))
+            self._page.show()
         self._shown = True
         return None
 
     def _form_report(self) -> SamRating | None:
         """The study form's answer as the event a perceived report would be."""
-        forms = self.services.forms
-        if self._form is None or forms is None:
+        if self._page is None:
             return None
-        answers = forms.answers(self._form)
+        answers = self._page.answers()
         if answers is None:
             return None
         valence, arousal = answers.get(SAM_ITEMS["valence"]), answers.get(SAM_ITEMS["arousal"])
@@ -86,23 +93,42 @@ class SelfReport(SpeakingLeaf, register=False):
         answered = self._form_report()
         if answered is not None:
             reports = [answered]
+            self._page = None  # answered: nothing to close
         if reports:
             sam = reports[-1]
             self._set_output("sam", sam)
             self.services.conversation.note(SelfReported(sam.t, sam.valence, sam.arousal))
-            self._hide()
+            self._abandon()
             self.feedback_message = f"SAM valence {sam.valence}, arousal {sam.arousal}"
             return Status.SUCCESS
+        page = self._page
+        gave_up = None if page is None else page.watch()
         waited = self.now() - self._started
         limit = self.services.settings.self_report_timeout_s
-        if waited >= limit:
-            self._hide()
-            self.feedback_message = f"no self-report within {limit:.0f} s"
+        if gave_up is None and waited >= limit:
+            gave_up = f"no self-report within {limit:.0f} s"
+            if page is not None and page.down_reason is not None:
+                gave_up += f" ({page.down_reason})"
+        if gave_up is not None:
+            if page is not None:
+                self._page = None
+                page.give_up(gave_up)
+            self._abandon()
+            self.feedback_message = gave_up
             return Status.SUCCESS
-        self.feedback_message = f"waiting for the SAM rating ({waited:.1f} s)"
+        down = None if page is None else page.down_reason
+        self.feedback_message = (
+            f"waiting for the SAM rating ({waited:.1f} s)"
+            if down is None
+            else f"waiting for the SAM rating: {down}"
+        )
         return Status.RUNNING
 
-    def _hide(self) -> None:
+    def _abandon(self) -> None:
+        """Close a study form still open and hide the tablet, if shown."""
+        if self._page is not None:
+            page, self._page = self._page, None
+            page.abandon()
         if self._shown:
             self._shown = False
             self.services.robot.hide_tablet()
@@ -111,6 +137,6 @@ class SelfReport(SpeakingLeaf, register=False):
         super().terminate(new_status)
         if new_status == Status.INVALID:
             try:
-                self._hide()
+                self._abandon()
             except RobotError as exc:
                 self.feedback_message = f"could not hide the tablet: {exc}"

@@ -11,7 +11,7 @@ implementation receives answers on its own threads.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Literal, Protocol
 
 
 @dataclass(frozen=True)
@@ -23,8 +23,31 @@ class Form:
     ticket: str
 
 
+@dataclass(frozen=True)
+class FormFault:
+    """Why a form cannot be answered right now.
+
+    `kind` "server": the server behind the page stopped answering (showing the
+    page again cannot help until it is back); "page": the server is fine but the
+    tablet did not load the page (showing it again may).
+    """
+
+    kind: Literal["server", "page"]
+    reason: str
+
+
 class TabletForms(Protocol):
-    """A study's tablet forms; both methods may be called from the tick thread."""
+    """A study's tablet forms; every method may be called from the tick thread.
+
+    Attributes:
+        outage_wait_s: how long (session clock) a form may stay unanswerable
+            (`health` not None) before the leaf gives up and it is recorded as missing.
+        reshow_s: how often (session clock) the leaf shows the page again while
+            the tablet cannot load it.
+    """
+
+    outage_wait_s: float
+    reshow_s: float
 
     def open(self, questionnaire: str) -> Form:
         """Open a fresh form for `questionnaire` (its own one-time ticket)."""
@@ -32,6 +55,25 @@ class TabletForms(Protocol):
 
     def answers(self, form: Form) -> dict[str, int | None] | None:
         """The raw answers once the form was submitted, else None."""
+        ...
+
+    def shown(self, form: Form) -> None:
+        """The leaf just asked the tablet to show the form's page (the load check restarts)."""
+        ...
+
+    def health(self, form: Form) -> FormFault | None:
+        """None while the form can be answered, else why not; never blocks.
+
+        Why not: the server behind the page stopped answering, or the tablet did
+        not load the page it was shown.
+        """
+        ...
+
+    def close(self, form: Form, missing: str | None = None) -> None:
+        """Stop taking answers for an unanswered form: a later submission is refused.
+
+        `missing`, when given, is why the form is recorded as missing.
+        """
         ...
 
 

@@ -23,5 +23,12 @@ class RobotServiceMissing(RobotError):
     """A service the call needs is not offered by this robot."""
 
 
+class TabletPageError(RobotError):
+    """The tablet could not load the page it was asked to show (its Wi-Fi, the server).
+
+    Not fatal to a conversation: the tablet leaves wait and show the page again.
+    """
+
+
 class BackendUnavailable(RobotError):
     """The backend name is unknown, or its dependencies cannot be imported."""

@@ -111,8 +111,52 @@ class PersonAbsence:
     unseen_s: float
 
 
+@dataclass(frozen=True)
+class TabletOutage:
+    """Note: a tablet form could not be answered, could again, or was given up.
+
+    `phase` is "lost" (the study's tablet server stopped answering, or the
+    tablet did not load the page), "back" (answerable again, `down_s` after it
+    was lost) or "missing" (given up: the form is recorded as missing, `reason`
+    says why); `questionnaire` is the form's questionnaire id.
+    """
+
+    t: float
+    phase: Literal["lost", "back", "missing"]
+    questionnaire: str
+    reason: str
+    down_s: float
+
+
+@dataclass(frozen=True)
+class LinkAbsence:
+    """Note: a link the session needs beside the robot's went away, came back, or stayed away.
+
+    `link` names it ("policy server", "affect server", "bus peer"); `phase` is
+    "lost", "back" or "gone" (away for `limit_s`: the session ends); `away_s` is
+    how long it has been away, in wall-clock seconds (the other side is a real
+    process, whatever clock the session runs on); `meanwhile` says what the
+    session does while it waits ("speaking rule fallbacks", "pausing").
+    """
+
+    t: float
+    link: str
+    phase: Literal["lost", "back", "gone"]
+    away_s: float
+    limit_s: float
+    meanwhile: str = ""
+
+
 Note = (
-    Said | AffectEstimated | Learned | ResponseChosen | SelfReported | TurnCompleted | PersonAbsence
+    Said
+    | AffectEstimated
+    | Learned
+    | ResponseChosen
+    | SelfReported
+    | TurnCompleted
+    | PersonAbsence
+    | TabletOutage
+    | LinkAbsence
 )
 
 
@@ -130,6 +174,10 @@ class EndReason(StrEnum):
     NOBODY_CAME = "nobody came"
     ROBOT_DISCONNECTED = "robot disconnected"
     """A lost link was waited for in vain (later leaves then fail at once)."""
+    SERVER_LOST = "model server lost"
+    """A served model (`[policy]`/`[affect] remote`) stayed away past `[remote] away_limit_s`."""
+    PEER_LOST = "bus peer lost"
+    """Fewer than `[bus] require_peers` peers were on the bus for `[bus] peer_wait_s`."""
     ROBOT_ERROR = "robot error"
     TIME_LIMIT = "session time limit"
     INTERRUPTED = "interrupted"
@@ -149,6 +197,8 @@ _STATUS: dict[EndReason, str] = {
     EndReason.PERSON_LEFT: "person_left",
     EndReason.NOBODY_CAME: "nobody_came",
     EndReason.ROBOT_DISCONNECTED: "robot_disconnected",
+    EndReason.SERVER_LOST: "server_lost",
+    EndReason.PEER_LOST: "peer_lost",
     EndReason.ROBOT_ERROR: "robot_error",
     EndReason.TIME_LIMIT: "timeout",
     EndReason.INTERRUPTED: "interrupted",

@@ -21,7 +21,7 @@ import json
 import logging
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 from operator import attrgetter
 from pathlib import Path
@@ -43,11 +43,13 @@ from pepper_app.conversation import (
     Conversation,
     EndReason,
     Learned,
+    LinkAbsence,
     Note,
     PersonAbsence,
     ResponseChosen,
     Said,
     SelfReported,
+    TabletOutage,
     TurnCompleted,
     TurnDraft,
 )
@@ -58,6 +60,7 @@ from pepper_app.events import (
     PersonLeft,
     RobotEvent,
 )
+from pepper_app.linkwatch import LinkWatch
 from pepper_app.perception import PERCEPTION_KEY, Perception
 from pepper_app.store import SessionStore, TurnRecord
 from pepper_app.transcript import TranscriptPrinter
@@ -78,6 +81,8 @@ EXIT_CODES: dict[str, int] = {
     "nobody_came": 0,
     "robot_disconnected": 4,
     "robot_error": 4,
+    "server_lost": 4,
+    "peer_lost": 4,
     "timeout": 1,
     "failed": 1,
     "interrupted": 130,
@@ -171,6 +176,7 @@ class Runtime:
         printer: TranscriptPrinter,
         persona: str | None = None,
         record: Path | None = None,
+        links: Sequence[LinkWatch] = (),
     ) -> None:
         self.config = config
         self.tree = tree
@@ -199,6 +205,8 @@ class Runtime:
         self._on_tick: list[Callable[[Runtime], None]] = []
         self._last_world: WorldSnapshot | None = None
         self._pending_events: list[RobotEvent] = []
+        self.links = list(links)
+        self._pending_absences: list[LinkAbsence] = []
 
     @property
     def condition(self) -> str:
@@ -241,6 +249,9 @@ class Runtime:
         )
         pending, self._pending_events = self._pending_events, []
         self._store_events(pending)
+        absences, self._pending_absences = self._pending_absences, []
+        for absence in absences:
+            self._store_absence(absence)
         return self.session_id
 
     def _user_id(self) -> str:
@@ -271,6 +282,8 @@ class Runtime:
             if not self.session_id and self.perception.engaged is not None:
                 self._ensure_record()
             self._store_events(drained)
+        if self.links and self._watch_links():
+            return False
         root = self.tree.root
         viz = self.viz
         if viz.enabled:
@@ -291,6 +304,31 @@ class Runtime:
         for callback in self._on_tick:
             callback(self)
         return root.status is Status.RUNNING or root.status is Status.INVALID
+
+    def _watch_links(self) -> bool:
+        """Look at the watched links once (`pepper_app.linkwatch`); True when one stayed away.
+
+        Their notes join the leaves'; a pausing link away is listed in
+        `Perception.paused_by` (the `LinksUp` guard reads it this same tick).
+        A link away past its limit ends the conversation with its reason.
+        """
+        wall = time.monotonic()
+        t = self.clock.now()
+        paused = self.perception.paused_by
+        for watch in self.links:
+            for note in watch.check(wall, t):
+                self.conversation.note(note)
+                if note.phase == "gone":
+                    self.conversation.end(
+                        watch.end_reason, f"{watch.name} away {note.away_s:.1f} s"
+                    )
+                    return True
+            if watch.pauses:
+                if watch.away:
+                    paused.setdefault(watch.name, watch.lost_t)
+                else:
+                    paused.pop(watch.name, None)
+        return False
 
     def sleep(self, tick_started_wall: float) -> None:
         """Wait out the tick period: all of it on a virtual clock, the rest on a real one."""
@@ -428,8 +466,18 @@ class Runtime:
                 payload = {k: v for k, v in asdict(event).items() if k != "t"}
                 self.store.add_event(self.session_id, event.t, type(event).__name__, payload)
 
+    def _store_absence(self, note: LinkAbsence) -> None:
+        """A link's loss, return or end in the store (kept until the session record opens)."""
+        if not self.session_id:
+            self._pending_absences.append(note)
+            return
+        payload = {"away_s": round(note.away_s, 3), "limit_s": note.limit_s}
+        key = note.link.replace(" ", "_")
+        self.store.add_event(self.session_id, note.t, f"{key}_{note.phase}", payload)
+
     def _route(self, notes: list[Note]) -> None:
-        if notes:
+        # A link lost before anyone arrived must not open the record under no one's id.
+        if any(not isinstance(note, LinkAbsence) for note in notes):
             self._ensure_record()
         user = self.conversation.user_id
         for note in notes:
@@ -468,6 +516,20 @@ class Runtime:
                     f"person {note.phase}: {note.person} ({note.unseen_s:.1f} s unseen)"
                 )
                 self.viz.log_scalar("perception/unseen_s", note.unseen_s)
+            elif isinstance(note, TabletOutage):
+                payload = {
+                    "questionnaire": note.questionnaire,
+                    "reason": note.reason,
+                    "down_s": round(note.down_s, 3),
+                }
+                self.store.add_event(self.session_id, note.t, f"tablet_{note.phase}", payload)
+                self.viz.log_event(f"tablet {note.phase}: {note.questionnaire}: {note.reason}")
+            elif isinstance(note, LinkAbsence):
+                self._store_absence(note)
+                self.viz.log_event(
+                    f"{note.link} {note.phase}: {note.meanwhile} ({note.away_s:.1f} s away)"
+                )
+                self.viz.log_scalar(f"links/{note.link.replace(' ', '_')}_away_s", note.away_s)
             elif isinstance(note, TurnCompleted):
                 record = turn_record(note.turn)
                 self.store.add_turn(self.session_id, record)

@@ -7,11 +7,13 @@ from typing import TextIO
 from pepper_app.conversation import (
     AffectEstimated,
     Learned,
+    LinkAbsence,
     Note,
     PersonAbsence,
     ResponseChosen,
     Said,
     SelfReported,
+    TabletOutage,
     TurnCompleted,
 )
 
@@ -63,6 +65,26 @@ class TranscriptPrinter:
                 else f"[{note.t:7.1f} s] {who} seen again after {note.unseen_s:.1f} s: resuming"
                 if note.phase == "back"
                 else f"[{note.t:7.1f} s] {who} unseen for {note.unseen_s:.1f} s: the person left"
+            )
+        elif isinstance(note, TabletOutage):
+            self._line(
+                f"[{note.t:7.1f} s] tablet ({note.questionnaire}): {note.reason}: waiting"
+                if note.phase == "lost"
+                else f"[{note.t:7.1f} s] tablet ({note.questionnaire}) back after "
+                f"{note.down_s:.1f} s: showing the page again"
+                if note.phase == "back"
+                else f"[{note.t:7.1f} s] tablet ({note.questionnaire}) recorded as missing: "
+                f"{note.reason}"
+            )
+        elif isinstance(note, LinkAbsence):
+            self._line(
+                f"[{note.t:7.1f} s] {note.link} away: {note.meanwhile}"
+                f" (waiting up to {note.limit_s:g} s)"
+                if note.phase == "lost"
+                else f"[{note.t:7.1f} s] {note.link} back after {note.away_s:.1f} s: resuming"
+                if note.phase == "back"
+                else f"[{note.t:7.1f} s] {note.link} away for {note.away_s:.1f} s"
+                f" (limit {note.limit_s:g} s): ending the session"
             )
         elif isinstance(note, TurnCompleted):
             turn = note.turn

@@ -132,6 +132,9 @@ class NaoqiEmulator(FaultInjection, PeopleScript, RemoteAudio):
         self.tablet_url: str | None = None
         self.tablet_loads: list[tuple[str, bool]] = []
         """Every http(s) page showWebview fetched, and whether it loaded."""
+        self.tablet_fault: str | None = None
+        """A tablet fault: "offline" (its Wi-Fi is down: no page loads, showWebview is
+        False), "silent" (showWebview says True but the page never loads)."""
         self.life_state = life_state
         self.asr_language = "English"
         self.asr_vocabulary: list[str] = []
@@ -326,9 +329,16 @@ class NaoqiEmulator(FaultInjection, PeopleScript, RemoteAudio):
         An http(s) page served off the robot (a laptop's study server) is fetched
         for real, as the tablet's browser would; False (nothing shown) unless it is
         200 and HTML. Pages on the robot's own address (its installed apps,
-        `ROBOT_PAGES_HOST`) are shown as they are.
+        `ROBOT_PAGES_HOST`) are shown as they are. Under a `tablet_fault` nothing
+        loads: "offline" answers False, "silent" True.
         """
         page = None
+        if url is not None and self.tablet_fault is not None:
+            self.tablet_loads.append((url, False))
+            if self.tablet_fault == "offline":
+                return False
+            self.tablet_url = url
+            return True
         if (
             url is not None
             and url.startswith(("http://", "https://"))

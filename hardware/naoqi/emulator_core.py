@@ -35,6 +35,7 @@ class EmulatorCore(Protocol):
     asr_subscribers: set[str]
     audio_prefs: dict[str, tuple[int, int]]
     voice_subscribers: set[str]
+    tablet_fault: str | None
 
     def dispatch(
         self, service: str, method: str, fn: Callable[..., Any], obj: Any, args: tuple[Any, ...]

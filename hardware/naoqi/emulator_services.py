@@ -377,6 +377,10 @@ class ALTabletService(Service):
     def robotIp(self) -> str:
         return "198.18.0.1"
 
+    @api(qi.String, (), name="getWifiStatus")
+    def getWifiStatus(self) -> str:
+        return "DISCONNECTED" if self.core.tablet_fault == "offline" else "CONNECTED"
+
 
 @qi.multiThreaded()
 class ALAutonomousLife(Service):

@@ -19,7 +19,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from hardware.capabilities import Capabilities
-from hardware.errors import RobotError, RobotServiceMissing
+from hardware.errors import RobotError, RobotServiceMissing, TabletPageError
 from hardware.naoqi.audio import FRONT_CHANNEL, SERVICE_NAME, FrameQueue, RemoteAudioSink
 from hardware.naoqi.config import NaoqiConfig
 from hardware.naoqi.connection import Connection
@@ -389,7 +389,7 @@ class NaoqiRobot(Robot):
                 return
             if attempt + 1 < SHOW_PAGE_TRIES:
                 time.sleep(SHOW_PAGE_RETRY_S)
-        raise RobotError(f"the tablet could not show {url} (tried {SHOW_PAGE_TRIES} times)")
+        raise TabletPageError(f"the tablet could not show {url} (tried {SHOW_PAGE_TRIES} times)")
 
     @requires_connection
     def hide_tablet(self) -> None:

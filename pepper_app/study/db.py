@@ -57,6 +57,11 @@ class Token:
     used: bool
     answer_json: str | None
 
+    @property
+    def closed(self) -> bool:
+        """Closed unanswered: the robot stopped waiting for it (`StudyDB.close_token`)."""
+        return self.used and self.answer_json is None
+
 
 class TokenError(Exception):
     """The token is unknown, or stale (already used with other answers, or revoked)."""
@@ -239,6 +244,33 @@ class StudyDB:
             raise TokenError("unknown token")
         return Token(row[0], row[1], row[2], row[3], row[4] is not None, row[5])
 
+    def close_token(self, token: str) -> bool:
+        """Close an unanswered token, so a later submission is refused; committed.
+
+        Returns True when it was open (False: answered or closed before, or unknown).
+        """
+
+        def work(conn: sqlite3.Connection) -> bool:
+            cur = conn.execute(
+                "UPDATE study_tokens SET used_at = ? WHERE token = ? AND used_at IS NULL",
+                (time.time(), token),
+            )
+            return cur.rowcount > 0
+
+        return self._transact(work)
+
+    def close_open_tokens(self, participant: str) -> int:
+        """Close every unanswered token of a participant (a run that was cut off); the count."""
+
+        def work(conn: sqlite3.Connection) -> int:
+            cur = conn.execute(
+                "UPDATE study_tokens SET used_at = ? WHERE participant = ? AND used_at IS NULL",
+                (time.time(), participant),
+            )
+            return int(cur.rowcount)
+
+        return self._transact(work)
+
     def redeem(self, token: str, values: dict[str, int | None], canonical: str) -> bool:
         """Store the answers under a one-time token, atomically.
 
@@ -246,7 +278,7 @@ class StudyDB:
         JSON) were already stored with this token (an idempotent repeat).
 
         Raises:
-            TokenError: unknown token, or used before with different answers.
+            TokenError: unknown token, used before with different answers, or closed.
         """
         now = time.time()
 
@@ -263,6 +295,8 @@ class StudyDB:
             if used_at is not None:
                 if previous == canonical:
                     return False
+                if previous is None:
+                    raise TokenError("this form is closed: the robot stopped waiting for it")
                 raise TokenError("this page was already answered")
             conn.executemany(
                 "INSERT OR REPLACE INTO study_answers VALUES (?, ?, ?, ?, ?, ?, ?, ?)",

@@ -24,10 +24,9 @@ rating, which the simulator reports on any tablet URL naming "sam".
 from __future__ import annotations
 
 import json
-import threading
 import tomllib
 import urllib.request
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from typing import Any, TextIO
 from urllib.parse import unquote
 
@@ -37,6 +36,7 @@ from behaviours.tablet_forms import Form
 from pepper_app.errors import DataError, UsageError
 from pepper_app.study.db import StudyDB
 from pepper_app.study.design import STUDY_FILE, Study
+from pepper_app.study.forms import ServerWatch, StudyForms, TabletSettings
 from pepper_app.study.server import TabletServer
 from pepper_app.study.simulate import FINISHED, persona_of, sam_answers
 from pepper_app.study.simulated import Experience, Traits, answer_items, latent_post, latent_pre
@@ -44,69 +44,49 @@ from pepper_app.study.simulated import Experience, Traits, answer_items, latent_
 PRE_TREE, POST_TREE = "study_pre", "study_post"
 
 
-@dataclass(frozen=True)
-class TabletSettings:
-    """Where the study's tablet server listens, and the host name the tablet is given.
-
-    `port` 0 picks a free port; `public_host` None gives the tablet `host`.
-    """
-
-    host: str = "127.0.0.1"
-    port: int = 0
-    public_host: str | None = None
-
-
 def tablet_settings(study: Study) -> TabletSettings:
     """The `[tablet]` table of study.toml (defaults when absent).
 
     Raises:
-        DataError: a value of the wrong type or a port out of range.
+        DataError: a value of the wrong type, a port out of range, or a wait that
+            is not a positive number of seconds.
     """
-    data = tomllib.loads((study.root / STUDY_FILE).read_text(encoding="utf-8")).get("tablet", {})
-    host, port, public = data.get("host", "127.0.0.1"), data.get("port", 0), data.get("public_host")
+    try:
+        data = tomllib.loads((study.root / STUDY_FILE).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise DataError(f"{study.root / STUDY_FILE}: cannot read ({exc})") from exc
+    table = data.get("tablet", {})
     where = f"{study.root / STUDY_FILE} [tablet]"
+    if not isinstance(table, dict):
+        raise DataError(f"{where}: expected a table")
+    defaults = TabletSettings()
+    host, port = table.get("host", defaults.host), table.get("port", defaults.port)
+    public = table.get("public_host")
     if not isinstance(host, str) or (public is not None and not isinstance(public, str)):
         raise DataError(f"{where}: host and public_host must be text")
     if isinstance(port, bool) or not isinstance(port, int) or not 0 <= port < 65536:
         raise DataError(f"{where}: 'port' = {port!r}: expected 0..65535 (0 = a free port)")
-    return TabletSettings(host, port, public)
+    waits: dict[str, float] = {}
+    for key in WAIT_KEYS:
+        value = table.get(key, getattr(defaults, key))
+        if (
+            isinstance(value, bool)
+            or not isinstance(value, int | float)
+            or not 0 < value < float("inf")
+        ):
+            raise DataError(f"{where}: '{key}' = {value!r}: expected a positive number of seconds")
+        waits[key] = float(value)
+    return TabletSettings(host, port, public, **waits)
 
 
-class StudyForms:
-    """`TabletForms` for one participant and session, backed by the tablet server.
-
-    `fill`, when given, is called with each opened form (the simulated participant).
-    """
-
-    def __init__(
-        self,
-        server: TabletServer,
-        participant: str,
-        session: int,
-        public_host: str | None = None,
-        fill: Any = None,
-    ) -> None:
-        self.server = server
-        self.participant = participant
-        self.session = session
-        self.public_host = public_host
-        self.fill = fill
-        self._lock = threading.Lock()
-
-    def open(self, questionnaire: str) -> Form:
-        token = self.server.db.issue_token(self.participant, self.session, questionnaire)
-        url = self.server.page_url(token, questionnaire, self.public_host)
-        form = Form(questionnaire, url, token)
-        if self.fill is not None:
-            self.fill(form, self.server.page_url(token, questionnaire))
-        return form
-
-    def answers(self, form: Form) -> dict[str, int | None] | None:
-        record = self.server.db.token(form.ticket)
-        if not record.used or record.answer_json is None:
-            return None
-        values: dict[str, int | None] = json.loads(record.answer_json)
-        return values
+WAIT_KEYS = (
+    "outage_wait_s",
+    "reshow_s",
+    "health_interval_s",
+    "health_timeout_s",
+    "load_timeout_s",
+)
+"""The `[tablet]` waits of study.toml (`TabletSettings`)."""
 
 
 def post_form(url: str, answers: dict[str, int | None]) -> int:
@@ -165,6 +145,8 @@ def run_participant(
                 )
             db.reset(participant)
         db.set_status(participant, "running")
+        # Forms a cut-off run left open are closed: an answer to one now is refused.
+        db.close_open_tokens(participant)
         done = db.steps_done(participant)
         traits = Traits.draw(persona or "", np.random.default_rng([study.seed, index, 1]))
         rng = np.random.default_rng([study.seed, index, 2])
@@ -188,16 +170,38 @@ def run_participant(
                 latent = latent_post(q, traits, Experience.mean(experiences))
             post_form(local_url, dict(answer_items(q, latent, rng)))
 
-        with TabletServer(
-            db,
-            study.questionnaires,
-            host=host or settings.host,
-            port=settings.port if port is None else port,
-        ) as server:
+        missing: list[dict[str, Any]] = []
+
+        def report(line: str) -> None:
+            if out is not None:
+                out.write(f"{participant}: {line}\n")
+                out.flush()
+
+        with (
+            TabletServer(
+                db,
+                study.questionnaires,
+                host=host or settings.host,
+                port=settings.port if port is None else port,
+            ) as server,
+            ServerWatch(
+                server,
+                interval_s=settings.health_interval_s,
+                timeout_s=settings.health_timeout_s,
+                report=report,
+            ) as watch,
+        ):
 
             def step(tree: str, session: int) -> Any:
                 forms = StudyForms(
-                    server, participant, session, settings.public_host, fill if simulated else None
+                    server,
+                    participant,
+                    session,
+                    settings.public_host,
+                    fill if simulated else None,
+                    settings=settings,
+                    watch=watch,
+                    track_loads=not simulated,
                 )
                 base = config if config is not None else AppConfig()
                 session_config = base.with_runtime(
@@ -231,6 +235,9 @@ def run_participant(
                     return run_session(session_config, options, out=out, prepare=inject)
                 finally:
                     db.use_store(None)
+                    for qid, why in forms.missing:
+                        missing.append({"session": session, "questionnaire": qid, "reason": why})
+                        report(f"{qid} (session {session}) recorded as missing: {why}")
 
             plan = [("pre", PRE_TREE, 1)]
             plan += [(f"session:{k}", condition.tree, k) for k in range(1, study.sessions + 1)]
@@ -265,4 +272,6 @@ def run_participant(
         "status": status,
         "answers": answers,
         "exit_code": exit_code,
+        "missing": missing,
+        "server_restarts": server.restarts,
     }

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import json
 import threading
+import time
 from collections.abc import Callable
 from http import HTTPStatus
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
@@ -39,6 +40,8 @@ from pepper_app.study.questionnaires import Questionnaire
 MAX_BODY = 64 * 1024
 """Largest POST body accepted (an answer set is well under 1 KiB)."""
 DRAIN_LIMIT = 4 * 1024 * 1024
+STOP_WAIT_S = 2.0
+"""How long closing or restarting waits for the old serving thread to stop."""
 
 AnswerCallback = Callable[[Token, dict[str, int | None]], None]
 
@@ -78,7 +81,13 @@ def parse_answers(q: Questionnaire, body: object) -> dict[str, int | None]:
 
 
 class TabletServer:
-    """Serves a study's tablet pages on `host:port` (0 = a free port) until closed."""
+    """Serves a study's tablet pages on `host:port` (0 = a free port) until closed.
+
+    `restart()` serves again on the same address after the serving thread died
+    or stopped answering (the tablet's URLs, tokens and answers stay valid: they
+    live in the database). `loaded_at(token)` is when a page for that token was
+    last served (the tablet's page-load signal, seen from the server).
+    """
 
     def __init__(
         self,
@@ -92,13 +101,57 @@ class TabletServer:
         self.db = db
         self.questionnaires = questionnaires
         self.on_answer = on_answer
+        self.restarts = 0
+        self._lock = threading.Lock()
+        self._loads: dict[str, float] = {}
+        self._httpd = self._bind(host, port)
+        self._address = (host, self.port)
+        self._thread = self._serve()
+
+    def _bind(self, host: str, port: int) -> ThreadingHTTPServer:
         handler = type("Handler", (_Handler,), {"app": self})
-        self._httpd = ThreadingHTTPServer((host, port), handler)
-        self._httpd.daemon_threads = True
-        self._thread = threading.Thread(
+        httpd = ThreadingHTTPServer((host, port), handler)
+        httpd.daemon_threads = True
+        return httpd
+
+    def _serve(self) -> threading.Thread:
+        thread = threading.Thread(
             target=self._httpd.serve_forever, name="tablet-server", daemon=True
         )
-        self._thread.start()
+        thread.start()
+        return thread
+
+    @property
+    def address(self) -> tuple[str, int]:
+        """The host and port served (the port stays the same across restarts)."""
+        return self._address
+
+    @property
+    def serving(self) -> bool:
+        """Whether the serving thread is alive (it may still hang: see the watch)."""
+        return self._thread.is_alive()
+
+    def restart(self) -> None:
+        """Stop whatever is left of the server and serve again on the same host and port.
+
+        Raises:
+            OSError: the port cannot be bound again (another process holds it).
+        """
+        with self._lock:
+            _stop(self._httpd, self._thread)
+            self._httpd = self._bind(*self._address)
+            self._thread = self._serve()
+            self.restarts += 1
+
+    def page_loaded(self, token: str) -> None:
+        """Called by the request thread that served a questionnaire page for `token`."""
+        with self._lock:
+            self._loads[token] = time.monotonic()
+
+    def loaded_at(self, token: str) -> float | None:
+        """When (`time.monotonic`) a page for `token` was last served; None if never."""
+        with self._lock:
+            return self._loads.get(token)
 
     @property
     def port(self) -> int:
@@ -120,9 +173,8 @@ class TabletServer:
         return token, self.page_url(token, questionnaire)
 
     def close(self) -> None:
-        self._httpd.shutdown()
-        self._httpd.server_close()
-        self._thread.join(timeout=5.0)
+        with self._lock:
+            _stop(self._httpd, self._thread)
 
     def __enter__(self) -> TabletServer:
         return self
@@ -134,6 +186,17 @@ class TabletServer:
         tb: TracebackType | None,
     ) -> None:
         self.close()
+
+
+def _stop(httpd: ThreadingHTTPServer, thread: threading.Thread) -> None:
+    """Shut a server down and free its port, even if its serving thread died or hangs."""
+    if thread.is_alive():
+        # shutdown() waits for serve_forever to notice; a hung loop never would.
+        stopper = threading.Thread(target=httpd.shutdown, name="tablet-stop", daemon=True)
+        stopper.start()
+        stopper.join(timeout=STOP_WAIT_S)
+    httpd.server_close()
+    thread.join(timeout=STOP_WAIT_S)
 
 
 class _Handler(BaseHTTPRequestHandler):
@@ -181,10 +244,14 @@ class _Handler(BaseHTTPRequestHandler):
         if record.questionnaire != qid or qid not in self.app.questionnaires:
             self._html(HTTPStatus.FORBIDDEN, render_error("this link is not valid"))
             return
+        if record.closed:
+            self._html(HTTPStatus.FORBIDDEN, render_error("this form is closed"))
+            return
         if record.used:
             self._html(HTTPStatus.FORBIDDEN, render_error("this page was already answered"))
             return
         self._html(HTTPStatus.OK, render_questionnaire(self.app.questionnaires[qid], token))
+        self.app.page_loaded(token)
 
     def do_POST(self) -> None:
         if urlsplit(self.path).path != "/answer":

@@ -21,6 +21,7 @@ class Forms:
         self.polls = 0
         self.values = answers
         self.answer_after = answer_after
+        self.closed: list[tuple[str, str | None]] = []
 
     def open(self, questionnaire: str) -> Form:
         form = Form(
@@ -29,9 +30,21 @@ class Forms:
         self.opened.append(form)
         return form
 
+    outage_wait_s = 60.0
+    reshow_s = 5.0
+
     def answers(self, form: Form) -> dict[str, int | None] | None:
         self.polls += 1
         return self.values if self.polls >= self.answer_after else None
+
+    def shown(self, form: Form) -> None:
+        """The fake's tablet always loads the page."""
+
+    def health(self, form: Form) -> None:
+        return None
+
+    def close(self, form: Form, missing: str | None = None) -> None:
+        self.closed.append((form.questionnaire, missing))
 
 
 def test_questionnaire_shows_the_form_and_waits_for_its_answers(harness, clock) -> None:
