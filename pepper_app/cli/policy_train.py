@@ -15,7 +15,15 @@ policy samples a response to each, the reward model scores the response, and PPO
 checkpoint in `--out` up to that many steps, taking exactly the steps an
 uninterrupted run would have. Reward, KL, beta, entropy and value loss go to
 OUT/train.rrd (rerun) and OUT/train.png; checkpoints to OUT (policy in
-OUT/policy, loadable with `--lm OUT/policy`).
+OUT/policy, loadable with `--lm OUT/policy`) with OUT/MODEL_CARD.md saying what
+the run optimised.
+
+`--coherence-weight W` (0 = off) adds the coherence term of
+`pepper_app.policy.coherence_reward` beside the psychological reward:
+W * (relevance * capped cos(user line, response) - congruence * [stance misfits
+the mood]), the parts weighted by `--coherence-relevance` and
+`--coherence-congruence`. The checkpoint records the weights, and `--resume`
+keeps them.
 """
 
 from __future__ import annotations
@@ -31,6 +39,7 @@ from typing import TYPE_CHECKING, Any
 from pepper_app.errors import UsageError
 
 if TYPE_CHECKING:
+    from pepper_app.policy.coherence_reward import CoherenceReward, CoherenceRewardConfig
     from pepper_app.policy.reward import RewardModel
 
 PLOTTED = ("reward", "kl", "beta", "entropy", "value_loss")
@@ -68,6 +77,18 @@ def add_parser(sub: Any) -> None:
         "if absent) or 'lm:DIR' (a saved head)",
     )
     parser.add_argument("--meld", type=Path, default=None, help="MELD directory for --reward lm")
+    parser.add_argument(
+        "--coherence-weight",
+        type=float,
+        default=0.0,
+        help="weight of the coherence term beside the reward (0 = off, the paper's reward alone)",
+    )
+    parser.add_argument(
+        "--coherence-relevance", type=float, default=1.0, help="relevance part of the term"
+    )
+    parser.add_argument(
+        "--coherence-congruence", type=float, default=1.0, help="congruence part of the term"
+    )
     parser.add_argument("--out", type=Path, required=True, help="checkpoint directory")
     parser.add_argument("--resume", action="store_true", help="continue the checkpoint in --out")
     parser.add_argument("--save-every", type=int, default=10, help="checkpoint every N steps")
@@ -98,6 +119,11 @@ def _check_args(args: argparse.Namespace) -> None:
         raise UsageError("--beta 0 with --kl adaptive: an adaptive beta must start above 0")
     if args.lr is not None and not 0.0 < args.lr < 1.0:
         raise UsageError(f"--lr {args.lr}: expected a learning rate in (0, 1)")
+    for name in ("coherence_weight", "coherence_relevance", "coherence_congruence"):
+        value = getattr(args, name)
+        if not 0.0 <= value <= 100.0:
+            flag = "--" + name.replace("_", "-")
+            raise UsageError(f"{flag} {value}: expected a number in [0, 100]")
     reward_kind = args.reward.split(":", 1)[0]
     if reward_kind not in REWARDS or (reward_kind == "minilm" and args.reward != "minilm"):
         raise UsageError(f"--reward {args.reward!r}: expected 'minilm', 'lm' or 'lm:DIR'")
@@ -171,6 +197,73 @@ def build_reward(
     return model
 
 
+def build_coherence(config: CoherenceRewardConfig, reward: RewardModel) -> CoherenceReward | None:
+    """The training coherence term (None when off), reading stances with the text model.
+
+    The MiniLM reward's text model is reused; with an LM reward head the packaged
+    text model is loaded for the stance.
+    """
+    if not config.active:
+        return None
+    from pepper_app.policy.coherence_reward import CoherenceReward
+    from pepper_app.policy.reward import MiniLMRewardModel
+
+    if isinstance(reward, MiniLMRewardModel):
+        text_model = reward.model
+    else:
+        from pepper_app.affect.text import TextAffectModel
+
+        text_model = TextAffectModel.load_default()
+
+    def emotions(texts: Sequence[str]) -> Any:
+        return text_model.predict_arrays(list(texts))[0]
+
+    return CoherenceReward(config, emotions=emotions)
+
+
+def model_card(meta: dict[str, Any], summary: dict[str, Any]) -> str:
+    """OUT/MODEL_CARD.md: what the run optimised, how, and where its training ended."""
+    coherence = meta["coherence_reward"]
+    if coherence["weight"] == 0.0:
+        term = "off: the score is the psychological reward alone"
+    else:
+        term = (
+            f"on: score = r + {coherence['weight']} * ({coherence['relevance']} * "
+            f"min(cos(user line, response), {coherence['relevance_cap']}) - "
+            f"{coherence['congruence']} * [stance does not fit the mood]) "
+            "(pepper_app.policy.coherence_reward)"
+        )
+    lines = [
+        "# PPO-tuned GPT policy",
+        "",
+        f"- base LM: `{meta['lm']}`",
+        f"- contexts: `{meta['contexts']}` (train split)",
+        f"- reward: `{meta['reward']}` (the psychological reward r)",
+        f"- coherence term: {term}",
+        f"- steps: {summary['steps']} of batch {summary['batch']}, "
+        f"{summary['seconds']:.0f} s this run",
+        f"- score (r + term) first/last: {summary['reward_first']:.3f} -> "
+        f"{summary['reward_last']:.3f}",
+    ]
+    if summary.get("psych_reward_last") is not None:
+        lines.append(
+            f"- r alone, last: {summary['psych_reward_last']:.3f}; term, last: "
+            f"{summary['bonus_last']:.3f}"
+        )
+    lines += [
+        f"- KL to the reference, last: {summary['kl_last']:.2f} nats; beta {summary['beta']:.4f}",
+        "",
+        "Reproduce:",
+        "",
+        f"    {meta['command']}",
+        "",
+        "Load it with `--lm OUT/policy`; score it with "
+        "`python benchmarks/bench_dialogue.py --ppo OUT`.",
+        "",
+    ]
+    return "\n".join(lines)
+
+
 def plot_history(history: Sequence[dict[str, float]], path: Path) -> None:
     """Plot each `PLOTTED` statistic against the PPO step into the PNG at `path`."""
     import matplotlib
@@ -213,8 +306,10 @@ def run(args: argparse.Namespace) -> int:
     parse_contexts(args.contexts)
     import torch
 
+    from pepper_app.atomic import write_text
     from pepper_app.cli.output import emit_json
     from pepper_app.policy.checkpoint import read_checkpoint, restore, save_checkpoint
+    from pepper_app.policy.coherence_reward import CoherenceRewardConfig
     from pepper_app.policy.lm import default_lm_dir, load_lm
     from pepper_app.policy.ppo import PPOConfig, PPOTrainer
     from pepper_app.viz import Viz
@@ -228,6 +323,7 @@ def run(args: argparse.Namespace) -> int:
         history = list(ckpt.meta.get("history", []))
         contexts_spec = str(ckpt.meta.get("contexts", args.contexts))
         reward_spec = str(ckpt.meta.get("reward", args.reward))
+        coherence_config = CoherenceRewardConfig.from_dict(ckpt.meta.get("coherence_reward"))
         if ckpt.step >= args.steps:
             raise UsageError(
                 f"--resume --steps {args.steps}: the checkpoint in {out} is already at step "
@@ -254,6 +350,11 @@ def run(args: argparse.Namespace) -> int:
             **overrides,
         )
         contexts_spec, reward_spec = args.contexts, args.reward
+        coherence_config = CoherenceRewardConfig(
+            weight=args.coherence_weight,
+            relevance=args.coherence_relevance,
+            congruence=args.coherence_congruence,
+        )
     config.validate()
     torch.manual_seed(config.seed)
     contexts = load_contexts(contexts_spec, held_out=False)
@@ -263,6 +364,7 @@ def run(args: argparse.Namespace) -> int:
     else:
         policy = copy.deepcopy(base.model)
     reward = build_reward(reward_spec, out, args.meld, base.model, base.tokenizer, lm_name)
+    coherence = build_coherence(coherence_config, reward)
     trainer = PPOTrainer(policy, base.model, base.tokenizer, config)
     if args.resume:
         restore(trainer, ckpt)
@@ -272,6 +374,7 @@ def run(args: argparse.Namespace) -> int:
         "lm": lm_name,
         "contexts": contexts_spec,
         "reward": reward_spec,
+        "coherence_reward": coherence_config.to_dict(),
         "command": command,
     }
     out.mkdir(parents=True, exist_ok=True)
@@ -282,6 +385,9 @@ def run(args: argparse.Namespace) -> int:
         viz.set_time(stats["step"], int(stats["step"]))
         for key in (*PLOTTED, "policy_loss", "clipfrac", "response_length"):
             viz.log_scalar(f"ppo/{key}", stats[key])
+        for key in ("psych_reward", "bonus"):
+            if key in stats:
+                viz.log_scalar(f"ppo/{key}", stats[key])
 
     for past in history:
         log(past)
@@ -295,7 +401,14 @@ def run(args: argparse.Namespace) -> int:
 
     remaining = args.steps - trainer.global_step
     try:
-        trainer.train(contexts, reward, remaining, on_step=on_step, progress=not args.no_progress)
+        trainer.train(
+            contexts,
+            reward,
+            remaining,
+            on_step=on_step,
+            progress=not args.no_progress,
+            bonus=None if coherence is None else coherence.bonus,
+        )
     except KeyboardInterrupt:
         save_checkpoint(trainer, out, {**meta, "history": history})
         viz.close()
@@ -306,6 +419,8 @@ def run(args: argparse.Namespace) -> int:
     plot_history(history, out / "train.png")
     seconds = time.perf_counter() - start
     window = max(1, min(5, len(history) // 4))
+    last = history[-window:]
+    split = all("psych_reward" in h for h in last)
     summary = {
         "verb": "policy train",
         "out": str(out),
@@ -316,11 +431,16 @@ def run(args: argparse.Namespace) -> int:
         "reward_first": _mean([h["reward"] for h in history[:window]]),
         "reward_last": _mean([h["reward"] for h in history[-window:]]),
         "kl_last": _mean([h["kl"] for h in history[-window:]]),
+        "psych_reward_last": _mean([h["psych_reward"] for h in last]) if split else None,
+        "bonus_last": _mean([h["bonus"] for h in last]) if split else None,
+        "coherence_reward": coherence_config.to_dict(),
         "beta": trainer.kl_ctl.value,
         "seconds": seconds,
         "recording": str(out / "train.rrd"),
         "plot": str(out / "train.png"),
+        "model_card": str(out / "MODEL_CARD.md"),
     }
+    write_text(out / "MODEL_CARD.md", model_card(meta, summary))
     print(
         f"{trainer.global_step} steps in {seconds:.0f} s: reward {summary['reward_first']:.3f} -> "
         f"{summary['reward_last']:.3f}, KL {summary['kl_last']:.2f} nats, "
@@ -335,6 +455,10 @@ def _argv(args: argparse.Namespace) -> list[str]:
     parts = ["--contexts", args.contexts, "--steps", str(args.steps), "--batch", str(args.batch)]
     parts += ["--kl", args.kl, "--beta", str(args.beta), "--kl-target", str(args.kl_target)]
     parts += ["--reward", args.reward, "--out", str(args.out), "--seed", str(args.seed)]
+    if args.coherence_weight != 0.0:
+        parts += ["--coherence-weight", str(args.coherence_weight)]
+        parts += ["--coherence-relevance", str(args.coherence_relevance)]
+        parts += ["--coherence-congruence", str(args.coherence_congruence)]
     if args.lm is not None:
         parts = ["--lm", str(args.lm), *parts]
     return parts

@@ -493,6 +493,8 @@ class Sampler:
 
 
 StepCallback = Callable[[int, dict[str, float], Rollout], None]
+# A term added to the reward model's score of each (query, response) pair.
+ScoreBonus = Callable[[Sequence[str], Sequence[str]], Sequence[float]]
 
 
 class PPOTrainer:
@@ -673,8 +675,19 @@ class PPOTrainer:
         *,
         on_step: StepCallback | None = None,
         progress: bool = True,
+        bonus: ScoreBonus | None = None,
     ) -> list[dict[str, float]]:
         """`steps` PPO steps on batches of contexts drawn with the trainer's generator.
+
+        Args:
+            contexts: the prompts rollouts are sampled from.
+            reward_model: scores each response (the psychological reward).
+            steps: how many PPO steps to take.
+            on_step: called after each step with the step, its stats and the rollout.
+            progress: show a progress bar.
+            bonus: a separate term added to each response's score given its query
+                (`pepper_app.policy.coherence_reward`); the step's stats then keep
+                "psych_reward" and "bonus" apart, "reward" being their sum.
 
         Raises:
             DataError: `contexts` is empty.
@@ -690,7 +703,12 @@ class PPOTrainer:
             queries = [contexts[i] for i in picks.tolist()]
             rollout = self.rollout(queries)
             scores = reward_model.score(rollout.responses)
-            stats = self.update(rollout, scores)
+            extra = None if bonus is None else list(bonus(rollout.queries, rollout.responses))
+            total = scores if extra is None else [s + b for s, b in zip(scores, extra, strict=True)]
+            stats = self.update(rollout, total)
+            if extra is not None:
+                stats["psych_reward"] = sum(scores) / len(scores)
+                stats["bonus"] = sum(extra) / len(extra)
             history.append(stats)
             bar.update(1)
             bar.set_postfix(reward=f"{stats['reward']:.3f}", kl=f"{stats['kl']:.2f}")
