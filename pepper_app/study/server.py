@@ -11,7 +11,8 @@ Routes:
 - `POST /answer`: JSON `{"token": T, "answers": {item: int | null, ...}}` naming
   every item of the token's questionnaire. 200 `{"ok": true, "stored": bool}`
   (`stored` false for an identical repeat: idempotent); 403 `{"error"}` for an
-  unknown token or one already used with other answers; 400 `{"error"}` for a
+  unknown token, one already used with other answers, or one closed because
+  the robot stopped waiting for it (`StudyDB.close_token`); 400 `{"error"}` for a
   body that is not JSON, wrong types, unknown or missing items, or a value out
   of the scale (nothing stored); 413 for a body over `MAX_BODY` bytes.
 
@@ -102,6 +103,8 @@ class TabletServer:
         self.questionnaires = questionnaires
         self.on_answer = on_answer
         self.restarts = 0
+        self.failure: str | None = None
+        """Why the serving thread last died, if it did."""
         self._lock = threading.Lock()
         self._loads: dict[str, float] = {}
         self._httpd = self._bind(host, port)
@@ -115,9 +118,15 @@ class TabletServer:
         return httpd
 
     def _serve(self) -> threading.Thread:
-        thread = threading.Thread(
-            target=self._httpd.serve_forever, name="tablet-server", daemon=True
-        )
+        httpd = self._httpd
+
+        def loop() -> None:
+            try:
+                httpd.serve_forever()
+            except Exception as exc:  # the thread dies; the watch restarts the server
+                self.failure = f"{type(exc).__name__}: {exc}"
+
+        thread = threading.Thread(target=loop, name="tablet-server", daemon=True)
         thread.start()
         return thread
 
@@ -285,6 +294,9 @@ class _Handler(BaseHTTPRequestHandler):
             record = self.app.db.token(token)
         except TokenError as exc:
             self._json(HTTPStatus.FORBIDDEN, {"error": str(exc)})
+            return
+        if record.closed:
+            self._json(HTTPStatus.FORBIDDEN, {"error": "this form is closed"})
             return
         q = self.app.questionnaires.get(record.questionnaire)
         if q is None:
