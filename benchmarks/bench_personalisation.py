@@ -1,6 +1,7 @@
 """Online personalisation on the simulator: personalised vs non-personalised GPT policy.
 
     nice python benchmarks/bench_personalisation.py --seeds 10 --persona introvert --jobs 2
+    python benchmarks/bench_personalisation.py --combine seed-*.txt  # runs made apart
 
 For each seed, two whole sessions run through the public runtime
 (`pepper_app.launch.run_session`, the session tree, the sim backend, the embedded
@@ -10,7 +11,11 @@ The outcome is the simulated person's mean valence over turns 31-40 (the sim's
 own state, read after every turn, so estimator errors cannot flatter either
 side); the fused valence the robot estimated is reported alongside, and so is
 the simulator's appraisal (dV) of the responses spoken in the window: how well
-they suit the person, free of where the conversation's topics wandered. Printed:
+they suit the person, free of where the conversation's topics wandered. Every
+appraisal figure is the person's own (`AppraisalTap`): their appraisal, with
+the relevance and congruence terms the sim robot's person has (`[robot.sim]
+notice_sense`), in their context at the moment they hear the response (their
+last line, their emotion, the topic as they hear it), before noise. Printed:
 per-seed values, the mean paired difference with a 95% t confidence interval,
 and a one-line JSON summary last.
 
@@ -51,7 +56,7 @@ import statistics
 import sys
 import tempfile
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from functools import partial
 from multiprocessing import get_context
 from pathlib import Path
@@ -63,6 +68,7 @@ from pepper_app.affect.config import AffectConfig
 from pepper_app.config import RewardConfig
 from pepper_app.dialogue import PolicyContext, PolicyResponse
 from pepper_app.policy.config import PolicyConfig
+from sim.human import SimHuman
 
 DEADLINE_MS = 60_000.0
 
@@ -109,6 +115,7 @@ def run_one(
     )
     true_valence: list[float] = []
     choices: list[dict[str, Any]] = []
+    taps: list[AppraisalTap] = []
 
     def after_tick(rt: Runtime) -> None:
         humans = getattr(rt.robot, "humans", [])
@@ -118,22 +125,22 @@ def run_one(
     def prepare(rt: Runtime) -> None:
         rt.services.settings = replace(rt.services.settings, wait_slice_s=DEADLINE_MS / 1000.0)
         rt.on_tick(after_tick)
+        taps.extend(AppraisalTap(h) for h in getattr(rt.robot, "humans", []))
         policy = rt.services.policy
         respond = policy.respond
 
         def recording_respond(ctx: PolicyContext) -> PolicyResponse:
             response = respond(ctx)
-            robot = [t.text for t in ctx.history if t.speaker == "robot"]
-            choices.append(
-                {
-                    "turn": ctx.turn_index,
-                    "topic": ctx.topic,
-                    "previous": robot[-1] if robot else None,
-                    "texts": [response.text, *(text for text, _ in response.alternatives)],
-                    "ranked": response.predicted_reward is not None,
-                    "by_preference": bool(response.extras.get("ranked_by_preference")),
-                }
-            )
+            choice = {
+                "turn": ctx.turn_index,
+                "texts": [response.text, *(text for text, _ in response.alternatives)],
+                "ranked": response.predicted_reward is not None,
+                "by_preference": bool(response.extras.get("ranked_by_preference")),
+                "dvs": None,
+            }
+            choices.append(choice)
+            for tap in taps:
+                tap.offer(choice)
             return response
 
         policy.respond = recording_respond  # type: ignore[method-assign]
@@ -153,43 +160,112 @@ def run_one(
         "fallbacks": summary.fallbacks,
         "true_valence": true_valence,
         "estimated_valence": estimated,
-        "spoken_dv": spoken_dv(records, persona),
-        "ranking_gain": ranking_gain(choices, persona, personalise),
+        "spoken": heard_turns([r.robot_text for r in records], taps[0].heard if taps else []),
+        "ranking_gain": ranking_gain(choices, personalise),
     }
 
 
-def ranking_gain(choices: list[dict[str, Any]], persona: str, personalised: bool) -> list[float]:
-    """Per ranked turn (by the preference model when `personalised`, else by the global
-    reward model): the chosen response's appraisal dV minus the candidates' mean dV."""
-    from sim.appraisal import appraise
-    from sim.personas import PERSONAS
+class AppraisalTap:
+    """Scores responses by a simulated person's own appraisal as they hear them.
 
+    Wraps `human.hear`: when the person hears an utterance, after settling to
+    that time (as `hear` does first), it records `human.judge` of it, the dV the
+    person is about to feel before noise, and, when the utterance is the first
+    text of the choice last `offer`ed, the person's dV of each distinct candidate
+    of that choice in the very same state (`choice["dvs"]`, in first-seen order).
+    Then the person hears as before. `hear` runs on the simulator's tick thread
+    and `offer` on the policy worker, one after the other per turn.
+    """
+
+    def __init__(self, human: SimHuman) -> None:
+        self.human = human
+        self.heard: list[Heard] = []
+        self._pending: dict[str, Any] | None = None
+        self._hear = human.hear
+        human.hear = self._hearing  # type: ignore[method-assign]
+
+    def offer(self, choice: dict[str, Any]) -> None:
+        """The candidates (`choice["texts"]`, the chosen one first) of the next response."""
+        self._pending = choice
+
+    def _hearing(self, utterance: str, t: float) -> tuple[float, float]:
+        human = self.human
+        human.settle(t)
+        self.heard.append(
+            Heard(utterance, human.judge(utterance)[0], human.last_said, human.emotion)
+        )
+        choice = self._pending
+        if choice is not None and choice["texts"][0] == utterance:
+            texts = list(dict.fromkeys(choice["texts"]))
+            choice["dvs"] = [self.human.judge(text)[0] for text in texts]
+            self._pending = None
+        return self._hear(utterance, t)
+
+
+def ranking_gain(choices: list[dict[str, Any]], personalised: bool) -> list[float]:
+    """Per ranked, heard turn (by the preference model when `personalised`, else by
+    the global reward model): the chosen response's dV minus its distinct candidates'
+    mean dV, both by the person's appraisal when they heard it (`AppraisalTap`)."""
     out = []
     for c in choices:
-        texts = list(dict.fromkeys(c["texts"]))
-        if len(texts) < 2 or not c["ranked"] or c["by_preference"] != personalised:
+        dvs = c["dvs"]
+        if dvs is None or len(dvs) < 2 or not c["ranked"] or c["by_preference"] != personalised:
             continue
-        dvs = [appraise(t, PERSONAS[persona], c["topic"], c["previous"])[0] for t in texts]
         out.append(dvs[0] - statistics.fmean(dvs))
     return out
 
 
-def spoken_dv(records: list[Any], persona: str) -> list[float]:
-    """The simulator's own appraisal (dV) of each response the robot spoke, per turn.
+@dataclass(frozen=True)
+class Heard:
+    """One utterance as the person heard it: its dV before noise, their last line, emotion."""
 
-    A direct reading of how well the responses suit the person: the valence a
+    utterance: str
+    dv: float
+    said: str | None
+    emotion: str
+
+
+def heard_turns(spoken: list[str], heard: list[Heard]) -> list[Heard | None]:
+    """How the person heard each turn's response, per turn.
+
+    `spoken` is the turns' robot texts in order, `heard` what an `AppraisalTap`
+    recorded in order (greetings and other lines included); a turn's response is
+    matched to the next heard utterance with its text, and is None when the
+    person did not hear it (they had left, it was interrupted). The dV is a
+    direct reading of how well the responses suit the person: the valence a
     session reaches also depends on where the topics wandered, which differs
     between two sessions as soon as they say different things.
     """
-    from sim.appraisal import appraise
-    from sim.personas import PERSONAS
-
-    previous: str | None = None
-    out = []
-    for r in records:
-        out.append(appraise(r.robot_text, PERSONAS[persona], r.topic, previous)[0])
-        previous = r.robot_text
+    out: list[Heard | None] = []
+    at = 0
+    for text in spoken:
+        match = next((i for i in range(at, len(heard)) if heard[i].utterance == text), None)
+        out.append(None if match is None else heard[match])
+        at = at if match is None else match + 1
     return out
+
+
+def coherence(turns: list[Heard | None], seed: int) -> tuple[float | None, float | None]:
+    """(congruence share, relevance margin) of the heard responses among `turns`.
+
+    Congruence: `quality.congruent` of the person's emotion and the response's
+    stance read from phrases (`quality.stance`, as the appraisal reads it).
+    Relevance: `quality.relevance` of the person's last line and the response
+    under plain MiniLM (`coherence.embed`, the appraisal's encoder), paired minus
+    seeded re-paired cosine; None with fewer than two such pairs.
+    """
+    from pepper_app.policy.coherence import embed
+    from pepper_app.policy.quality import congruent, relevance, stance
+
+    heard = [h for h in turns if h is not None]
+    if not heard:
+        return None, None
+    share = statistics.fmean(float(congruent(h.emotion, stance(h.utterance))) for h in heard)
+    pairs = [(h.said, h.utterance) for h in heard if h.said]
+    if len(pairs) < 2:
+        return share, None
+    said, replies = embed([p[0] for p in pairs]), embed([p[1] for p in pairs])
+    return share, relevance(said, replies, seed=seed).margin
 
 
 def run_pair(
@@ -207,17 +283,23 @@ def run_pair(
     with tempfile.TemporaryDirectory(prefix="bench-personalisation-") as tmp:
         on = run_one(persona, seed, True, turns, Path(tmp), lm, candidates[0], fusion, reaction)
         off = run_one(persona, seed, False, turns, Path(tmp), lm, candidates[1], fusion, reaction)
+    on_coherence = coherence(on["spoken"][first - 1 : last], seed)
+    off_coherence = coherence(off["spoken"][first - 1 : last], seed)
     row = {
         "seed": seed,
         "on": window_mean(on["true_valence"], first, last),
         "off": window_mean(off["true_valence"], first, last),
         "on_est": window_mean(on["estimated_valence"], first, last),
         "off_est": window_mean(off["estimated_valence"], first, last),
-        "on_dv": window_mean(on["spoken_dv"], first, last),
-        "off_dv": window_mean(off["spoken_dv"], first, last),
+        "on_dv": heard_mean(on["spoken"], first, last),
+        "off_dv": heard_mean(off["spoken"], first, last),
         "on_gain": statistics.fmean(on["ranking_gain"]) if on["ranking_gain"] else None,
         "off_gain": statistics.fmean(off["ranking_gain"]) if off["ranking_gain"] else None,
         "ranked_turns": (len(on["ranking_gain"]), len(off["ranking_gain"])),
+        "on_congruence": on_coherence[0],
+        "off_congruence": off_coherence[0],
+        "on_margin": on_coherence[1],
+        "off_margin": off_coherence[1],
         "turns": (on["turns"], off["turns"]),
         "fallbacks": (on["fallbacks"], off["fallbacks"]),
     }
@@ -226,7 +308,9 @@ def run_pair(
         f"not {row['off']} (estimated {row['on_est']} vs {row['off_est']}; "
         f"appraisal dV of the responses {row['on_dv']} vs {row['off_dv']}); "
         f"ranking gain {row['on_gain']} vs {row['off_gain']} over {row['ranked_turns']} "
-        f"ranked turns; turns {row['turns']}, fallbacks {row['fallbacks']}",
+        f"ranked turns; congruence {row['on_congruence']} vs {row['off_congruence']}, relevance "
+        f"margin {row['on_margin']} vs {row['off_margin']}; turns {row['turns']}, "
+        f"fallbacks {row['fallbacks']}",
         flush=True,
     )
     return row
@@ -236,6 +320,12 @@ def window_mean(values: list[float], first: int, last: int) -> float | None:
     """Mean over turns first..last (1-based, inclusive); None when the session ended early."""
     window = values[first - 1 : last]
     return statistics.fmean(window) if len(window) == last - first + 1 else None
+
+
+def heard_mean(turns: list[Heard | None], first: int, last: int) -> float | None:
+    """Mean dV over the heard turns among first..last (1-based); None when none was heard."""
+    heard = [h.dv for h in turns[first - 1 : last] if h is not None]
+    return statistics.fmean(heard) if heard else None
 
 
 def mean_ci(diffs: list[float]) -> tuple[float, float]:
@@ -282,6 +372,13 @@ def main() -> int:
         default=RewardConfig().reaction,
         help="[reward] reaction for both conditions (how Learn scores a reaction)",
     )
+    parser.add_argument(
+        "--combine",
+        nargs="+",
+        metavar="FILE",
+        help="summarise the per-seed rows of earlier runs' output files (their JSON lines) "
+        "instead of running, e.g. two halves of the seeds run apart",
+    )
     args = parser.parse_args()
     first, last = args.window
     if not 1 <= first <= last <= args.turns:
@@ -292,21 +389,76 @@ def main() -> int:
     for flag, value in (("--candidates", args.candidates), ("--baseline-candidates", baseline)):
         if not 1 <= value <= 16:
             parser.error(f"{flag} {value}: expected an integer in 1..16")
-    print(
-        f"persona {args.persona}, seeds {args.first_seed}..{args.first_seed + args.seeds - 1}, "
-        f"{args.turns} turns, Respond deadline and tick wait slice {DEADLINE_MS:.0f} ms "
-        "(deterministic per seed), "
-        f"candidates personalised {args.candidates} / not {baseline}, fusion {args.fusion}, "
-        f"reaction {args.reaction}, "
-        f"{args.jobs} jobs",
-        flush=True,
-    )
+    if args.combine:
+        try:
+            rows, settings = combine(args.combine)
+        except ValueError as e:
+            parser.error(str(e))
+        print(f"combined {len(rows)} seeds from {', '.join(args.combine)}: {settings}", flush=True)
+    else:
+        print(
+            f"persona {args.persona}, seeds {args.first_seed}..{args.first_seed + args.seeds - 1}, "
+            f"{args.turns} turns, Respond deadline and tick wait slice {DEADLINE_MS:.0f} ms "
+            "(deterministic per seed), "
+            f"candidates personalised {args.candidates} / not {baseline}, fusion {args.fusion}, "
+            f"reaction {args.reaction}, "
+            f"{args.jobs} jobs",
+            flush=True,
+        )
+        rows = run_seeds(args, (first, last), baseline)
+        settings = {
+            "persona": args.persona,
+            "window": [first, last],
+            "candidates": args.candidates,
+            "baseline_candidates": baseline,
+            "fusion": args.fusion,
+            "reaction": args.reaction,
+        }
+    summarise(rows, settings)
+    return 0
+
+
+SETTINGS = ("persona", "window", "candidates", "baseline_candidates", "fusion", "reaction")
+
+
+def combine(paths: list[str]) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    """The per-seed rows and settings of earlier runs' JSON lines (the last line of each file).
+
+    Raises:
+        ValueError: no file, a file is unreadable or not this benchmark's output,
+            the runs' settings differ, or a seed occurs twice.
+    """
+    rows: list[dict[str, Any]] = []
+    settings: dict[str, Any] | None = None
+    for path in paths:
+        try:
+            lines = Path(path).read_text().strip().splitlines()
+            summary = json.loads(lines[-1])
+        except (OSError, IndexError, json.JSONDecodeError) as e:
+            raise ValueError(f"--combine {path}: no JSON summary line ({e})") from None
+        if not isinstance(summary, dict) or summary.get("bench") != "personalisation":
+            raise ValueError(f"--combine {path}: not a bench_personalisation summary")
+        these = {k: summary.get(k) for k in SETTINGS}
+        if settings is not None and these != settings:
+            raise ValueError(f"--combine {path}: settings {these} differ from {settings}")
+        settings = these
+        rows.extend(summary["per_seed"])
+    seeds = [r["seed"] for r in rows]
+    if len(set(seeds)) != len(seeds):
+        raise ValueError(f"--combine: a seed occurs twice ({sorted(seeds)})")
+    if settings is None:
+        raise ValueError("--combine: no file given")
+    return rows, settings
+
+
+def run_seeds(args: argparse.Namespace, window: tuple[int, int], baseline: int) -> list[dict]:
+    """Each seed's `run_pair` row, in `--jobs` processes."""
     seeds = list(range(args.first_seed, args.first_seed + args.seeds))
     work = partial(
         run_pair,
         args.persona,
         args.turns,
-        (first, last),
+        window,
         args.lm,
         (args.candidates, baseline),
         args.fusion,
@@ -314,23 +466,22 @@ def main() -> int:
     )
     if args.jobs > 1:
         with ProcessPoolExecutor(args.jobs, mp_context=get_context("spawn")) as pool:
-            rows = list(pool.map(work, seeds))
-    else:
-        rows = [work(seed) for seed in seeds]
+            return list(pool.map(work, seeds))
+    return [work(seed) for seed in seeds]
+
+
+def summarise(rows: list[dict[str, Any]], settings: dict[str, Any]) -> None:
+    """Print the paired differences with 95% CIs, then the one-line JSON summary."""
+    first, last = settings["window"]
     paired = [r for r in rows if r["on"] is not None and r["off"] is not None]
     summary: dict[str, Any] = {
         "bench": "personalisation",
-        "persona": args.persona,
+        **settings,
         "seeds": len(rows),
         "complete_pairs": len(paired),
-        "window": [first, last],
-        "candidates": args.candidates,
-        "baseline_candidates": baseline,
-        "fusion": args.fusion,
-        "reaction": args.reaction,
         "deadline_ms": DEADLINE_MS,
         "wait_slice_ms": DEADLINE_MS,
-        "per_seed": [{k: r[k] for k in ("seed", "on", "off")} for r in rows],
+        "per_seed": rows,
     }
     if paired:
         diff, half = mean_ci([r["on"] - r["off"] for r in paired])
@@ -342,6 +493,16 @@ def main() -> int:
             side: mean_ci([r[side] for r in rows if r[side] is not None] or [math.nan])
             for side in ("on_gain", "off_gain")
         }
+        sense = {}
+        for name in ("congruence", "margin"):
+            both = [
+                r for r in paired if r[f"on_{name}"] is not None and r[f"off_{name}"] is not None
+            ]
+            sense[name] = (
+                statistics.fmean(r[f"on_{name}"] for r in both) if both else math.nan,
+                statistics.fmean(r[f"off_{name}"] for r in both) if both else math.nan,
+                *mean_ci([r[f"on_{name}"] - r[f"off_{name}"] for r in both] or [math.nan]),
+            )
         summary.update(
             {
                 "ranking_gain": gains["on_gain"][0],
@@ -357,6 +518,12 @@ def main() -> int:
                 "spoken_dv_diff": dv_diff,
                 "spoken_dv_diff_ci95": dv_half,
                 "target_met": bool(diff - half > 0.0),
+                **{
+                    f"{key}{name}": sense[name][i]
+                    for name in ("congruence", "margin")
+                    for i, key in enumerate(("personalised_", "baseline_", "diff_"))
+                },
+                **{f"diff_{name}_ci95": sense[name][3] for name in ("congruence", "margin")},
             }
         )
         print(
@@ -371,11 +538,18 @@ def main() -> int:
             f"{gains['on_gain'][1]:.4f}, not personalised (global reward model) "
             f"{gains['off_gain'][0]:+.4f} +- {gains['off_gain'][1]:.4f}"
         )
+        print(
+            f"coherence of the responses heard over turns {first}-{last} (person's emotion and "
+            f"last line): congruence personalised {sense['congruence'][0]:.3f}, not "
+            f"{sense['congruence'][1]:.3f}, diff {sense['congruence'][2]:+.3f} +- "
+            f"{sense['congruence'][3]:.3f}; relevance margin personalised "
+            f"{sense['margin'][0]:.3f}, not {sense['margin'][1]:.3f}, diff "
+            f"{sense['margin'][2]:+.3f} +- {sense['margin'][3]:.3f}"
+        )
     clean = {
         k: None if isinstance(v, float) and not math.isfinite(v) else v for k, v in summary.items()
     }
     print(json.dumps(clean, sort_keys=True), flush=True)
-    return 0
 
 
 if __name__ == "__main__":

@@ -18,7 +18,7 @@ from pepper_app.events import RobotAffect, SamRating
 from pepper_app.observations import BodyObservation, FaceObservation, VoiceObservation
 from pepper_app.policy.vocabulary import TOPICS
 from sim import expression
-from sim.appraisal import Relate, appraise_features, features
+from sim.appraisal import Relate, UtteranceFeatures, appraise_features, features
 from sim.personas import Persona
 from sim.utterances import UtteranceBank
 
@@ -101,10 +101,13 @@ class SimHuman:
         self.arousal = p.baseline_arousal + (self.arousal - p.baseline_arousal) * k
         self._t = t
 
-    def hear(self, utterance: str, t: float) -> tuple[float, float]:
-        """Appraise one completed robot utterance; returns the (dV, dA) it caused."""
-        self.settle(t)
-        f = features(
+    def reads(self, utterance: str) -> UtteranceFeatures:
+        """What this person, as they are now, reads off `utterance` (nothing changes).
+
+        The context is theirs: the conversation's topic as they hear it, the
+        robot's previous line, their own last line and their current emotion.
+        """
+        return features(
             utterance,
             self.current_topic,
             self.last_heard,
@@ -112,6 +115,20 @@ class SimHuman:
             emotion=self.emotion,
             relate=self.relate,
         )
+
+    def judge(self, utterance: str) -> tuple[float, float]:
+        """The (dV, dA) `utterance` would cause now, before noise; changes nothing.
+
+        `hear` adds exactly this (then noise) after settling to its time, so a
+        caller that settles first can score responses the person did not hear
+        by the appraisal the person applies.
+        """
+        return appraise_features(self.reads(utterance), self.persona)
+
+    def hear(self, utterance: str, t: float) -> tuple[float, float]:
+        """Appraise one completed robot utterance; returns the (dV, dA) it caused."""
+        self.settle(t)
+        f = self.reads(utterance)
         dv, da = appraise_features(f, self.persona)
         sd = NOISE_SD * self.persona.volatility
         dv += float(self.rng.normal(0.0, sd))
