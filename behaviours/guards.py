@@ -152,6 +152,36 @@ class RobotConnected(PepperLeaf, register=False):
         return Status.RUNNING
 
 
+class LinksUp(PepperLeaf, register=False):
+    """SUCCESS while the links the conversation pauses for are up; RUNNING while one is away.
+
+    The runtime watches the links a session needs beside the robot's
+    (`pepper_app.linkwatch`). While one whose loss pauses the conversation (a
+    required bus peer: `[bus] require_peers`) is away, the runtime lists it in
+    `Perception.paused_by`, and this guard returns RUNNING, which in its
+    `memory="false"` sequence stops the running turn and holds the tree, as
+    RobotConnected does for the robot link. When the link is back the guard
+    succeeds and the conversation resumes with a fresh turn. The bounded wait
+    is the runtime's, not this guard's: past it the runtime ends the session
+    (so a tree without this guard still ends in time); this guard only pauses.
+    """
+
+    INPUT_PORTS = ports()
+    OUTPUT_PORTS = ports()
+
+    def update(self) -> Status:
+        paused = self.perception.paused_by
+        if not paused:
+            self.feedback_message = "links up"
+            return Status.SUCCESS
+        now = self.now()
+        self.feedback_message = (
+            "; ".join(f"{link} away {now - lost:.1f} s" for link, lost in paused.items())
+            + ": pausing"
+        )
+        return Status.RUNNING
+
+
 class TurnBudget(PepperLeaf, register=False):
     """SUCCESS while turns remain in the session's budget (`--turns`)."""
 

@@ -12,7 +12,7 @@ from behaviours.estimate_affect import EstimateAffect
 from behaviours.express import Express
 from behaviours.farewell import Farewell
 from behaviours.greet import Greet
-from behaviours.guards import PersonPresent, RobotConnected, TurnBudget
+from behaviours.guards import LinksUp, PersonPresent, RobotConnected, TurnBudget
 from behaviours.learn import Learn
 from behaviours.listen import Listen
 from behaviours.prompt_topic import PromptTopic
@@ -40,6 +40,7 @@ REGISTRY: dict[str, type[PepperLeaf]] = {
         EndTurn,
         PersonPresent,
         RobotConnected,
+        LinksUp,
         TurnBudget,
     )
 }

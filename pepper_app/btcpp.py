@@ -47,7 +47,7 @@ BTCPP_DECORATORS: dict[str, tuple[str, dict[str, str]]] = {
 """BT.CPP decorator -> (py_trees tag, attribute renames)."""
 
 REPEAT_RENAMES: dict[str, str] = {"num_cycles": "num_success"}
-CONDITIONS: frozenset[str] = frozenset({"PersonPresent", "RobotConnected", "TurnBudget"})
+CONDITIONS: frozenset[str] = frozenset({"LinksUp", "PersonPresent", "RobotConnected", "TurnBudget"})
 """Leaves that only check (Groot2 draws them as conditions); every other leaf is an action."""
 
 

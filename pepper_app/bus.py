@@ -32,6 +32,7 @@ from typing import Literal
 import zenoh
 
 from pepper_app.codec import CodecError, decode, encode
+from pepper_app.configfile import check_range
 from pepper_app.errors import ConfigError, PepperAppError
 from pepper_app.events import EVENT_TYPES, RobotEvent
 
@@ -50,14 +51,22 @@ class BusConfig:
 
     `listen` "tcp/127.0.0.1:0" binds a free loopback port (read it back with
     `Bus.endpoints()`); `connect` lists the endpoints of other buses to join.
+    `require_peers` is how many other buses of this robot a session needs
+    (a perception node, a bridge to the robot; 0: none); while fewer are on the
+    bus the conversation pauses, and after `peer_wait_s` wall-clock seconds of
+    that the session ends as "bus peer lost" (`pepper_app.linkwatch`).
     """
 
     listen: tuple[str, ...] = ("tcp/127.0.0.1:0",)
     connect: tuple[str, ...] = ()
     mode: Literal["peer", "client"] = "peer"
     multicast_scouting: bool = False
+    require_peers: int = 0
+    peer_wait_s: float = 30.0
 
     def validate(self) -> None:
+        check_range("[bus]", "require_peers", self.require_peers, 0, 64)
+        check_range("[bus]", "peer_wait_s", self.peer_wait_s, 0.0, 86_400.0)
         for field in ("listen", "connect"):
             for i, endpoint in enumerate(getattr(self, field)):
                 protocol, sep, address = endpoint.partition("/")
@@ -135,6 +144,10 @@ class Bus:
             f"pepper/{robot_id}/events/*", self._on_sample, allowed_origin=zenoh.Locality.REMOTE
         )
         self.zid = str(self._session.info.zid())
+        self._peer_zids: set[str] = set()
+        self._peer_watch = self._session.liveliness().declare_subscriber(
+            f"pepper/{robot_id}/buses/*", self._on_peer_token, history=True
+        )
         self._token = self._session.liveliness().declare_token(
             f"pepper/{robot_id}/buses/{self.zid}"
         )
@@ -218,6 +231,28 @@ class Bus:
                     found.append(zid)
         return tuple(sorted(found))
 
+    def peer_count(self) -> int:
+        """How many other buses of this robot are on the bus now (their tokens are alive).
+
+        Kept by a liveliness subscriber, so it costs a lock, not a query: the
+        runtime reads it every tick. A peer that closes, or whose process dies
+        (its OS closes the socket), is gone at once; one cut off silently, within
+        zenoh's lease.
+        """
+        with self._lock:
+            return len(self._peer_zids)
+
+    def _on_peer_token(self, sample: zenoh.Sample) -> None:
+        # On a zenoh thread: only the set changes, under the lock.
+        zid = str(sample.key_expr).rsplit("/", 1)[-1]
+        if zid == self.zid:
+            return
+        with self._lock:
+            if sample.kind == zenoh.SampleKind.PUT:
+                self._peer_zids.add(zid)
+            else:
+                self._peer_zids.discard(zid)
+
     def wait_for_peers(self, count: int = 1, timeout_s: float = 5.0) -> bool:
         """Wait until `count` other buses of this robot can receive what we publish.
 
@@ -269,6 +304,7 @@ class Bus:
             publisher.undeclare()
         self._publishers.clear()
         self._token.undeclare()
+        self._peer_watch.undeclare()
         self._subscriber.undeclare()
         self._session.close()
 

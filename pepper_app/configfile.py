@@ -127,8 +127,8 @@ def from_table(cls: type[T], table: dict[str, Any], where: str) -> T:
 def check_range(
     where: str, field: str, value: float, lo: float | None = None, hi: float | None = None
 ) -> None:
-    """Raise `ConfigError` unless lo <= value <= hi (either bound optional)."""
-    if (lo is not None and value < lo) or (hi is not None and value > hi):
+    """Raise `ConfigError` unless lo <= value <= hi (either bound optional; NaN never is)."""
+    if value != value or (lo is not None and value < lo) or (hi is not None and value > hi):
         lo_s = "-inf" if lo is None else repr(lo)
         hi_s = "inf" if hi is None else repr(hi)
         raise ConfigError(where, field, value, f"a number in [{lo_s}, {hi_s}]")

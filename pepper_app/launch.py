@@ -33,6 +33,7 @@ from pepper_app.clock import Clock, VirtualClock, WallClock
 from pepper_app.config import AppConfig
 from pepper_app.conversation import Conversation
 from pepper_app.errors import UsageError
+from pepper_app.linkwatch import LinkWatch, bus_peer_watch
 from pepper_app.policy.base import Policy
 from pepper_app.policy.factory import build_policy
 from pepper_app.policy.rules import RulePolicy
@@ -298,6 +299,7 @@ def open_session(
             printer=TranscriptPrinter(out, robot_name=robot_config.robot_id),
             persona=persona,
             record=record,
+            links=_link_watches(config, bus, policy, estimator),
         )
         yield runtime
 
@@ -318,6 +320,17 @@ def _listening(config: AppConfig, backend: str) -> dict[str, Any]:
     if built is None:
         return {"listen": config.listen}
     return {"listen": config.listen, "stt": built[0], "stt_engine": built[1]}
+
+
+def _link_watches(
+    config: AppConfig, bus: Bus, policy: Policy, estimator: AffectEstimator
+) -> list[LinkWatch]:
+    """What the session watches beside the robot link: served models, required bus peers."""
+    from pepper_app.remote.watch import server_watches
+
+    watches = server_watches(policy, estimator, config.remote)
+    peers = bus_peer_watch(bus, config.bus)
+    return watches if peers is None else [*watches, peers]
 
 
 def _disconnect(robot: Any) -> None:

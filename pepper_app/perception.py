@@ -36,6 +36,11 @@ class Perception:
         self.connected_at: float | None = None
         """When the link last came up (event time): a person unseen since before
         it counts as unseen only from then (a restarted robot re-detects people)."""
+        self.paused_by: dict[str, float] = {}
+        """The links beside the robot's whose loss pauses the conversation (a
+        required bus peer), each with the session time it was lost: the runtime
+        (`pepper_app.linkwatch`) writes it each tick, the `LinksUp` guard holds
+        the tree while it is not empty."""
 
     @property
     def seq(self) -> int:

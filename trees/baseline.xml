@@ -16,6 +16,7 @@
       <FailureIsSuccess name="conversation">
         <Sequence name="guarded" memory="false">
           <RobotConnected name="robot_connected"/>
+          <LinksUp name="links_up"/>
           <PersonPresent name="person_present"/>
           <Repeat name="turns" num_success="-1">
             <SubTree ID="BaselineTurn" name="turn"/>
@@ -25,6 +26,7 @@
       <FailureIsSuccess name="closing">
         <Sequence name="closing_guarded" memory="false">
           <RobotConnected name="still_connected"/>
+          <LinksUp name="links_still_up"/>
           <PersonPresent name="still_present"/>
           <SelfReport name="self_report" sam="{sam}"/>
         </Sequence>

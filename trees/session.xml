@@ -8,6 +8,8 @@
   and holds the tree (RUNNING) until the backend reconnects, then the turns
   resume; only a link down for [runtime] reconnect_wait_s ends the session.
   It comes first: while the link is down, what the robot perceives is stale.
+  LinksUp holds the tree the same way while a required bus peer ([bus]
+  require_peers) is away; the runtime ends the session past [bus] peer_wait_s.
   Ending the loop is not a failure of the session
   (FailureIsSuccess): it closes with a SAM self-report, a last learning step
   crediting the final response, and a farewell.
@@ -21,6 +23,7 @@
       <FailureIsSuccess name="conversation">
         <Sequence name="guarded" memory="false">
           <RobotConnected name="robot_connected"/>
+          <LinksUp name="links_up"/>
           <PersonPresent name="person_present"/>
           <Repeat name="turns" num_success="-1">
             <SubTree ID="EmotionAwareTurn" name="turn" response="{response}" context="{context}"/>
@@ -30,6 +33,7 @@
       <FailureIsSuccess name="closing">
         <Sequence name="closing_guarded" memory="false">
           <RobotConnected name="still_connected"/>
+          <LinksUp name="links_still_up"/>
           <PersonPresent name="still_present"/>
           <Sequence name="rate_and_learn" memory="true">
             <SelfReport name="self_report" sam="{sam}"/>

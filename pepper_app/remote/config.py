@@ -18,6 +18,11 @@ class RemoteConfig:
     non-loopback endpoint without TLS. `learn_queue` bounds the learn calls kept
     while the policy server is away (the oldest is dropped, and counted, beyond it).
     `timeout_s` bounds calls without a deadline of their own (learn, load, save).
+    `away_limit_s` bounds how long a session goes on without a served model
+    (wall-clock seconds; the policy speaks rule fallbacks, the estimator leaves
+    the text out meanwhile): past it the session ends as "model server lost".
+    0 ends it at the first loss; to fall back for the rest of any session, set
+    it to `[runtime] max_session_s` or more.
     """
 
     ca: Path | None = None
@@ -26,10 +31,12 @@ class RemoteConfig:
     insecure: bool = False
     learn_queue: int = 256
     timeout_s: float = 10.0
+    away_limit_s: float = 60.0
 
     def validate(self) -> None:
         check_range("[remote]", "learn_queue", self.learn_queue, 0, 100_000)
         check_range("[remote]", "timeout_s", self.timeout_s, 0.01, 600.0)
+        check_range("[remote]", "away_limit_s", self.away_limit_s, 0.0, 86_400.0)
         self.tls.validate("[remote]")
 
     @property
