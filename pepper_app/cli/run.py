@@ -20,7 +20,8 @@ robot always does. The robot answers with the [policy] kind (--policy gpt|rules;
 Sessions are appended to runs/sessions.sqlite unless --db is given; the
 recording goes to runs/<tree>-<persona>-<time>.rrd unless --record.
 Exit status: 0 when the conversation ended normally (completed, the person
-left, nobody came), 4 when the robot was lost, 2 for bad arguments or config.
+left, nobody came), 4 when the robot, a served model ([remote] away_limit_s) or
+a required bus peer ([bus] peer_wait_s) was lost, 2 for bad arguments or config.
 """
 
 from __future__ import annotations
