@@ -189,8 +189,11 @@ def load_study(root: Path) -> Study:
         raise UsageError(f"{root}: no {STUDY_FILE} (create one with `pepper-app study init`)")
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except (OSError, tomllib.TOMLDecodeError) as exc:
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
         raise DataError(f"{path}: cannot read ({exc})") from exc
+    for table in ("study", "questionnaires", "tablet"):
+        if not isinstance(data.get(table, {}), dict):
+            raise DataError(f"{path}: [{table}] must be a table")
     head = data.get("study", {})
     where = f"{path} [study]"
     for key in ("seed", "turns", "sessions"):
@@ -210,6 +213,8 @@ def load_study(root: Path) -> Study:
         if qid not in qs:
             raise DataError(f"{qwhere}: unknown questionnaire {qid!r} (known: {sorted(qs)})")
     raw_conditions = data.get("conditions", [])
+    if not isinstance(raw_conditions, list):
+        raise DataError(f"{path}: 'conditions' must be [[conditions]] tables")
     conditions = tuple(
         Condition(str(c.get("name")), str(c.get("tree")))
         for c in raw_conditions
@@ -237,14 +242,22 @@ def load_study(root: Path) -> Study:
 def _read_assignment(path: Path, conditions: set[str]) -> list[Assignment]:
     try:
         with path.open(newline="", encoding="utf-8") as fh:
-            rows = list(csv.DictReader(fh))
-    except OSError as exc:
+            reader = csv.DictReader(fh)
+            rows = list(reader)
+            columns = reader.fieldnames or []
+    except (OSError, UnicodeDecodeError, csv.Error) as exc:
         raise DataError(f"{path}: cannot read the assignment ({exc})") from exc
+    if not {"participant", "condition"} <= set(columns):
+        raise DataError(f"{path}: expected the columns participant,condition,block")
     out: list[Assignment] = []
     for n, row in enumerate(rows, 2):
-        if row.get("condition") not in conditions or not row.get("participant"):
+        participant, condition = row.get("participant"), row.get("condition")
+        if condition not in conditions or not (participant or "").strip() or None in row:
             raise DataError(f"{path} line {n}: expected participant,condition,block")
-        out.append(Assignment(row["participant"], row["condition"], int(row.get("block") or 0)))
+        block = (row.get("block") or "0").strip()
+        if not (block.isascii() and block.isdigit()) or len(block) > 9:
+            raise DataError(f"{path} line {n}: block {block!r}: expected a whole number")
+        out.append(Assignment(participant.strip(), str(condition), int(block)))
     if len({a.participant for a in out}) != len(out) or not out:
         raise DataError(f"{path}: participant ids must be unique and there must be some")
     return out

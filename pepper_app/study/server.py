@@ -25,6 +25,9 @@ called on the request thread after a new answer set is committed.
 from __future__ import annotations
 
 import json
+import logging
+import re
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -38,9 +41,15 @@ from pepper_app.study.db import StudyDB, Token, TokenError, canonical_json
 from pepper_app.study.pages import STATIC_FILES, page_file, render_error, render_questionnaire
 from pepper_app.study.questionnaires import Questionnaire
 
+log = logging.getLogger(__name__)
+
+TOKEN_FORM = re.compile(r"[A-Za-z0-9_-]{8,128}")
+"""What an issued token looks like (`secrets.token_urlsafe`); anything else is unknown."""
 MAX_BODY = 64 * 1024
 """Largest POST body accepted (an answer set is well under 1 KiB)."""
 DRAIN_LIMIT = 4 * 1024 * 1024
+READ_TIMEOUT_S = 10.0
+"""How long a request may take to arrive (a client that stops sending gets 408)."""
 STOP_WAIT_S = 2.0
 """How long closing or restarting waits for the old serving thread to stop."""
 
@@ -98,8 +107,10 @@ class TabletServer:
         host: str = "127.0.0.1",
         port: int = 0,
         on_answer: AnswerCallback | None = None,
+        read_timeout_s: float = READ_TIMEOUT_S,
     ) -> None:
         self.db = db
+        self.read_timeout_s = read_timeout_s
         self.questionnaires = questionnaires
         self.on_answer = on_answer
         self.restarts = 0
@@ -112,10 +123,8 @@ class TabletServer:
         self._thread = self._serve()
 
     def _bind(self, host: str, port: int) -> ThreadingHTTPServer:
-        handler = type("Handler", (_Handler,), {"app": self})
-        httpd = ThreadingHTTPServer((host, port), handler)
-        httpd.daemon_threads = True
-        return httpd
+        handler = type("Handler", (_Handler,), {"app": self, "timeout": self.read_timeout_s})
+        return _Server((host, port), handler)
 
     def _serve(self) -> threading.Thread:
         httpd = self._httpd
@@ -208,9 +217,42 @@ def _stop(httpd: ThreadingHTTPServer, thread: threading.Thread) -> None:
     thread.join(timeout=STOP_WAIT_S)
 
 
+def _token_text(token: str) -> str:
+    """`token` if it can be one the database issued, else TokenError (before any lookup).
+
+    Raises:
+        TokenError: not 8..128 URL-safe characters (NUL, surrogates, anything odd).
+    """
+    if not TOKEN_FORM.fullmatch(token):
+        raise TokenError("unknown token")
+    return token
+
+
+class _Server(ThreadingHTTPServer):
+    daemon_threads = True
+
+    def handle_error(self, request: Any, client_address: Any) -> None:
+        """One line, not a traceback: a request that broke its handler thread only."""
+        exc = sys.exc_info()[1]
+        log.warning("tablet server: a request from %s failed: %r", client_address, exc)
+
+
 class _Handler(BaseHTTPRequestHandler):
     app: TabletServer
     server_version = "pepper-app-tablet"
+
+    # Errors in a request line too broken to name a version still get a status line.
+    default_request_version = "HTTP/1.0"
+
+    def parse_request(self) -> bool:
+        """The standard parse, refusing HTTP/0.9 (a request line without a version)."""
+        if not super().parse_request():
+            return False
+        if len(self.requestline.split()) < 3:
+            self.close_connection = True
+            self.send_error(HTTPStatus.BAD_REQUEST, "HTTP/0.9 is not supported")
+            return False
+        return True
 
     def log_message(self, format: str, *args: Any) -> None:
         """Quiet: the study runner prints what matters."""
@@ -246,7 +288,7 @@ class _Handler(BaseHTTPRequestHandler):
 
     def _questionnaire(self, qid: str, token: str) -> None:
         try:
-            record = self.app.db.token(token)
+            record = self.app.db.token(_token_text(token))
         except TokenError:
             self._html(HTTPStatus.FORBIDDEN, render_error("this link is not valid"))
             return
@@ -262,41 +304,74 @@ class _Handler(BaseHTTPRequestHandler):
         self._html(HTTPStatus.OK, render_questionnaire(self.app.questionnaires[qid], token))
         self.app.page_loaded(token)
 
+    def _error(self, status: int, message: str) -> None:
+        self._json(status, {"error": message if len(message) <= 300 else message[:297] + "..."})
+
+    def _body(self) -> bytes | None:
+        """The POST body, or None once an error was sent (no/odd length, too large, too slow)."""
+        lengths = self.headers.get_all("Content-Length") or []
+        if len(set(lengths)) > 1:
+            self.close_connection = True
+            self._error(HTTPStatus.BAD_REQUEST, "conflicting Content-Length headers")
+            return None
+        try:
+            length = int(lengths[0])
+        except (IndexError, ValueError):
+            self.close_connection = True
+            chunked = "chunked" in (self.headers.get("Transfer-Encoding") or "").lower()
+            why = " (chunked bodies are not accepted)" if chunked else ""
+            self._error(HTTPStatus.LENGTH_REQUIRED, f"Content-Length required{why}")
+            return None
+        if length < 0:
+            self.close_connection = True
+            self._error(HTTPStatus.BAD_REQUEST, "Content-Length must not be negative")
+            return None
+        try:
+            if length > MAX_BODY:
+                # Read (and drop) a moderately large body so the client sees the reply
+                # rather than a reset; beyond DRAIN_LIMIT just close.
+                if length <= DRAIN_LIMIT:
+                    while length > 0:
+                        chunk = self.rfile.read(min(length, 65536))
+                        if not chunk:
+                            break
+                        length -= len(chunk)
+                self.close_connection = True
+                self._error(HTTPStatus.REQUEST_ENTITY_TOO_LARGE, "answer too large")
+                return None
+            raw = self.rfile.read(length)
+        except TimeoutError:
+            raw = b""
+        if len(raw) < length:
+            self.close_connection = True
+            self._error(HTTPStatus.REQUEST_TIMEOUT, "the answer did not arrive complete")
+            return None
+        return raw
+
     def do_POST(self) -> None:
         if urlsplit(self.path).path != "/answer":
             self._json(HTTPStatus.NOT_FOUND, {"error": "no such endpoint"})
             return
-        try:
-            length = int(self.headers.get("Content-Length", ""))
-        except ValueError:
-            self._json(HTTPStatus.LENGTH_REQUIRED, {"error": "Content-Length required"})
+        raw = self._body()
+        if raw is None:
             return
-        if length > MAX_BODY or length < 0:
-            # Read (and drop) a moderately large body so the client sees the reply
-            # rather than a reset; beyond DRAIN_LIMIT just close.
-            if 0 < length <= DRAIN_LIMIT:
-                while length > 0:
-                    length -= len(self.rfile.read(min(length, 65536)) or b"x" * length)
-            self.close_connection = True
-            self._json(HTTPStatus.REQUEST_ENTITY_TOO_LARGE, {"error": "answer too large"})
-            return
-        raw = self.rfile.read(length)
         try:
             body = json.loads(raw.decode("utf-8"))
-        except (UnicodeDecodeError, json.JSONDecodeError):
-            self._json(HTTPStatus.BAD_REQUEST, {"error": "the answer is not valid JSON"})
+        except (UnicodeDecodeError, ValueError, RecursionError):
+            # ValueError: also a number past the int digit limit; RecursionError: too deep.
+            self._error(HTTPStatus.BAD_REQUEST, "the answer is not valid JSON")
             return
         token = body.get("token") if isinstance(body, dict) else None
         if not isinstance(token, str):
-            self._json(HTTPStatus.BAD_REQUEST, {"error": "'token' must be a string"})
+            self._error(HTTPStatus.BAD_REQUEST, "'token' must be a string")
             return
         try:
-            record = self.app.db.token(token)
+            record = self.app.db.token(_token_text(token))
         except TokenError as exc:
-            self._json(HTTPStatus.FORBIDDEN, {"error": str(exc)})
+            self._error(HTTPStatus.FORBIDDEN, str(exc))
             return
         if record.closed:
-            self._json(HTTPStatus.FORBIDDEN, {"error": "this form is closed"})
+            self._error(HTTPStatus.FORBIDDEN, "this form is closed")
             return
         q = self.app.questionnaires.get(record.questionnaire)
         if q is None:
@@ -305,12 +380,12 @@ class _Handler(BaseHTTPRequestHandler):
         try:
             values = parse_answers(q, body)
         except AnswerError as exc:
-            self._json(HTTPStatus.BAD_REQUEST, {"error": str(exc)})
+            self._error(HTTPStatus.BAD_REQUEST, str(exc))
             return
         try:
             stored = self.app.db.redeem(token, values, canonical_json(values))
         except TokenError as exc:
-            self._json(HTTPStatus.FORBIDDEN, {"error": str(exc)})
+            self._error(HTTPStatus.FORBIDDEN, str(exc))
             return
         if stored and self.app.on_answer is not None:
             self.app.on_answer(record, values)
