@@ -251,13 +251,13 @@ def _read_assignment(path: Path, conditions: set[str]) -> list[Assignment]:
         raise DataError(f"{path}: expected the columns participant,condition,block")
     out: list[Assignment] = []
     for n, row in enumerate(rows, 2):
-        participant, condition = row.get("participant"), row.get("condition")
-        if condition not in conditions or not (participant or "").strip() or None in row:
+        participant, condition = (row.get("participant") or "").strip(), row.get("condition")
+        if condition not in conditions or not participant or None in row:
             raise DataError(f"{path} line {n}: expected participant,condition,block")
         block = (row.get("block") or "0").strip()
         if not (block.isascii() and block.isdigit()) or len(block) > 9:
             raise DataError(f"{path} line {n}: block {block!r}: expected a whole number")
-        out.append(Assignment(participant.strip(), str(condition), int(block)))
+        out.append(Assignment(participant, str(condition), int(block)))
     if len({a.participant for a in out}) != len(out) or not out:
         raise DataError(f"{path}: participant ids must be unique and there must be some")
     return out
