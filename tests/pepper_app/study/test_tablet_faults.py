@@ -340,3 +340,20 @@ def test_a_study_run_whose_tablet_goes_offline_records_the_questionnaire_missing
     assert [p["questionnaire"] for p in payloads] == ["nars", "sam", "ues_sf"]
     with StudyDB(study.db_path) as db:
         assert not [a for a in db.answers() if a.value is not None]
+
+
+def test_the_emulated_tablet_offline_and_silent(served: tuple[TabletServer, StudyDB]) -> None:
+    from hardware.naoqi.emulator import NaoqiEmulator
+
+    srv, _ = served
+    _, url = srv.issue("P01", 1, "nars")
+    token = url.split("token=", 1)[1]
+    with NaoqiEmulator(speed=20.0) as emulator:
+        emulator.tablet_fault = "offline"
+        assert emulator.show_page(url) is False
+        emulator.tablet_fault = "silent"
+        assert emulator.show_page(url) is True and emulator.tablet_url == url
+        assert srv.loaded_at(token) is None  # shown, never fetched
+        emulator.tablet_fault = None
+        assert emulator.show_page(url) is True and srv.loaded_at(token) is not None
+        assert [ok for _, ok in emulator.tablet_loads] == [False, False, True]
