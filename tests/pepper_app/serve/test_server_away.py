@@ -186,3 +186,30 @@ def test_a_bad_away_limit_is_a_one_line_config_error(tmp_path: Path, limit: str)
     config.write_text(f"[remote]\naway_limit_s = {limit}\n", encoding="utf-8")
     with pytest.raises(ConfigError, match="away_limit_s"):
         load_config(config)
+
+
+def test_an_affect_server_away_from_the_start_is_watched_until_it_comes(
+    servers: list[ServerProcess],
+) -> None:
+    from pepper_app.remote.factory import remote_estimator
+    from pepper_app.remote.watch import server_watches
+
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    estimator = remote_estimator(AffectConfig(remote=endpoint), RemoteConfig(), "pepper")
+    text_model: Any = getattr(estimator, "text_model", None)
+    try:
+        (strict,) = server_watches(None, estimator, RemoteConfig(away_limit_s=0.0))
+        (patient,) = server_watches(None, estimator, RemoteConfig(away_limit_s=30.0))
+        assert strict.name == "affect server" and strict.meanwhile.endswith("without the text")
+        # Away from the first look: lost at once; a limit of 0 ends the session at once too.
+        assert [n.phase for n in strict.check(time.monotonic(), 0.0)] == ["lost", "gone"]
+        assert [n.phase for n in patient.check(time.monotonic(), 0.0)] == ["lost"]
+        assert patient.check(time.monotonic(), 0.1) == []
+        servers.append(ServerProcess(["serve", "affect", "--listen", endpoint]))
+        assert wait_until(lambda: text_model.link.available, 15.0)
+        (back,) = patient.check(time.monotonic(), 0.2)
+        assert back.phase == "back" and back.away_s > 0 and patient.losses == 1
+        assert patient.check(time.monotonic(), 0.3) == []
+    finally:
+        text_model.close()
