@@ -25,6 +25,7 @@ its own thread and publishes `fault` under a lock.
 from __future__ import annotations
 
 import json
+import logging
 import threading
 import time
 import urllib.error
@@ -35,7 +36,10 @@ from types import TracebackType
 from typing import Any
 
 from behaviours.tablet_forms import Form, FormFault
+from pepper_app.errors import DataError
 from pepper_app.study.server import TabletServer
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -170,7 +174,8 @@ class StudyForms:
         participant: whose forms these are.
         session: which of their sessions.
         public_host: the host the tablet is given in URLs (None: the bound one).
-        fill: called with each opened form and its local URL (the simulated participant).
+        fill: called with each opened form and its local URL (the simulated participant;
+            one that cannot reach the server leaves the form unanswered).
         settings: the `[tablet]` waits.
         watch: the server's watch (None: the server is taken to be up).
         track_loads: whether the tablet really fetches pages (the page-load check).
@@ -207,7 +212,12 @@ class StudyForms:
         url = self.server.page_url(token, questionnaire, self.public_host)
         form = Form(questionnaire, url, token)
         if self.fill is not None:
-            self.fill(form, self.server.page_url(token, questionnaire))
+            try:
+                self.fill(form, self.server.page_url(token, questionnaire))
+            except (OSError, DataError) as exc:
+                # The simulated participant could not reach the page: the form stays
+                # open, and the leaf waits for it like any unanswered form.
+                log.warning("simulated answer to %s not delivered: %s", questionnaire, exc)
         return form
 
     def answers(self, form: Form) -> dict[str, int | None] | None:

@@ -357,3 +357,18 @@ def test_the_emulated_tablet_offline_and_silent(served: tuple[TabletServer, Stud
         emulator.tablet_fault = None
         assert emulator.show_page(url) is True and srv.loaded_at(token) is not None
         assert [ok for _, ok in emulator.tablet_loads] == [False, False, True]
+
+
+def test_a_simulated_participant_who_cannot_reach_the_server_leaves_the_form_open(
+    served: tuple[TabletServer, StudyDB],
+) -> None:
+    from pepper_app.study.runner import post_form
+
+    srv, _ = served
+    srv._httpd.shutdown()
+    srv._httpd.server_close()
+    forms = StudyForms(srv, "P01", 1, fill=lambda form, url: post_form(url, dict(SAM_OK)))
+    form = forms.open("sam")  # the POST fails: no exception into the leaf's tick
+    assert forms.answers(form) is None
+    srv.restart()
+    assert _post(srv.port, form.ticket, SAM_OK)[0] == 200
