@@ -88,7 +88,10 @@ class NaoqiConfig(RobotConfig):
     without a vocabulary streams remote audio into the `[listen]` engine
     (`pepper_app.speech`), or without one spots `listen_vocabulary`.
     `qi_log_level` is libqi's own log level: libqi prints to stdout, so anything
-    but "silent" mixes its lines into the output.
+    but "silent" mixes its lines into the output. Every call waits at most
+    `call_timeout_s`; subscribing remote audio (at `listen()` and again after each
+    reconnection) is retried for up to `audio_subscribe_timeout_s`, as a busy
+    robot may miss one call's timeout.
     """
 
     url: str = "tcp://127.0.0.1:9559"
@@ -113,6 +116,7 @@ class NaoqiConfig(RobotConfig):
     audio_listen_url: str | None = None
     audio_sample_rate: int = 16000
     audio_queue_frames: int = 64
+    audio_subscribe_timeout_s: float = 10.0
     qi_log_level: QiLogLevel = "silent"
 
     def validate(self) -> None:
@@ -132,6 +136,7 @@ class NaoqiConfig(RobotConfig):
         check_range(WHERE, "min_confidence", self.min_confidence, 0.0, 1.0)
         check_range(WHERE, "perception_hz", self.perception_hz, 0.0, 50.0)
         check_range(WHERE, "audio_queue_frames", self.audio_queue_frames, 1, 100_000)
+        check_range(WHERE, "audio_subscribe_timeout_s", self.audio_subscribe_timeout_s, 0.0, 600.0)
         if self.audio_sample_rate not in (16000, 48000):
             raise ConfigError(WHERE, "audio_sample_rate", self.audio_sample_rate, "16000 or 48000")
         if not self.listen_vocabulary or any(not w.strip() for w in self.listen_vocabulary):

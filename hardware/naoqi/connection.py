@@ -36,6 +36,8 @@ EventCallback = Callable[[Any], None]
 
 HEARTBEAT_SERVICE = "ALMemory"
 REQUIRED_SERVICES: tuple[str, ...] = ("ALMemory",)
+LINK_LOST: tuple[str, ...] = ("not connected", "disconnected", "session closed")
+"""What libqi's errors say when a call failed because its session went away."""
 
 
 @dataclass
@@ -70,7 +72,7 @@ def _wait(future: Any, seconds: float, what: str) -> Any:
         text = str(exc)
         if "timeout" in text.lower() and future.isRunning():
             raise RobotTimeout(f"{what}: no answer within {seconds:g} s") from exc
-        if "not connected" in text.lower() or "disconnected" in text.lower():
+        if any(sign in text.lower() for sign in LINK_LOST):
             raise RobotNotConnected(f"{what}: the connection to the robot is lost") from exc
         raise RobotError(f"{what} failed: {text.splitlines()[0] if text else exc!r}") from exc
 
@@ -207,9 +209,11 @@ class Connection:
     def call(self, service: str, method: str, *args: Any, timeout_s: float | None = None) -> Any:
         """Call `service.method(*args)` and wait at most `timeout_s` (call_timeout_s).
 
-        A call still waiting when the link is lost (NAOqi killed or restarted under
-        it) raises `RobotNotConnected`, not `RobotTimeout`: the caller waits for the
-        link as for any other loss instead of treating it as a failing robot.
+        A call still waiting when the link is lost (NAOqi killed, restarted or
+        hung under it: its future then times out, or fails as its session is
+        closed) raises `RobotNotConnected`, not `RobotTimeout` or `RobotError`:
+        the caller waits for the link as for any other loss instead of treating
+        it as a failing robot.
 
         Raises:
             RobotNotConnected: the link is down, or was lost during the call.
@@ -223,10 +227,12 @@ class Connection:
                 self.config.call_timeout_s if timeout_s is None else timeout_s,
                 f"{service}.{method}",
             )
-        except RobotTimeout as exc:
+        except (RobotNotConnected, RobotServiceMissing):
+            raise
+        except RobotError as exc:
             if self._generation_now() != before:
                 raise RobotNotConnected(
-                    f"{service}.{method}: the link to the robot was lost during the call"
+                    f"{service}.{method}: the link to the robot was lost during the call ({exc})"
                 ) from exc
             raise
 

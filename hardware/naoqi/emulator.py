@@ -366,17 +366,19 @@ class NaoqiEmulator(FaultInjection, PeopleScript, RemoteAudio):
         with self._lock:
             return bool(self.asr_subscribers) and not self.asr_paused
 
-    def asr_changed(self) -> None:
-        """Tell the backing whether the robot now listens (ASR subscribed and unpaused).
+    def listening_changed(self) -> None:
+        """Tell the backing whether the robot now listens.
 
-        `RemoteAudio` tells it when a client starts or stops streaming the microphone.
-        The backing is told on the emulator's notifier thread, in order, so the ASR
-        call that changed the state answers at once: a backing that makes its
-        person speak (raising ALMemory events to the same client) never runs inside
-        a call the client is still waiting on.
+        It listens while the ASR is subscribed and unpaused, or while a client
+        streams the microphone (ALAudioDevice subscribed). The backing is told on
+        the emulator's notifier thread, in order, so the ASR or ALAudioDevice call
+        that changed the state answers at once: a backing that is busy (its
+        simulation stepping on a loaded CPU) or that makes its person speak
+        (raising ALMemory events to the same client) never runs inside a call the
+        client is still waiting on.
         """
         if self._backing is not None:
-            listening = self.asr_running()
+            listening = self.asr_running() or self.audio_clients()
             with self._lock:
                 if self._notifier is None:
                     self._notifier = ThreadPoolExecutor(1, thread_name_prefix="emulator-backing")

@@ -5,7 +5,13 @@ streaming thread per client that calls `name.processRemote` with 170 ms int16
 buffers of the emulator's `Microphone` (speech over room noise, see
 `emulator_voice`) at the rate the client asked for, one buffer per 170 ms /
 `speed` of wall time, until `stop_audio` or a kill. A client subscribing or
-leaving tells the backing whether the robot listens.
+leaving tells the backing whether the robot listens (on the notifier thread,
+never inside the call).
+
+A subscription outlives its client: when a client's session goes away without
+unsubscribing (it lost the link to a hung robot), its name stays subscribed
+and a second `subscribe` of that name fails until it is unsubscribed, so a
+client that comes back must unsubscribe its stale name first.
 """
 
 from __future__ import annotations
@@ -39,9 +45,7 @@ class _Host(Protocol):
     @staticmethod
     def require(condition: bool, message: str) -> None: ...
 
-    _backing: Any
-
-    def asr_running(self) -> bool: ...
+    def listening_changed(self) -> None: ...
 
     def audio_clients(self) -> bool: ...
 
@@ -52,27 +56,32 @@ class RemoteAudio:
     """ALAudioDevice's remote-audio streaming (mixed into `NaoqiEmulator`)."""
 
     def start_audio(self: _Host, name: str) -> None:
-        """Call `name.processRemote` with 170 ms int16 buffers until unsubscribed."""
+        """Call `name.processRemote` with 170 ms int16 buffers until unsubscribed.
+
+        Raises:
+            RuntimeError: no client preferences for `name`, or `name` is already
+                subscribed (a stale subscription included), as the call's error.
+        """
         with self._lock:
             self.require(name in self.audio_prefs, f"call setClientPreferences({name!r}) first")
-            if name in self._audio:
-                return
+            self.require(
+                name not in self._audio, f"ALAudioDevice::subscribe: {name} is already subscribed"
+            )
             stop = self._audio[name] = threading.Event()
             session = self._session
             rate, _channels = self.audio_prefs[name]
         threading.Thread(
             target=self._stream_audio, args=(session, name, rate, stop), daemon=True
         ).start()
-        if self._backing is not None:
-            self._backing.robot_listens(True)
+        self.listening_changed()
 
     def stop_audio(self: _Host, name: str) -> None:
+        """End `name`'s subscription (a stale one included); a name not subscribed is a no-op."""
         with self._lock:
             stop = self._audio.pop(name, None)
         if stop is not None:
             stop.set()
-            if self._backing is not None:
-                self._backing.robot_listens(self.asr_running() or self.audio_clients())
+            self.listening_changed()
 
     def audio_clients(self: _Host) -> bool:
         """Whether some client streams the microphone (ALAudioDevice subscribed).
@@ -105,7 +114,7 @@ class RemoteAudio:
             try:
                 sink.processRemote(1, len(pcm) // 2, [int(now), int((now % 1) * 1e6)], pcm)
             except RuntimeError as exc:
-                log.info("audio client %s gone: %s", name, exc)
+                log.info("audio client %s gone (its subscription stays): %s", name, exc)
                 return
             frame += 1
             stop.wait(max(0.0, start + frame * FRAME_S / self.speed - time.monotonic()))

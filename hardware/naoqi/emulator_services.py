@@ -265,7 +265,7 @@ class ALSpeechRecognition(Service):
     @api(qi.Void, (qi.Bool,))
     def pause(self, paused: bool) -> None:
         self.core.asr_paused = bool(paused)
-        self.core.asr_changed()
+        self.core.listening_changed()
 
     @api(qi.Void, (qi.String, qi.Float))
     def setParameter(self, name: str, value: float) -> None:
@@ -274,13 +274,13 @@ class ALSpeechRecognition(Service):
     @api(qi.Void, (qi.String,))
     def subscribe(self, name: str) -> None:
         self.core.asr_subscribers.add(name)
-        self.core.asr_changed()
+        self.core.listening_changed()
 
     @api(qi.Void, (qi.String,))
     def unsubscribe(self, name: str) -> None:
         self.core.require(name in self.core.asr_subscribers, f"{name} is not subscribed")
         self.core.asr_subscribers.discard(name)
-        self.core.asr_changed()
+        self.core.listening_changed()
 
 
 @qi.multiThreaded()

@@ -19,7 +19,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from hardware.capabilities import Capabilities
-from hardware.errors import RobotError, RobotServiceMissing, TabletPageError
+from hardware.errors import RobotError, RobotNotConnected, RobotServiceMissing, TabletPageError
 from hardware.naoqi.audio import FRONT_CHANNEL, SERVICE_NAME, FrameQueue, RemoteAudioSink
 from hardware.naoqi.config import NaoqiConfig
 from hardware.naoqi.connection import Connection
@@ -46,6 +46,7 @@ TEXT_DONE = "ALTextToSpeech/TextDone"
 SELF_REPORT = "PepperApp/SelfReport"
 SHOW_PAGE_TRIES = 3
 SHOW_PAGE_RETRY_S = 0.5
+SUBSCRIBE_RETRY_S = 0.2
 
 # Gestures are played as animation annotations of ALAnimatedSpeech.
 ANIMATIONS: dict[str, str] = {
@@ -409,15 +410,7 @@ class NaoqiRobot(Robot):
         if words is None and self._capabilities.free_speech:
             with self._lock:
                 self._free_speech, self._listening = True, None
-            self._conn.call(
-                "ALAudioDevice",
-                "setClientPreferences",
-                SERVICE_NAME,
-                self.config.audio_sample_rate,
-                FRONT_CHANNEL,
-                0,
-            )
-            self._conn.call("ALAudioDevice", "subscribe", SERVICE_NAME)
+            self._subscribe_audio()
             self._start_stt()
             return
         if not self._capabilities.speech_recognition:
@@ -432,6 +425,53 @@ class NaoqiRobot(Robot):
         if not subscribed:
             self._conn.call(asr, "subscribe", SUBSCRIBER)
         self._conn.call(asr, "pause", False)
+
+    def _subscribe_audio(self) -> None:
+        """Subscribe remote audio, idempotently, retrying for `audio_subscribe_timeout_s`.
+
+        Each try first unsubscribes our name: a subscription made over a session
+        that was lost (a hung robot's) can still be registered on the robot, and
+        a subscribe of a name already subscribed fails. A try that times out or
+        fails (a busy robot, a late answer to the previous try) is repeated until
+        the window ends; each call waits at most `call_timeout_s`.
+
+        Raises:
+            RobotNotConnected: the link was lost (the caller waits for it).
+            RobotServiceMissing: there is no ALAudioDevice.
+            RobotError: the last try's failure, once the window has ended.
+        """
+        device = "ALAudioDevice"
+        deadline = time.monotonic() + self.config.audio_subscribe_timeout_s
+        tries = 0
+        while True:
+            tries += 1
+            try:
+                self._conn.call(device, "unsubscribe", SERVICE_NAME)
+            except (RobotNotConnected, RobotServiceMissing):
+                raise
+            except RobotError as exc:
+                log.debug("no stale remote-audio subscription to end: %s", exc)
+            try:
+                self._conn.call(
+                    device,
+                    "setClientPreferences",
+                    SERVICE_NAME,
+                    self.config.audio_sample_rate,
+                    FRONT_CHANNEL,
+                    0,
+                )
+                self._conn.call(device, "subscribe", SERVICE_NAME)
+                return
+            except (RobotNotConnected, RobotServiceMissing):
+                raise
+            except RobotError as exc:
+                if time.monotonic() >= deadline:
+                    raise type(exc)(
+                        f"remote audio not subscribed after {tries} tries "
+                        f"in {self.config.audio_subscribe_timeout_s:g} s: {exc}"
+                    ) from exc
+                log.warning("remote audio subscribe failed (%s); trying again", exc)
+                time.sleep(SUBSCRIBE_RETRY_S)
 
     @requires_connection
     def stop_listening(self) -> None:

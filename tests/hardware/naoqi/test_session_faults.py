@@ -1,5 +1,9 @@
 """Emulator faults during a whole session: each ends resumed or cleanly ended, never a hang
-or a traceback (the runtime on the NAOqi backend against the sim-backed emulator)."""
+or a traceback (the runtime on the NAOqi backend against the sim-backed emulator).
+
+Faults the robot comes back from (a kill and restart, a hang, slow calls, a
+service gone) must resume the conversation: turns completed after the fault,
+the whole turn budget reached. Periodic drops may end it as disconnected."""
 
 from __future__ import annotations
 
@@ -49,6 +53,9 @@ def _periodic_drops(emulator: NaoqiEmulator) -> None:
     emulator.drop_every(2.0, down_s=0.3)
 
 
+RESUMED = ("kill_restart", "hang", "slow_calls", "service_unregistered")
+"""Faults after which the conversation must go on to its full turn budget."""
+
 FAULTS: dict[str, Callable[[NaoqiEmulator], None]] = {
     "kill_restart": _restart_later,
     "hang": _hang_then_resume,
@@ -63,10 +70,12 @@ def test_an_emulator_fault_mid_session_resumes_or_ends_cleanly(tmp_path: Path, f
     backing = SimBacking("enthusiast", seed=3, speed=20.0)
     emulator = NaoqiEmulator(speed=20.0, backing=backing).start()
     fired = threading.Event()
+    turns_at_fault: list[int] = []
 
     def inject(runtime: Runtime) -> None:
         if not fired.is_set() and runtime.turns:
             fired.set()
+            turns_at_fault.append(len(runtime.turns))
             FAULTS[fault](emulator)
 
     config = load_config(None).with_runtime(turns=3, seed=1, reconnect_wait_s=10.0)
@@ -88,9 +97,10 @@ def test_an_emulator_fault_mid_session_resumes_or_ends_cleanly(tmp_path: Path, f
         emulator.stop()
     assert fired.is_set()
     assert time.monotonic() - started < 120, "the session hung"
-    assert summary.status in ("completed", "robot_disconnected", "robot_error"), summary
-    if fault in ("kill_restart", "slow_calls", "service_unregistered"):
+    assert summary.status in ("completed", "robot_disconnected"), summary
+    if fault in RESUMED:
         assert summary.status == "completed" and summary.turns == 3, summary
+        assert summary.turns > turns_at_fault[0], "no turn completed after the fault"
     with SessionStore(tmp_path / "s.sqlite", readonly=True) as store:
         row = store.get_session(summary.session_id)
         turns = store.turns(summary.session_id)

@@ -6,7 +6,9 @@ import os
 import signal
 import subprocess
 import sys
+import time
 from collections.abc import Callable, Iterator
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -19,16 +21,28 @@ CLI = [sys.executable, "-m", "pepper_app.cli.main", "emulate"]
 
 
 @pytest.fixture
-def served(interruptible: Callable[[], None]) -> Iterator[tuple[subprocess.Popen[str], str]]:
-    proc = subprocess.Popen(
-        [*CLI, "--listen", "tcp://127.0.0.1:0", "--speed", "20", "--seed", "2"],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        preexec_fn=interruptible,
-    )
-    assert proc.stdout is not None
-    line = proc.stdout.readline()
+def served(
+    interruptible: Callable[[], None], tmp_path: Path
+) -> Iterator[tuple[subprocess.Popen[str], str]]:
+    """`pepper-app emulate` in a process; its output goes to `tmp_path/emulate.out|err`.
+
+    Files, not pipes: a pipe nobody reads fills up and blocks the emulator mid-call.
+    """
+    out_path, err_path = tmp_path / "emulate.out", tmp_path / "emulate.err"
+    with out_path.open("w") as out, err_path.open("w") as err:
+        proc = subprocess.Popen(
+            [*CLI, "--listen", "tcp://127.0.0.1:0", "--speed", "20", "--seed", "2"],
+            stdout=out,
+            stderr=err,
+            text=True,
+            preexec_fn=interruptible,
+        )
+    deadline = time.monotonic() + 60
+    while "tcp://" not in out_path.read_text():
+        assert proc.poll() is None, err_path.read_text()
+        assert time.monotonic() < deadline, err_path.read_text()
+        time.sleep(0.05)
+    line = out_path.read_text().splitlines()[0]
     url = next(w for w in line.split() if w.startswith("tcp://"))
     yield proc, url
     if proc.poll() is None:
@@ -38,7 +52,7 @@ def served(interruptible: Callable[[], None]) -> Iterator[tuple[subprocess.Popen
 
 
 def test_a_session_survives_a_real_hang_and_the_emulator_exits_cleanly(
-    served: tuple[subprocess.Popen[str], str], make_config: Any, event_log: Any
+    served: tuple[subprocess.Popen[str], str], make_config: Any, event_log: Any, tmp_path: Path
 ) -> None:
     proc, url = served
     robot = NaoqiRobot(make_config(url), WallClock())
@@ -61,8 +75,8 @@ def test_a_session_survives_a_real_hang_and_the_emulator_exits_cleanly(
     robot.disconnect()
 
     proc.send_signal(signal.SIGINT)
-    out, _err = proc.communicate(timeout=10)
-    assert proc.returncode == 0 and "stopped after" in out
+    proc.wait(timeout=10)
+    assert proc.returncode == 0 and "stopped after" in (tmp_path / "emulate.out").read_text()
 
 
 def test_bad_listen_url_is_a_clear_error_and_non_zero_exit() -> None:
