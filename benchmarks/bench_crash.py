@@ -33,6 +33,7 @@ import sys
 import tempfile
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -77,25 +78,35 @@ def _command(work: Path, seed: int, sessions: int, turns: int, url: str | None =
 class Emulator:
     """`pepper-app emulate` in its own process (a fresh simulated person each start)."""
 
-    def __init__(self, seed: int) -> None:
+    def __init__(self, seed: int, work: Path) -> None:
         import socket
 
         with socket.socket() as s:
             s.bind(("127.0.0.1", 0))
             port = s.getsockname()[1]
         self.url = f"tcp://127.0.0.1:{port}"
-        self.proc = subprocess.Popen(
-            [
-                *[sys.executable, "-m", "pepper_app.cli.main", "emulate", "--listen", self.url],
-                *["--speed", "10", "--seed", str(seed)],
-            ],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.DEVNULL,
-            text=True,
-        )
-        assert self.proc.stdout is not None
-        if "tcp://" not in self.proc.stdout.readline():
-            raise RuntimeError("pepper-app emulate did not start")
+        # Output to a file: an unread pipe fills and blocks the emulator mid-call.
+        self.log = work / f"emulate-{seed}.log"
+        with self.log.open("w", encoding="utf-8") as out:
+            self.proc = subprocess.Popen(
+                [
+                    *[sys.executable, "-m", "pepper_app.cli.main", "emulate", "--listen", self.url],
+                    *["--speed", "10", "--seed", str(seed)],
+                ],
+                stdout=out,
+                stderr=subprocess.STDOUT,
+                text=True,
+            )
+        deadline = time.monotonic() + 120
+        while "tcp://" not in self.log.read_text(encoding="utf-8", errors="replace"):
+            if self.proc.poll() is not None or time.monotonic() > deadline:
+                self.stop()
+                raise RuntimeError("pepper-app emulate did not start: " + self.tail())
+            time.sleep(0.1)
+
+    def tail(self) -> str:
+        """The last lines the emulator wrote."""
+        return "".join(self.log.read_text(encoding="utf-8", errors="replace").splitlines(True)[-5:])
 
     def stop(self) -> None:
         self.proc.send_signal(signal.SIGINT)
@@ -154,9 +165,12 @@ def one_run(
     work: Path, rng: random.Random, index: int, max_delay_s: float, backend: str = "sim"
 ) -> dict[str, Any]:
     """Start a lobby run, SIGKILL it after a random delay past model load, check the remains."""
-    emulator = Emulator(seed=index) if backend == "naoqi" else None
+    started = time.monotonic()
+    emulator = Emulator(seed=index, work=work) if backend == "naoqi" else None
+    emulator_s = time.monotonic() - started
     try:
-        return _one_run(work, rng, index, max_delay_s, None if emulator is None else emulator.url)
+        result = _one_run(work, rng, index, max_delay_s, None if emulator is None else emulator.url)
+        return {**result, "emulator_s": round(emulator_s, 1)}
     finally:
         if emulator is not None:
             emulator.stop()
@@ -167,6 +181,7 @@ def _one_run(
 ) -> dict[str, Any]:
     db = work / "crash.sqlite"
     before = _db_turns(db)
+    launched = time.monotonic()
     proc = subprocess.Popen(
         _command(work, seed=index, sessions=0, turns=3, url=url),
         stdout=subprocess.PIPE,
@@ -197,6 +212,7 @@ def _one_run(
             proc.kill()
             proc.wait()
             raise RuntimeError("the session never started: " + "".join(lines[-5:]))
+    startup = time.monotonic() - launched
     delay = rng.random() * max_delay_s
     time.sleep(delay)
     os.kill(proc.pid, signal.SIGKILL)
@@ -205,7 +221,9 @@ def _one_run(
     after = _db_turns(db)
     return {
         "run": index,
+        "startup_s": round(startup, 1),
         "delay_s": round(delay, 2),
+        "wall_s": round(time.monotonic() - launched, 1),
         "printed": printed,
         "stored": after - before,
         "integrity": _integrity(db),
@@ -215,7 +233,7 @@ def _one_run(
 
 
 def final_run(work: Path, backend: str = "sim") -> dict[str, Any]:
-    emulator = Emulator(seed=999) if backend == "naoqi" else None
+    emulator = Emulator(seed=999, work=work) if backend == "naoqi" else None
     try:
         done = subprocess.run(
             _command(
@@ -236,12 +254,32 @@ def final_run(work: Path, backend: str = "sim") -> dict[str, Any]:
     }
 
 
+def _line(r: dict[str, Any]) -> str:
+    return (
+        f"run {r['run']:3d}: up in {r['startup_s']:5.1f} s, killed at +{r['delay_s']:5.2f} s  "
+        f"printed {r['printed']}  stored {r['stored']}  integrity {r['integrity']}  "
+        f"adapter {r['adapter']}"
+    )
+
+
 def crash_runs(
-    runs: int, seed: int, work: Path, max_delay_s: float = 8.0, backend: str = "sim"
+    runs: int,
+    seed: int,
+    work: Path,
+    max_delay_s: float = 8.0,
+    backend: str = "sim",
+    progress: Callable[[dict[str, Any]], None] | None = None,
 ) -> dict[str, Any]:
-    """`runs` seeded kills then one clean run; the figures the script prints."""
+    """`runs` seeded kills then one clean run; the figures the script prints.
+
+    `progress` is called with each run's result as it finishes.
+    """
     rng = random.Random(seed)
-    results = [one_run(work, rng, i, max_delay_s, backend) for i in range(runs)]
+    results = []
+    for i in range(runs):
+        results.append(one_run(work, rng, i, max_delay_s, backend))
+        if progress is not None:
+            progress(results[-1])
     last = final_run(work, backend)
     adapters = [r["adapter"] for r in results]
     return {
@@ -257,6 +295,10 @@ def crash_runs(
         "adapters_saved": sum(a == "ok" for a in adapters),
         "final_exit": last["exit"],
         "final_adapter": last["adapter"],
+        "final_tail": last["tail"] if last["exit"] != 0 else "",
+        "startup_s_mean": round(sum(r["startup_s"] for r in results) / max(1, runs), 1),
+        "run_s_mean": round(sum(r["wall_s"] for r in results) / max(1, runs), 1),
+        "emulator_s_mean": round(sum(r["emulator_s"] for r in results) / max(1, runs), 1),
         "results": results,
     }
 
@@ -270,12 +312,15 @@ def main() -> None:
     args = parser.parse_args()
     started = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="pepper-crash-") as tmp:
-        report = crash_runs(args.runs, args.seed, Path(tmp), args.max_delay, args.backend)
-    for r in report.pop("results"):
-        print(
-            f"run {r['run']:3d}: killed at +{r['delay_s']:5.2f} s  printed {r['printed']}  "
-            f"stored {r['stored']}  integrity {r['integrity']}  adapter {r['adapter']}"
+        report = crash_runs(
+            args.runs,
+            args.seed,
+            Path(tmp),
+            args.max_delay,
+            args.backend,
+            progress=lambda r: print(_line(r), flush=True),
         )
+    report.pop("results")
     report["wall_s"] = round(time.perf_counter() - started, 1)
     print(json.dumps(report, sort_keys=True))
 
