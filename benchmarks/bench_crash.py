@@ -39,6 +39,8 @@ from typing import Any
 
 STORED = re.compile(r"-- turn \d+ \(.*\) stored")
 PARTICIPANT = "P-crash"
+MAX_DELAY_S = {"sim": 8.0, "naoqi": 15.0}
+"""Default kill window after model load: a few turns on each backend."""
 
 
 def _config(work: Path) -> Path:
@@ -109,7 +111,9 @@ class Emulator:
         return "".join(self.log.read_text(encoding="utf-8", errors="replace").splitlines(True)[-5:])
 
     def stop(self) -> None:
-        self.proc.send_signal(signal.SIGINT)
+        # SIGTERM, not SIGINT: a job started in the background by a shell ignores
+        # SIGINT, and its children inherit that.
+        self.proc.send_signal(signal.SIGTERM)
         try:
             self.proc.wait(timeout=10)
         except subprocess.TimeoutExpired:
@@ -307,7 +311,13 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--runs", type=int, default=50)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--max-delay", type=float, default=8.0, help="seconds after model load")
+    parser.add_argument(
+        "--max-delay",
+        type=float,
+        default=None,
+        help="kill up to this many seconds after model load (default: 8 sim, 15 naoqi, "
+        "whose turns take longer in wall time)",
+    )
     parser.add_argument("--backend", choices=("sim", "naoqi"), default="sim")
     args = parser.parse_args()
     started = time.perf_counter()
@@ -316,7 +326,7 @@ def main() -> None:
             args.runs,
             args.seed,
             Path(tmp),
-            args.max_delay,
+            args.max_delay if args.max_delay is not None else MAX_DELAY_S[args.backend],
             args.backend,
             progress=lambda r: print(_line(r), flush=True),
         )
