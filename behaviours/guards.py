@@ -162,15 +162,21 @@ class LinksUp(PepperLeaf, register=False):
     `memory="false"` sequence stops the running turn and holds the tree, as
     RobotConnected does for the robot link. When the link is back the guard
     succeeds and the conversation resumes with a fresh turn. The bounded wait
-    is the runtime's, not this guard's: past it the runtime ends the session
-    (so a tree without this guard still ends in time); this guard only pauses.
+    is the runtime's, not this guard's: past it the runtime ends the
+    conversation and names the link in `Perception.link_gone`, and this guard
+    fails, so the tree skips to its farewell (a tree without this guard is
+    stopped by the runtime shortly after).
     """
 
     INPUT_PORTS = ports()
     OUTPUT_PORTS = ports()
 
     def update(self) -> Status:
-        paused = self.perception.paused_by
+        perception = self.perception
+        if perception.link_gone is not None:
+            self.feedback_message = f"{perception.link_gone} lost: ending the conversation"
+            return Status.FAILURE
+        paused = perception.paused_by
         if not paused:
             self.feedback_message = "links up"
             return Status.SUCCESS

@@ -41,6 +41,9 @@ class Perception:
         required bus peer), each with the session time it was lost: the runtime
         (`pepper_app.linkwatch`) writes it each tick, the `LinksUp` guard holds
         the tree while it is not empty."""
+        self.link_gone: str | None = None
+        """The link that stayed away past its limit: the session is ending, and
+        the `LinksUp` guards fail so that the tree closes with its farewell."""
 
     @property
     def seq(self) -> int:

@@ -75,6 +75,9 @@ WORLD_LOG_HZ = 1.0
 WORLD_MOVE_M = 0.05
 WORLD_MOOD_DELTA = 0.1
 
+LINK_CLOSING_S = 15.0
+"""Session seconds a session ended by a lost link has to close (its farewell) before it stops."""
+
 EXIT_CODES: dict[str, int] = {
     "completed": 0,
     "person_left": 0,
@@ -207,6 +210,7 @@ class Runtime:
         self._pending_events: list[RobotEvent] = []
         self.links = list(links)
         self._pending_absences: list[LinkAbsence] = []
+        self._link_gone_at: float | None = None
 
     @property
     def condition(self) -> str:
@@ -282,7 +286,12 @@ class Runtime:
             if not self.session_id and self.perception.engaged is not None:
                 self._ensure_record()
             self._store_events(drained)
-        if self.links and self._watch_links():
+        if self.links and self._link_gone_at is None:
+            self._watch_links()
+        if self._link_gone_at is not None and (
+            self.perception.engaged is None
+            or self.clock.now() - self._link_gone_at >= LINK_CLOSING_S
+        ):
             return False
         root = self.tree.root
         viz = self.viz
@@ -305,12 +314,15 @@ class Runtime:
             callback(self)
         return root.status is Status.RUNNING or root.status is Status.INVALID
 
-    def _watch_links(self) -> bool:
-        """Look at the watched links once (`pepper_app.linkwatch`); True when one stayed away.
+    def _watch_links(self) -> None:
+        """Look at the watched links once (`pepper_app.linkwatch`).
 
         Their notes join the leaves'; a pausing link away is listed in
         `Perception.paused_by` (the `LinksUp` guard reads it this same tick).
-        A link away past its limit ends the conversation with its reason.
+        A link away past its limit ends the conversation with its reason and
+        is named in `Perception.link_gone`: the guards fail, the tree closes
+        with its farewell, and the session stops after `LINK_CLOSING_S` at the
+        latest (at once when nobody was engaged: no one to say goodbye to).
         """
         wall = time.monotonic()
         t = self.clock.now()
@@ -322,13 +334,15 @@ class Runtime:
                     self.conversation.end(
                         watch.end_reason, f"{watch.name} away {note.away_s:.1f} s"
                     )
-                    return True
+                    self.perception.link_gone = watch.name
+                    paused.clear()
+                    self._link_gone_at = t
+                    return
             if watch.pauses:
                 if watch.away:
                     paused.setdefault(watch.name, watch.lost_t)
                 else:
                     paused.pop(watch.name, None)
-        return False
 
     def sleep(self, tick_started_wall: float) -> None:
         """Wait out the tick period: all of it on a virtual clock, the rest on a real one."""

@@ -9,7 +9,8 @@
   resume; only a link down for [runtime] reconnect_wait_s ends the session.
   It comes first: while the link is down, what the robot perceives is stale.
   LinksUp holds the tree the same way while a required bus peer ([bus]
-  require_peers) is away; the runtime ends the session past [bus] peer_wait_s.
+  require_peers) is away; past [bus] peer_wait_s (or a served model away past
+  [remote] away_limit_s) it fails, and the session closes with the farewell.
   Ending the loop is not a failure of the session
   (FailureIsSuccess): it closes with a SAM self-report, a last learning step
   crediting the final response, and a farewell.

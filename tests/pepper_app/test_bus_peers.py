@@ -30,9 +30,10 @@ from pepper_app.config import AppConfig, RuntimeConfig, load_config
 from pepper_app.errors import ConfigError
 from pepper_app.launch import NO_RECORD, LaunchOptions, run_session
 from pepper_app.policy.config import PolicyConfig
-from pepper_app.runner import Runtime, SessionSummary
+from pepper_app.runner import LINK_CLOSING_S, Runtime, SessionSummary
 from pepper_app.store import SessionStore
 from tests.pepper_app.serve.conftest import free_port, wait_until
+from trees import TREES_DIR
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -125,9 +126,10 @@ def _session(
     *,
     wait_s: float,
     turns: int,
+    tree: str = "session",
 ) -> tuple[SessionSummary, str]:
     config = AppConfig(
-        runtime=RuntimeConfig(turns=turns, seed=6),
+        runtime=RuntimeConfig(turns=turns, seed=6, tree=tree),
         policy=PolicyConfig(kind="rules"),
         bus=BusConfig(connect=(endpoint,), require_peers=1, peer_wait_s=wait_s),
     )
@@ -207,11 +209,38 @@ def test_a_peer_that_never_returns_ends_the_session_as_bus_peer_lost(
     assert 1 <= summary.turns < 50
     kinds = [kind for _, kind, _ in _links(tmp_path / "s.sqlite", summary.session_id)]
     assert kinds == ["bus_peer_lost", "bus_peer_gone"]
-    assert "ending the session" in transcript
+    assert "Goodbye!" in transcript[transcript.index("ending the session") :], transcript
     with sqlite3.connect(tmp_path / "s.sqlite") as conn:
         assert conn.execute("PRAGMA integrity_check").fetchone() == ("ok",)
         (status,) = conn.execute("SELECT status FROM sessions").fetchone()
     assert status == "peer_lost"
+
+
+def test_a_tree_without_the_guard_is_stopped_after_the_closing_time(
+    peers: list[PeerProcess], tmp_path: Path, text_model: TextAffectModel
+) -> None:
+    for name in ("session.xml", "turn.xml"):
+        text = (TREES_DIR / name).read_text(encoding="utf-8")
+        lines = [line for line in text.splitlines() if "<LinksUp " not in line]
+        (tmp_path / name).write_text("\n".join(lines), encoding="utf-8")
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    peers.append(PeerProcess(endpoint))
+
+    def on_tick(rt: Runtime) -> None:
+        if len(rt.turns) == 1 and peers[0].proc is not None and peers[0].proc.poll() is None:
+            peers[0].kill9()
+
+    estimator = build_estimator(AffectConfig(), text_model=text_model)
+    tree = str(tmp_path / "session.xml")
+    summary, transcript = _session(
+        tmp_path, estimator, endpoint, on_tick, wait_s=1.0, turns=50, tree=tree
+    )
+    assert summary.status == "peer_lost" and summary.exit_code == 4, transcript
+    links = _links(tmp_path / "s.sqlite", summary.session_id)
+    assert [kind for _, kind, _ in links] == ["bus_peer_lost", "bus_peer_gone"]
+    t_gone = links[-1][0]
+    # Unguarded, the conversation went on: the runtime stopped it, within a tick of the limit.
+    assert LINK_CLOSING_S <= summary.duration_s - t_gone <= LINK_CLOSING_S + 0.2
 
 
 @pytest.mark.parametrize(

@@ -161,6 +161,8 @@ def test_a_policy_server_that_never_returns_ends_the_session_within_the_bound(
     assert "Traceback" not in err and "Traceback" not in out, err
     assert "policy server away: speaking rule fallbacks (waiting up to 2 s)" in out
     assert "policy server away for " in out and "ending the session" in out
+    # The robot is still there: it says goodbye (the closing's guards fail, the farewell runs).
+    assert "Goodbye!" in out[out.index("ending the session") :], out
     # Within the bound (plus the time to see the loss and to close the session).
     assert limit_s <= ended_s < limit_s + 15.0, ended_s
     with sqlite3.connect(db) as conn:
