@@ -10,7 +10,8 @@ same safety cascade as a live turn (`pepper_app.policy.responder`), the person's
 affect read from their words by the text model (`--affect label` gives the
 policy the true emotion instead). Rows: reference, rules, the embedded GPT
 without and with the coherence ranking term (`--ablate`: with each of its three
-parts alone), a PPO-tuned checkpoint (`--ppo`), and any `--lm` (`smollm2` runs
+parts alone), PPO-tuned checkpoints (`--ppo`, repeatable; each row is also
+checked against the targets), and any `--lm` (`smollm2` runs
 SmolLM2-135M-Instruct as the policy). Columns (`pepper_app.policy.quality` defines each):
 
 - ppl: per-token perplexity of the replies under the judge LM (SmolLM2-135M-
@@ -145,13 +146,57 @@ def score_row(
     return row
 
 
+def vs_targets(row: dict[str, Any], ref: dict[str, Any]) -> tuple[dict[str, Any], dict[str, bool]]:
+    """A row's figures against `TARGETS`, relative to the reference row where they are ratios."""
+    ppl_ratio = None if ref["ppl"] is None or row["ppl"] is None else row["ppl"] / ref["ppl"]
+    figures = {
+        "ppl_ratio": None if ppl_ratio is None else round(ppl_ratio, 3),
+        "margin_ratio": round(row["margin"] / ref["margin"], 3) if ref["margin"] else None,
+        "congruence": row["congruence"],
+        "p95_ms": row["p95_ms"],
+    }
+    met = {
+        "ppl_ratio": figures["ppl_ratio"] is not None
+        and figures["ppl_ratio"] <= TARGETS["ppl_ratio"],
+        "margin_ratio": figures["margin_ratio"] is not None
+        and figures["margin_ratio"] >= TARGETS["margin_ratio"],
+        "congruence": row["congruence"] >= TARGETS["congruence"],
+        "p95_ms": row["p95_ms"] is not None and row["p95_ms"] <= TARGETS["p95_ms"],
+    }
+    return figures, met
+
+
+def ppo_row_name(directory: Path, n_runs: int) -> str:
+    """'PPO-tuned' for the one --ppo, 'PPO <dir name>' for each of several."""
+    return "PPO-tuned" if n_runs == 1 else f"PPO {directory.name}"
+
+
+def ppo_summary(directory: Path) -> str:
+    """What a `policy train` checkpoint says it optimised (step, reward, coherence term)."""
+    from pepper_app.policy.checkpoint import read_checkpoint
+
+    meta = read_checkpoint(directory).meta
+    term = meta.get("coherence_reward") or {"weight": 0.0}
+    return (
+        f"step {meta['step']}, reward {meta.get('reward')}, coherence term "
+        f"{'off' if term['weight'] == 0.0 else term}, kl {meta['config']['kl']} "
+        f"beta {meta['config']['beta']} target {meta['config']['kl_target']}"
+    )
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--n-corpus", type=int, default=200, help="held-out corpus exchanges")
     parser.add_argument("--n-bank", type=int, default=100, help="simulator bank lines")
     parser.add_argument("--candidates", type=int, default=4)
     parser.add_argument("--affect", choices=("text", "label"), default="text")
-    parser.add_argument("--ppo", type=Path, help="a `policy train` output to add as a row")
+    parser.add_argument(
+        "--ppo",
+        type=Path,
+        action="append",
+        default=[],
+        help="a `policy train` output to add as a row (repeatable: 'PPO <dir name>' each)",
+    )
     parser.add_argument("--lm", action="append", default=[], help="another LM (repeatable)")
     parser.add_argument("--no-judge", action="store_true", help="skip the judge perplexity")
     parser.add_argument(
@@ -167,7 +212,8 @@ def main(argv: list[str] | None = None) -> int:
         "--skip",
         action="append",
         default=[],
-        help="leave out a row by its name (repeatable; the reference and embedded stay)",
+        help="leave out a row by its name (repeatable; the reference stays, and 'embedded' "
+        "only goes where --ppo or --lm gives another row)",
     )
     parser.add_argument("--examples", type=int, default=3, help="exchanges shown per policy")
     args = parser.parse_args(argv)
@@ -206,12 +252,13 @@ def main(argv: list[str] | None = None) -> int:
             ("embedded (+congruence only)", weighted(base, 0.0, cong, 0.0)),
             ("embedded (+fluency only)", weighted(base, 0.0, 0.0, flu)),
         ]
-    if args.ppo is not None:
-        from pepper_app.policy.checkpoint import POLICY_DIR
-
-        setups.append(("PPO-tuned", replace(base, lm=str(args.ppo / POLICY_DIR))))
+    ppo_rows = [ppo_row_name(d, len(args.ppo)) for d in args.ppo]
+    for name, directory in zip(ppo_rows, args.ppo, strict=True):
+        print(f"{name}: {ppo_summary(directory)}", flush=True)
+        setups.append((name, replace(base, lm=str(directory / "policy"))))
     setups += [(f"lm {lm}", replace(base, lm=lm)) for lm in args.lm]
-    setups = [(n, c) for n, c in setups if n == "embedded" or n not in args.skip]
+    keep_default = "embedded" not in args.skip or not (args.ppo or args.lm)
+    setups = [(n, c) for n, c in setups if (n == "embedded" and keep_default) or n not in args.skip]
 
     references = [it.reference for it in items if it.reference is not None]
     ref_items = [it for it in items if it.reference is not None]
@@ -257,24 +304,22 @@ def main(argv: list[str] | None = None) -> int:
         for ex in shown:
             print(f"  [{ex['emotion']}] {ex['user']}\n      -> {ex['robot']}")
     ref = rows[0]
-    default = next(r for r in rows if r["policy"] == "embedded")
-    figures = {
-        "ppl_ratio": None if ref["ppl"] is None else round(default["ppl"] / ref["ppl"], 3),
-        "margin_ratio": round(default["margin"] / ref["margin"], 3) if ref["margin"] else None,
-        "congruence": default["congruence"],
-        "p95_ms": default["p95_ms"],
-    }
-    met = {
-        "ppl_ratio": figures["ppl_ratio"] is not None
-        and figures["ppl_ratio"] <= TARGETS["ppl_ratio"],
-        "margin_ratio": figures["margin_ratio"] is not None
-        and figures["margin_ratio"] >= TARGETS["margin_ratio"],
-        "congruence": default["congruence"] >= TARGETS["congruence"],
-        "p95_ms": default["p95_ms"] <= TARGETS["p95_ms"],
-    }
-    print("\ndefault policy vs targets:")
-    for key, value in figures.items():
-        print(f"  {key}: {value} (target {TARGETS[key]}) {'met' if met[key] else 'NOT met'}")
+    default = next((r for r in rows if r["policy"] == "embedded"), None)
+    figures: dict[str, Any] = {}
+    met: dict[str, bool] = {}
+    if default is not None:
+        figures, met = vs_targets(default, ref)
+        print("\ndefault policy vs targets:")
+        for key, value in figures.items():
+            print(f"  {key}: {value} (target {TARGETS[key]}) {'met' if met[key] else 'NOT met'}")
+    ppo_targets: dict[str, Any] = {}
+    for row in rows:
+        if row["policy"] in ppo_rows:
+            got, ok = vs_targets(row, ref)
+            ppo_targets[row["policy"]] = {"figures": got, "met": ok}
+            print(f"{row['policy']} vs targets:")
+            for key, value in got.items():
+                print(f"  {key}: {value} (target {TARGETS[key]}) {'met' if ok[key] else 'NOT met'}")
     summary = {
         "judge": judge_note,
         "affect": args.affect,
@@ -283,6 +328,7 @@ def main(argv: list[str] | None = None) -> int:
         "rows": rows,
         "default_vs_targets": figures,
         "targets_met": met,
+        "ppo_vs_targets": ppo_targets,
         "examples": examples,
     }
     sys.stdout.write(json.dumps(summary, sort_keys=True) + "\n")
