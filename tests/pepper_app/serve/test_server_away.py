@@ -25,7 +25,7 @@ from pepper_app.affect.config import AffectConfig
 from pepper_app.affect.factory import build_estimator
 from pepper_app.affect.text import TextAffectModel
 from pepper_app.config import AppConfig, RuntimeConfig
-from pepper_app.launch import LaunchOptions, run_session
+from pepper_app.launch import NO_RECORD, LaunchOptions, run_session
 from pepper_app.policy.config import PolicyConfig
 from pepper_app.remote.client import RemotePolicy
 from pepper_app.remote.config import RemoteConfig
@@ -215,3 +215,32 @@ def test_an_affect_server_away_from_the_start_is_watched_until_it_comes(
         assert patient.check(time.monotonic(), 0.3) == []
     finally:
         text_model.close()
+
+
+def test_a_server_away_before_anyone_arrives_is_stored_under_the_person(
+    tmp_path: Path, text_model: TextAffectModel
+) -> None:
+    config = AppConfig(
+        runtime=RuntimeConfig(turns=2, seed=3),
+        policy=PolicyConfig(kind="remote", remote=f"tcp/127.0.0.1:{free_port()}"),
+        remote=RemoteConfig(away_limit_s=3600.0),
+    )
+    options = LaunchOptions(
+        backend="sim",
+        robot_overrides={"seed": 3, "persona": "introvert"},
+        record=NO_RECORD,
+        db=tmp_path / "s.sqlite",
+    )
+    out = io.StringIO()
+    estimator = build_estimator(AffectConfig(), text_model=text_model)
+    summary = run_session(config, options, out=out, estimator=estimator)
+    # No server ever: the whole session on rule fallbacks, within the (long) bound.
+    assert summary.status == "completed" and summary.turns == 2, out.getvalue()
+    assert summary.fallbacks == 2 and summary.user_id == "introvert"
+    with SessionStore(tmp_path / "s.sqlite", readonly=True) as store:
+        session = store.get_session(summary.session_id)
+        events = list(store.events(summary.session_id))
+    assert session.user_id == "introvert"
+    (first, *_) = [(t, kind) for t, kind, _ in events if kind.startswith("policy_server_")]
+    assert first == (0.0, "policy_server_lost")
+    assert out.getvalue().index("policy server away") < out.getvalue().index("pepper: Hello")
