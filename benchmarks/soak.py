@@ -10,11 +10,17 @@ its user id, so adapters grow across visits) and one random fault per session:
   - look_away: the person is unseen for less than the grace (must resume)
   - deadline_miss: the policy deadline is 1 ms for the session (fallbacks)
   - bad_tablet: malformed tablet answers arrive during the session
+Between sessions the C heap's freed pages are handed back, as the lobby does
+(`pepper_app.heap`); `--keep-heap` skips that, to see glibc's creep.
 Reports sessions, turns, faults by kind, end reasons, exceptions escaped, turns
 lost (summaries vs database rows), resident memory after warm-up and at the
-end, open file descriptors and threads after warm-up and at the end.
+end, open file descriptors and threads after warm-up and at the end. Resident
+memory is sampled after every session: `rss_growth` compares the two samples,
+`rss_growth_fit` is the least-squares line through the samples after warm-up
+(its rise over those sessions over the warm-up sample), which one noisy sample
+cannot swing; `--rss-csv` and `--plot` write the samples.
 
-    python benchmarks/soak.py --sessions 200 --warmup 20 --seed 0
+    python benchmarks/soak.py --sessions 200 --warmup 50 --seed 1 --plot soak-rss.png
 
 Prints one line per 10 sessions and a one-line JSON summary last.
 """
@@ -58,6 +64,36 @@ def open_fds() -> int:
     return len(os.listdir("/proc/self/fd"))
 
 
+def fitted_growth(rss: list[float], warmup: int) -> float:
+    """The rise of the least-squares line through `rss[warmup - 1:]`, over `rss[warmup - 1]`."""
+    ys = rss[warmup - 1 :]
+    if len(ys) < 2:
+        return float("nan")
+    n = len(ys)
+    mean_x, mean_y = (n - 1) / 2, sum(ys) / n
+    sxx = sum((x - mean_x) ** 2 for x in range(n))
+    slope = sum((x - mean_x) * (y - mean_y) for x, y in enumerate(ys)) / sxx
+    return slope * (n - 1) / ys[0]
+
+
+def plot_rss(rss: list[float], warmup: int, path: Path, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    ax.plot(range(1, len(rss) + 1), rss, lw=1)
+    ax.axvline(warmup, color="grey", ls="--", lw=0.8, label="end of warm-up")
+    ax.set_xlabel("session")
+    ax.set_ylabel("resident memory (MiB)")
+    ax.set_title(title, fontsize=9)
+    ax.legend(loc="lower right", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
 def _prepare(fault: str, rng: random.Random) -> Any:
     """An on-tick hook injecting `fault` at a random moment (None for faults set up front)."""
     from pepper_app.events import TabletInput
@@ -84,9 +120,12 @@ def _prepare(fault: str, rng: random.Random) -> Any:
     return prepare if fault in ("look_away", "bad_tablet") else None
 
 
-def soak(sessions: int, warmup: int, seed: int, work: Path, turns: int) -> dict[str, Any]:
+def soak(
+    sessions: int, warmup: int, seed: int, work: Path, turns: int, keep_heap: bool = False
+) -> tuple[dict[str, Any], list[float]]:
     from pepper_app.affect.factory import build_estimator, load_text_model
     from pepper_app.config import load_config
+    from pepper_app.heap import release_free_heap
     from pepper_app.launch import NO_RECORD, LaunchOptions, _text_model, run_session
     from pepper_app.policy.factory import build_policy
     from sim.personas import PERSONAS
@@ -108,6 +147,7 @@ def soak(sessions: int, warmup: int, seed: int, work: Path, turns: int) -> dict[
     escaped: list[str] = []
     summaries: list[Any] = []
     marks: dict[str, Any] = {}
+    rss: list[float] = []
     started = time.perf_counter()
     for k in range(sessions):
         fault = rng.choice(FAULTS)
@@ -136,6 +176,10 @@ def soak(sessions: int, warmup: int, seed: int, work: Path, turns: int) -> dict[
         except Exception:
             escaped.append(traceback.format_exc(limit=3))
             continue
+        finally:
+            if not keep_heap:
+                release_free_heap()
+            rss.append(rss_mib())
         summaries.append(summary)
         reasons[summary.end_reason] += 1
         if k + 1 == warmup:
@@ -153,7 +197,7 @@ def soak(sessions: int, warmup: int, seed: int, work: Path, turns: int) -> dict[
     lost = sum(max(0, s.turns - stored.get(s.session_id, 0)) for s in summaries)
     end = {"rss_mib": rss_mib(), "fds": open_fds(), "threads": threading.active_count()}
     growth = (end["rss_mib"] - marks["rss_mib"]) / marks["rss_mib"] if marks else float("nan")
-    return {
+    report = {
         "sessions": len(summaries),
         "turns": sum(s.turns for s in summaries),
         "faults": dict(sorted(faults.items())),
@@ -166,12 +210,17 @@ def soak(sessions: int, warmup: int, seed: int, work: Path, turns: int) -> dict[
         "rss_mib_after_warmup": round(marks.get("rss_mib", float("nan")), 1),
         "rss_mib_end": round(end["rss_mib"], 1),
         "rss_growth": round(growth, 4),
+        "rss_growth_fit": round(fitted_growth(rss, warmup), 4),
+        "rss_mib_max_after_warmup": round(max(rss[warmup - 1 :], default=float("nan")), 1),
+        "heap_released": not keep_heap,
         "fds_after_warmup": marks.get("fds"),
         "fds_end": end["fds"],
         "threads_after_warmup": marks.get("threads"),
         "threads_end": end["threads"],
         "wall_s": round(time.perf_counter() - started, 1),
+        "load_average": [round(x, 2) for x in os.getloadavg()],
     }
+    return report, rss
 
 
 def main() -> None:
@@ -180,11 +229,30 @@ def main() -> None:
     parser.add_argument("--warmup", type=int, default=20)
     parser.add_argument("--turns", type=int, default=3)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--keep-heap",
+        action="store_true",
+        help="skip handing freed heap pages back between sessions",
+    )
+    parser.add_argument("--rss-csv", type=Path, help="write session,rss_mib per session here")
+    parser.add_argument("--plot", type=Path, help="plot resident memory per session to this PNG")
     args = parser.parse_args()
     if not 0 < args.warmup < args.sessions:
         parser.error("--warmup must be between 0 and --sessions")
     with tempfile.TemporaryDirectory(prefix="pepper-soak-") as tmp:
-        report = soak(args.sessions, args.warmup, args.seed, Path(tmp), args.turns)
+        report, rss = soak(
+            args.sessions, args.warmup, args.seed, Path(tmp), args.turns, args.keep_heap
+        )
+    if args.rss_csv is not None:
+        lines = ["session,rss_mib", *(f"{k},{v:.1f}" for k, v in enumerate(rss, 1))]
+        args.rss_csv.write_text("\n".join(lines) + "\n")
+    if args.plot is not None:
+        title = (
+            f"soak --sessions {args.sessions} --warmup {args.warmup} --seed {args.seed}"
+            f"{' --keep-heap' if args.keep_heap else ''}: fitted growth "
+            f"{report['rss_growth_fit']:+.1%}"
+        )
+        plot_rss(rss, args.warmup, args.plot, title)
     print(json.dumps(report, sort_keys=True))
 
 
