@@ -242,7 +242,7 @@ def model_card(meta: dict[str, Any], summary: dict[str, Any]) -> str:
         f"- coherence term: {term}",
         f"- steps: {summary['steps']} of batch {summary['batch']}, "
         f"{summary['seconds']:.0f} s this run",
-        f"- score (r + term) first/last: {summary['reward_first']:.3f} -> "
+        f"- score PPO maximised, first/last steps: {summary['reward_first']:.3f} -> "
         f"{summary['reward_last']:.3f}",
     ]
     if summary.get("psych_reward_last") is not None:
