@@ -31,6 +31,7 @@ from types import TracebackType
 import py_trees
 import rerun as rr
 import rerun.blueprint as rrb
+import rerun_bindings
 
 from hardware.world_snapshot import WorldSnapshot
 from pepper_app.affect_types import MODALITIES, FusedAffect
@@ -312,12 +313,21 @@ class Viz:
         )
 
     def close(self) -> None:
-        """Flush and close the recording (idempotent)."""
+        """Flush and close the recording and release its threads (idempotent).
+
+        The rerun SDK keeps every stream, with its two threads, in a process-wide
+        list until `rr.init` sweeps the ones nobody holds; a process that records
+        session after session (`run --sessions`) never calls it, so the stream is
+        dropped here and the sweep run, or each recording would leave its threads
+        and buffers behind for the life of the process.
+        """
         if self._rec is None:
             return
         rec, self._rec = self._rec, None
         rec.flush()
         rec.disconnect()
+        del rec
+        rerun_bindings.flush_and_cleanup_orphaned_recordings()
 
     def __enter__(self) -> Viz:
         return self

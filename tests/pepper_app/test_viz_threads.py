@@ -1,0 +1,36 @@
+"""A process that records session after session does not keep each recording's threads."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import rerun as rr
+
+from pepper_app.viz import Viz
+
+RECORDINGS = 6
+# rerun 0.41 keeps the in-memory blueprint stream that `send_blueprint` makes
+# (two threads) whatever the caller does; the recording's own two are released.
+BLUEPRINT_THREADS = 2
+
+
+def _os_threads() -> int:
+    return len(os.listdir("/proc/self/task"))
+
+
+def _record(path: Path) -> None:
+    with Viz(path, recording_id=path.stem) as viz:
+        assert viz._rec is not None
+        for i in range(20):
+            viz._rec.log("x", rr.Scalars([float(i)]))
+
+
+def test_closed_recordings_release_their_stream_threads(tmp_path: Path) -> None:
+    _record(tmp_path / "first.rrd")
+    before = _os_threads()
+    for k in range(RECORDINGS):
+        _record(tmp_path / f"r{k}.rrd")
+    grew = _os_threads() - before
+    assert grew <= RECORDINGS * BLUEPRINT_THREADS, f"{grew} threads left by {RECORDINGS} recordings"
+    assert all((tmp_path / f"r{k}.rrd").stat().st_size > 0 for k in range(RECORDINGS))
