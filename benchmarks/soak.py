@@ -12,13 +12,15 @@ its user id, so adapters grow across visits) and one random fault per session:
   - bad_tablet: malformed tablet answers arrive during the session
 Between sessions the C heap's freed pages are handed back, as the lobby does
 (`pepper_app.heap`); `--keep-heap` skips that, to see glibc's creep.
+`--record` gives every session its rerun recording, as `run --sessions` does.
 Reports sessions, turns, faults by kind, end reasons, exceptions escaped, turns
 lost (summaries vs database rows), resident memory after warm-up and at the
-end, open file descriptors and threads after warm-up and at the end. Resident
-memory is sampled after every session: `rss_growth` compares the two samples,
-`rss_growth_fit` is the least-squares line through the samples after warm-up
-(its rise over those sessions over the warm-up sample), which one noisy sample
-cannot swing; `--rss-csv` and `--plot` write the samples.
+end, open file descriptors and threads (Python's, and the OS's) after warm-up
+and at the end. Resident memory is sampled after every session: `rss_growth`
+compares the two samples, `rss_growth_fit` is the least-squares line through
+the samples after warm-up (its rise over those sessions over the warm-up
+sample), which one noisy sample cannot swing; `--rss-csv` and `--plot` write
+the samples.
 
     python benchmarks/soak.py --sessions 200 --warmup 50 --seed 1 --plot soak-rss.png
 
@@ -62,6 +64,11 @@ def rss_mib() -> float:
 
 def open_fds() -> int:
     return len(os.listdir("/proc/self/fd"))
+
+
+def os_threads() -> int:
+    """Every thread of the process, native ones (zenoh, rerun, torch) included."""
+    return len(os.listdir("/proc/self/task"))
 
 
 def fitted_growth(rss: list[float], warmup: int) -> float:
@@ -121,7 +128,13 @@ def _prepare(fault: str, rng: random.Random) -> Any:
 
 
 def soak(
-    sessions: int, warmup: int, seed: int, work: Path, turns: int, keep_heap: bool = False
+    sessions: int,
+    warmup: int,
+    seed: int,
+    work: Path,
+    turns: int,
+    keep_heap: bool = False,
+    record: bool = False,
 ) -> tuple[dict[str, Any], list[float]]:
     from pepper_app.affect.factory import build_estimator, load_text_model
     from pepper_app.config import load_config
@@ -163,7 +176,8 @@ def soak(
             overrides |= {"leave_after_s": rng.uniform(12, 30)}
         elif fault == "deadline_miss":
             config = replace(config, policy=replace(config.policy, deadline_ms=1.0))
-        options = LaunchOptions(backend="sim", robot_overrides=overrides, record=NO_RECORD, db=db)
+        recording = work / f"session-{k:03d}.rrd" if record else NO_RECORD
+        options = LaunchOptions(backend="sim", robot_overrides=overrides, record=recording, db=db)
         try:
             summary = run_session(
                 config,
@@ -183,7 +197,12 @@ def soak(
         summaries.append(summary)
         reasons[summary.end_reason] += 1
         if k + 1 == warmup:
-            marks = {"rss_mib": rss_mib(), "fds": open_fds(), "threads": threading.active_count()}
+            marks = {
+                "rss_mib": rss_mib(),
+                "fds": open_fds(),
+                "threads": threading.active_count(),
+                "os_threads": os_threads(),
+            }
         if (k + 1) % 10 == 0:
             print(
                 f"{k + 1:4d} sessions  rss {rss_mib():7.1f} MiB  fds {open_fds():3d}  "
@@ -195,7 +214,12 @@ def soak(
     integrity = conn.execute("PRAGMA integrity_check").fetchone()[0]
     conn.close()
     lost = sum(max(0, s.turns - stored.get(s.session_id, 0)) for s in summaries)
-    end = {"rss_mib": rss_mib(), "fds": open_fds(), "threads": threading.active_count()}
+    end = {
+        "rss_mib": rss_mib(),
+        "fds": open_fds(),
+        "threads": threading.active_count(),
+        "os_threads": os_threads(),
+    }
     growth = (end["rss_mib"] - marks["rss_mib"]) / marks["rss_mib"] if marks else float("nan")
     report = {
         "sessions": len(summaries),
@@ -213,10 +237,13 @@ def soak(
         "rss_growth_fit": round(fitted_growth(rss, warmup), 4),
         "rss_mib_max_after_warmup": round(max(rss[warmup - 1 :], default=float("nan")), 1),
         "heap_released": not keep_heap,
+        "recorded": record,
         "fds_after_warmup": marks.get("fds"),
         "fds_end": end["fds"],
         "threads_after_warmup": marks.get("threads"),
         "threads_end": end["threads"],
+        "os_threads_after_warmup": marks.get("os_threads"),
+        "os_threads_end": end["os_threads"],
         "wall_s": round(time.perf_counter() - started, 1),
         "load_average": [round(x, 2) for x in os.getloadavg()],
     }
@@ -234,6 +261,7 @@ def main() -> None:
         action="store_true",
         help="skip handing freed heap pages back between sessions",
     )
+    parser.add_argument("--record", action="store_true", help="a rerun recording per session")
     parser.add_argument("--rss-csv", type=Path, help="write session,rss_mib per session here")
     parser.add_argument("--plot", type=Path, help="plot resident memory per session to this PNG")
     args = parser.parse_args()
@@ -241,7 +269,13 @@ def main() -> None:
         parser.error("--warmup must be between 0 and --sessions")
     with tempfile.TemporaryDirectory(prefix="pepper-soak-") as tmp:
         report, rss = soak(
-            args.sessions, args.warmup, args.seed, Path(tmp), args.turns, args.keep_heap
+            args.sessions,
+            args.warmup,
+            args.seed,
+            Path(tmp),
+            args.turns,
+            keep_heap=args.keep_heap,
+            record=args.record,
         )
     if args.rss_csv is not None:
         lines = ["session,rss_mib", *(f"{k},{v:.1f}" for k, v in enumerate(rss, 1))]
