@@ -9,7 +9,8 @@ top of its heap, and a few allocations made mid-session outlive it (a user's
 optimiser moments restored on the worker thread, the learner built on first
 use, say), so the heap cannot shrink below them: the pages freed underneath stay
 resident, and which pages are pinned moves from session to session, so the
-resident size creeps up by the session although the memory in use stays flat.
+resident size climbs for the first sessions and then swings by tens of MiB from
+one session to the next, although the memory in use stays flat.
 `malloc_trim(0)` walks every arena and gives back every whole free page,
 wherever it lies; between sessions (the robot waiting for the next person) it
 costs milliseconds and nothing is lost, as glibc maps pages again on demand.
