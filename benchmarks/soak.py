@@ -10,8 +10,9 @@ its user id, so adapters grow across visits) and one random fault per session:
   - look_away: the person is unseen for less than the grace (must resume)
   - deadline_miss: the policy deadline is 1 ms for the session (fallbacks)
   - bad_tablet: malformed tablet answers arrive during the session
-Between sessions the C heap's freed pages are handed back, as the lobby does
-(`pepper_app.heap`); `--keep-heap` skips that, to see glibc's creep.
+Between sessions the finished session's objects are collected and the C heap's
+freed pages handed back, as the lobby does (`pepper_app.heap`); `--keep-heap`
+skips both, to see what glibc and the garbage collector keep.
 `--record` gives every session its rerun recording, as `run --sessions` does.
 Reports sessions, turns, faults by kind, end reasons, exceptions escaped, turns
 lost (summaries vs database rows), resident memory after warm-up and at the
@@ -138,7 +139,7 @@ def soak(
 ) -> tuple[dict[str, Any], list[float]]:
     from pepper_app.affect.factory import build_estimator, load_text_model
     from pepper_app.config import load_config
-    from pepper_app.heap import release_free_heap
+    from pepper_app.heap import release_session_memory
     from pepper_app.launch import NO_RECORD, LaunchOptions, _text_model, run_session
     from pepper_app.policy.factory import build_policy
     from sim.personas import PERSONAS
@@ -192,7 +193,7 @@ def soak(
             continue
         finally:
             if not keep_heap:
-                release_free_heap()
+                release_session_memory()
             rss.append(rss_mib())
         summaries.append(summary)
         reasons[summary.end_reason] += 1
@@ -259,7 +260,7 @@ def main() -> None:
     parser.add_argument(
         "--keep-heap",
         action="store_true",
-        help="skip handing freed heap pages back between sessions",
+        help="skip collecting and handing freed heap back between sessions",
     )
     parser.add_argument("--record", action="store_true", help="a rerun recording per session")
     parser.add_argument("--rss-csv", type=Path, help="write session,rss_mib per session here")

@@ -1,4 +1,4 @@
-"""Hand the C heap's freed pages back to the system between sessions (glibc `malloc_trim`).
+"""Free a finished session's memory and hand the C heap's freed pages back to the system.
 
 One process running conversation after conversation (`run --sessions`, the soak
 benchmark) allocates and frees hundreds of MiB per session outside Python's
@@ -15,13 +15,22 @@ one session to the next, although the memory in use stays flat.
 wherever it lies; between sessions (the robot waiting for the next person) it
 costs milliseconds and nothing is lost, as glibc maps pages again on demand.
 
-Where the C library has no `malloc_trim` (musl, macOS) this does nothing.
+A session also ends as a few thousand objects in reference cycles (the tree's
+parent links, the runtime and the leaves' services). They lived the whole
+session, so they sit in the oldest garbage-collector generation, which Python
+collects only once the objects that reached it since the last full collection
+number a quarter of all long-lived ones: in a process holding the models that is
+hundreds of sessions away. `release_session_memory` collects them first, then
+trims, so their pages go back too.
+
+Where the C library has no `malloc_trim` (musl, macOS) only the collection runs.
 """
 
 from __future__ import annotations
 
 import ctypes
 import functools
+import gc
 from collections.abc import Callable
 
 
@@ -52,3 +61,17 @@ def release_free_heap() -> bool:
     """
     trim = _malloc_trim()
     return bool(trim(0)) if trim is not None else False
+
+
+def release_session_memory() -> bool:
+    """A full garbage collection, then `release_free_heap`: call it between sessions.
+
+    Takes as long as a full collection of the process (a fraction of a second with
+    the models loaded); call it on the thread that ran the session, once that
+    session is closed.
+
+    Returns:
+        What `release_free_heap` returned.
+    """
+    gc.collect()
+    return release_free_heap()

@@ -6,9 +6,9 @@ from one visitor to the next) and then runs `launch.run_session` again and
 again: wait for someone, converse, farewell, wait for the next person. Each
 session is its own row set in the store and its own recording (a given
 `--record` path gets a `-NNN` suffix per session). On the simulator each session
-gets the next seed, so visitors differ. Between sessions the C heap's freed
-pages are handed back (`pepper_app.heap`), so resident memory stays flat over a
-day instead of creeping up by the session.
+gets the next seed, so visitors differ. Between sessions the finished session's
+objects are collected and the C heap's freed pages handed back
+(`pepper_app.heap`), so resident memory stays flat over a day.
 
 Ctrl-C: during a session the runtime closes that session's record as
 `interrupted` and the launcher leaves the robot safe (speech stopped, LEDs reset,
@@ -31,7 +31,7 @@ from typing import Any, TextIO
 from pepper_app.affect.base import AffectEstimator
 from pepper_app.config import AppConfig
 from pepper_app.errors import PepperAppError
-from pepper_app.heap import release_free_heap
+from pepper_app.heap import release_session_memory
 from pepper_app.launch import (
     NO_RECORD,
     LaunchOptions,
@@ -151,7 +151,7 @@ def run_sessions(
                 estimator=estimator_factory() if estimator_factory is not None else None,
                 policy=policy,
             )
-            release_free_heap()
+            release_session_memory()
             summary.sessions.append(result)
             if on_session is not None:
                 on_session(result)

@@ -15,12 +15,13 @@ import pepper_app.lobby as lobby
 from pepper_app.affect.config import AffectConfig
 from pepper_app.config import AppConfig, RuntimeConfig, load_config
 from pepper_app.dialogue import PolicyContext
-from pepper_app.heap import _malloc_trim, release_free_heap
+from pepper_app.heap import _malloc_trim, release_free_heap, release_session_memory
 from pepper_app.launch import NO_RECORD, LaunchOptions
 from pepper_app.policy.config import PolicyConfig
 from pepper_app.policy.factory import build_policy
 from pepper_app.policy.gpt import GptPolicy
 from pepper_app.policy.online import MIN_SAMPLES
+from pepper_app.runner import SessionSummary
 
 MIB = 1 << 20
 BUFFER = 16  # OnlineLearner's default replay buffer
@@ -55,27 +56,33 @@ def test_release_gives_back_the_pages_freed_below_a_live_allocation() -> None:
     assert len(kept) == 81
 
 
-def test_the_lobby_hands_freed_heap_back_after_every_session(
+def test_the_lobby_collects_each_session_and_hands_its_heap_back(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     events: list[str] = []
+    left: list[int] = []
 
     def release() -> bool:
         events.append("release")
-        return release_free_heap()
+        return release_session_memory()
 
-    monkeypatch.setattr(lobby, "release_free_heap", release)
+    def ended(summary: SessionSummary) -> None:
+        events.append(f"ended {summary.seed}")
+        # What a session leaves in reference cycles (its tree, runtime, leaves) is
+        # about 1,900 objects; the lobby must already have collected it.
+        left.append(gc.collect())
+
+    monkeypatch.setattr(lobby, "release_session_memory", release)
     config = AppConfig(
         runtime=RuntimeConfig(turns=1, seed=3),
         policy=PolicyConfig(kind="rules"),
         affect=AffectConfig(modalities=("face", "body")),
     )
     options = LaunchOptions(backend="sim", record=NO_RECORD, db=tmp_path / "s.sqlite")
-    done = lobby.run_sessions(
-        config, options, 3, out=None, on_session=lambda s: events.append(f"ended {s.seed}")
-    )
+    done = lobby.run_sessions(config, options, 3, out=None, on_session=ended)
     assert [s.status for s in done.sessions] == ["completed"] * 3
     assert events == ["release", "ended 3", "release", "ended 4", "release", "ended 5"]
+    assert max(left) < 100, f"objects in cycles left after each session: {left}"
 
 
 def _live() -> tuple[int, int, int]:
