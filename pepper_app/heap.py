@@ -15,12 +15,14 @@ one session to the next, although the memory in use stays flat.
 wherever it lies; between sessions (the robot waiting for the next person) it
 costs milliseconds and nothing is lost, as glibc maps pages again on demand.
 
-A session also ends as a few thousand objects in reference cycles (the tree's
-parent links, the runtime and the leaves' services). They lived the whole
-session, so they sit in the oldest garbage-collector generation, which Python
+A session also ends as a few thousand objects in reference cycles (the
+simulated world and its utterances, the tree's blackboard clients, the
+session's affect estimator with the torch parameters of its fusion networks).
+They lived the whole session, so they sit in the oldest garbage-collector
+generation, which Python
 collects only once the objects that reached it since the last full collection
 number a quarter of all long-lived ones: in a process holding the models that is
-hundreds of sessions away. `release_session_memory` collects them first, then
+dozens of sessions away. `release_session_memory` collects them first, then
 trims, so their pages go back too.
 
 Where the C library has no `malloc_trim` (musl, macOS) only the collection runs.
