@@ -345,9 +345,18 @@ class Runtime:
                     paused.pop(watch.name, None)
 
     def sleep(self, tick_started_wall: float) -> None:
-        """Wait out the tick period: all of it on a virtual clock, the rest on a real one."""
+        """Wait out the tick period: all of it on a virtual clock, the rest on a real one.
+
+        While a watched link is away, a virtual clock is paced to the wall clock
+        as well: the wait for a real process is counted in wall seconds, and a
+        paused tree ticks so fast that the session would otherwise reach
+        `max_session_s` on its own clock before the link had a second to return.
+        """
         if isinstance(self.clock, VirtualClock):
             self.clock.sleep(self._period)
+            if any(watch.away for watch in self.links):
+                spent = time.perf_counter() - tick_started_wall
+                time.sleep(max(0.0, self._period - spent))
         else:
             spent = time.perf_counter() - tick_started_wall
             self.clock.sleep(max(0.0, self._period - spent))
