@@ -41,7 +41,7 @@ from pepper_app.launch import (
     uses_configured_policy,
 )
 from pepper_app.policy.base import Policy
-from pepper_app.runner import SessionSummary
+from pepper_app.runner import Runtime, SessionSummary
 from pepper_app.treeloader import load_tree
 
 SEED_LIMIT = 2**32
@@ -142,6 +142,9 @@ def run_sessions(
     previous = _watch_sigint(interrupt)
     try:
         while count == 0 or k < count:
+            if interrupt.is_set():
+                summary.interrupted = True
+                break
             seed = None if base_seed is None else (int(base_seed) + k) % SEED_LIMIT
             session_config = config.with_runtime(seed=(rt.seed + k) % SEED_LIMIT)
             result = run_session(
@@ -150,6 +153,7 @@ def run_sessions(
                 out=out,
                 estimator=estimator_factory() if estimator_factory is not None else None,
                 policy=policy,
+                prepare=lambda runtime: runtime.on_tick(_stop_when(interrupt)),
             )
             release_session_memory()
             summary.sessions.append(result)
@@ -171,8 +175,24 @@ def run_sessions(
     return summary
 
 
+def _stop_when(interrupt: threading.Event) -> Callable[[Runtime], None]:
+    """A tick callback that raises KeyboardInterrupt on the tick thread once Ctrl-C came."""
+
+    def check(runtime: Runtime) -> None:
+        if interrupt.is_set():
+            raise KeyboardInterrupt
+
+    return check
+
+
 def _watch_sigint(interrupt: threading.Event) -> Any:
-    """Note every Ctrl-C in `interrupt`, then raise KeyboardInterrupt as usual.
+    """Note a first Ctrl-C in `interrupt`; a second one raises KeyboardInterrupt at once.
+
+    The first Ctrl-C is acted on between ticks (`_stop_when`) and between
+    sessions, not where the signal lands: raised inside a weakref or finaliser
+    callback (the collector runs them, and `release_session_memory` collects
+    after every session) Python prints the KeyboardInterrupt as ignored and the
+    run would go on. A second Ctrl-C is for a run that does not stop.
 
     Returns the previous handler to restore, or None where nothing is changed: off
     the main thread (handlers cannot be installed there) or where Ctrl-C is not
@@ -184,7 +204,8 @@ def _watch_sigint(interrupt: threading.Event) -> Any:
         return None
 
     def on_sigint(signum: int, frame: Any) -> None:
+        if interrupt.is_set():
+            raise KeyboardInterrupt
         interrupt.set()
-        raise KeyboardInterrupt
 
     return signal.signal(signal.SIGINT, on_sigint)
