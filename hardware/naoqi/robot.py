@@ -407,6 +407,7 @@ class NaoqiRobot(Robot):
         self._start_listening(words)
 
     def _start_listening(self, words: tuple[str, ...] | None) -> None:
+        self._await_listening_services(free=words is None and self._stt is not None)
         if words is None and self._capabilities.free_speech:
             with self._lock:
                 self._free_speech, self._listening = True, None
@@ -425,6 +426,29 @@ class NaoqiRobot(Robot):
         if not subscribed:
             self._conn.call(asr, "subscribe", SUBSCRIBER)
         self._conn.call(asr, "pause", False)
+
+    def _await_listening_services(self, *, free: bool) -> None:
+        """Give a robot that has just (re)started time to register its listening services.
+
+        NAOqi registers its services one by one as it boots, so a session that
+        reconnects to a restarting robot can see ALTextToSpeech before
+        ALAudioDevice or ALSpeechRecognition; taking them as absent would end
+        the conversation as a robot error. Within `connect_timeout_s` of the
+        connection, the calling thread waits for the service the listening
+        needs (ALAudioDevice for free speech, else ALSpeechRecognition); later,
+        a missing one is missing.
+        """
+        since = self._conn.last_connected_at
+        if since is None:
+            return
+        deadline = since + self.config.connect_timeout_s
+
+        def ready() -> bool:
+            caps = self._capabilities
+            return caps.free_speech if free else caps.speech_recognition
+
+        while not ready() and time.monotonic() < deadline:
+            time.sleep(0.05)
 
     def _subscribe_audio(self) -> None:
         """Subscribe remote audio, idempotently, retrying for `audio_subscribe_timeout_s`.
