@@ -19,6 +19,7 @@ leak into another's model.
 
 from __future__ import annotations
 
+import copy
 import json
 import logging
 import math
@@ -27,7 +28,6 @@ from pathlib import Path
 from typing import Any, Literal
 
 import torch
-from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 from torch import nn
 
@@ -216,7 +216,13 @@ class OnlineLearner:
         write_text(path / META_FILE, json.dumps(meta))
 
     def load(self, path: Path) -> None:
-        """Restore a user's adapter saved by `save`; DataError if absent or incompatible."""
+        """Restore a user's adapter saved by `save`; DataError if absent, damaged or incompatible.
+
+        Everything is read and checked before anything changes: a refused
+        adapter (truncated, bit-flipped, another model's, non-finite weights)
+        leaves the learner as it was, so the caller can go on with the base
+        model or stop with the error.
+        """
         path = Path(path)
         missing = [f for f in (WEIGHTS_FILE, STATE_FILE, META_FILE) if not (path / f).is_file()]
         if missing:
@@ -225,21 +231,58 @@ class OnlineLearner:
             meta = json.loads((path / META_FILE).read_text())
             weights = load_file(str(path / WEIGHTS_FILE))
             state = torch.load(path / STATE_FILE, weights_only=True)
-        except (OSError, ValueError, RuntimeError, SafetensorError) as exc:
-            raise DataError(f"{path}: unreadable user adapter ({exc})") from exc
+        except Exception as exc:  # a damaged pickle fails in any of the unpickler's ways
+            reason = f"{type(exc).__name__}: {exc}"
+            raise DataError(f"{path}: unreadable user adapter ({reason})") from exc
+        if not isinstance(meta, dict):
+            raise DataError(f"{path}/{META_FILE}: expected a JSON object")
         if meta.get("version") != ADAPTER_VERSION or meta.get("mode") != self.mode:
             raise DataError(
                 f"{path}: adapter version {meta.get('version')} mode {meta.get('mode')!r}; "
                 f"expected version {ADAPTER_VERSION} mode {self.mode!r} (same base model)"
             )
+        buffer = _buffer_from_meta(meta.get("buffer"), path / META_FILE)
         params = self._trainable()
         if set(weights) != set(params) or any(
             weights[n].shape != p.shape for n, p in params.items()
         ):
             raise DataError(f"{path}: adapter weights do not fit this model (another base LM?)")
-        with torch.no_grad():
-            for name, p in params.items():
-                p.copy_(weights[name].to(p.device, p.dtype))
-        self.trainer.load_state_dict(state)
+        if not all(bool(torch.isfinite(w).all()) for w in weights.values()):
+            raise DataError(f"{path}/{WEIGHTS_FILE}: non-finite adapter weights (damaged file)")
+        before_params = {n: p.detach().clone() for n, p in params.items()}
+        before_state = copy.deepcopy(self.trainer.state_dict())
+        try:
+            with torch.no_grad():
+                for name, p in params.items():
+                    p.copy_(weights[name].to(p.device, p.dtype))
+            self.trainer.load_state_dict(state)
+        except Exception as exc:  # any shape of a damaged state dict
+            with torch.no_grad():
+                for name, p in params.items():
+                    p.copy_(before_params[name])
+            self.trainer.load_state_dict(before_state)
+            raise DataError(
+                f"{path}/{STATE_FILE}: learner state does not fit ({type(exc).__name__}: {exc})"
+            ) from exc
         self.buffer.clear()
-        self.buffer.extend((str(q), str(r), float(s)) for q, r, s in meta["buffer"])
+        self.buffer.extend(buffer)
+
+
+def _buffer_from_meta(value: Any, where: Path) -> list[tuple[str, str, float]]:
+    """The saved replay buffer: a list of [query, response, finite score] triples."""
+    if not isinstance(value, list):
+        raise DataError(f"{where}: 'buffer' must be a list of [query, response, score]")
+    out: list[tuple[str, str, float]] = []
+    for k, item in enumerate(value):
+        if (
+            not isinstance(item, list)
+            or len(item) != 3
+            or not isinstance(item[0], str)
+            or not isinstance(item[1], str)
+            or isinstance(item[2], bool)
+            or not isinstance(item[2], int | float)
+            or not math.isfinite(item[2])
+        ):
+            raise DataError(f"{where}: buffer[{k}] must be [query, response, finite score]")
+        out.append((item[0], item[1], float(item[2])))
+    return out

@@ -10,8 +10,10 @@ moderate so the whole file runs in well under a minute on a busy CI machine;
 from __future__ import annotations
 
 import contextlib
+import copy
 import dataclasses
 import io
+import json
 import math
 import os
 import random
@@ -40,6 +42,7 @@ from pepper_app.events import (
     SpeechDone,
     TabletInput,
 )
+from pepper_app.policy.online import META_FILE, MIN_SAMPLES, STATE_FILE, WEIGHTS_FILE, OnlineLearner
 from pepper_app.policy.preference import PREFERENCE_FILE, PreferenceModel
 from pepper_app.treeloader import TreeError, load_tree
 from trees import TREES_DIR
@@ -358,6 +361,123 @@ def test_preference_file_truncated_and_bit_flipped(
         return
     if model.ready:
         assert len(model.predict(["hello"])) == 1
+
+
+# -- per-user adapters ------------------------------------------------------------------
+
+ADAPTER_FILES = (WEIGHTS_FILE, STATE_FILE, META_FILE)
+ADAPTER_QUERY = "[topic: pets] [mood: joy]\nUser: I love my cat!\nRobot:"
+
+
+@pytest.fixture(scope="module")
+def adapter_learner(tiny_tokenizer: Any) -> Any:
+    """A tiny learner with a whole adapter saved (weights, optimiser state, buffer)."""
+    import torch
+    from transformers import GPT2Config, GPT2LMHeadModel
+
+    from pepper_app.policy.ppo import PPOConfig
+
+    torch.manual_seed(0)
+    config = GPT2Config(
+        n_layer=1,
+        n_embd=32,
+        n_head=2,
+        n_positions=64,
+        vocab_size=len(tiny_tokenizer),
+        bos_token_id=tiny_tokenizer.eos_token_id,
+        eos_token_id=tiny_tokenizer.eos_token_id,
+    )
+    policy = GPT2LMHeadModel(config).eval()
+    ppo = PPOConfig.online(learning_rate=1e-3, ppo_epochs=1, seed=0)
+    learner = OnlineLearner(policy, copy.deepcopy(policy), tiny_tokenizer, config=ppo)
+    for k in range(MIN_SAMPLES):
+        learner.step(ADAPTER_QUERY, "a cat." if k % 2 else "a dog!", 0.5 - k / 8)
+    return learner
+
+
+@pytest.fixture(scope="module")
+def saved_adapter(adapter_learner: Any, tmp_path_factory: Any) -> Path:
+    directory = tmp_path_factory.mktemp("adapter")
+    adapter_learner.save(directory)
+    return directory
+
+
+def _params(learner: Any) -> dict[str, Any]:
+    return {n: p.detach().clone() for n, p in learner.model.named_parameters()}
+
+
+@given(
+    st.sampled_from(ADAPTER_FILES),
+    st.integers(0, 1_000_000),
+    st.lists(st.tuples(st.integers(0, 10**7), st.integers(0, 7)), max_size=6),
+)
+def test_user_adapter_truncated_and_bit_flipped(
+    adapter_learner: Any,
+    saved_adapter: Path,
+    tmp_path_factory: Any,
+    name: str,
+    cut: int,
+    flips: list[tuple[int, int]],
+) -> None:
+    import torch
+
+    directory = tmp_path_factory.mktemp("u")
+    for other in ADAPTER_FILES:
+        shutil.copy(saved_adapter / other, directory / other)
+    raw = bytearray((saved_adapter / name).read_bytes())
+    if cut < len(raw):
+        raw = raw[:cut]
+    for pos, bit in flips:
+        if raw:
+            raw[pos % len(raw)] ^= 1 << bit
+    (directory / name).write_bytes(bytes(raw))
+    adapter_learner.reset()
+    before = _params(adapter_learner)
+    try:
+        adapter_learner.load(directory)
+    except DataError as exc:
+        assert str(directory) in str(exc)
+        after = _params(adapter_learner)
+        assert all(torch.equal(before[k], after[k]) for k in before), (
+            "a refused load changed the model"
+        )
+        return
+    for p in adapter_learner.model.parameters():
+        assert torch.isfinite(p).all()
+    adapter_learner.step(ADAPTER_QUERY, "a cat.", 0.5)
+
+
+@given(
+    st.recursive(
+        st.one_of(st.none(), st.booleans(), st.integers(), st.floats(), st.text(max_size=6)),
+        lambda inner: st.one_of(
+            st.lists(inner, max_size=4), st.dictionaries(st.text(max_size=6), inner, max_size=4)
+        ),
+        max_leaves=12,
+    )
+)
+@example({"version": 2, "mode": "full", "buffer": [["q", "r"]]})
+@example({"version": 2, "mode": "full", "buffer": [["q", "r", "nan"]]})
+@example({"version": 2, "mode": "full", "buffer": 5})
+@example({"version": 2, "mode": "full"})
+def test_user_adapter_meta_of_any_json_shape(
+    adapter_learner: Any,
+    saved_adapter: Path,
+    tmp_path_factory: Any,
+    meta: Any,
+) -> None:
+    directory = tmp_path_factory.mktemp("u")
+    for other in ADAPTER_FILES:
+        shutil.copy(saved_adapter / other, directory / other)
+    (directory / META_FILE).write_text(json.dumps(meta))
+    adapter_learner.reset()
+    try:
+        adapter_learner.load(directory)
+    except DataError as exc:
+        assert str(directory) in str(exc)
+        assert len(adapter_learner.buffer) == 0
+        return
+    assert all(math.isfinite(score) for _, _, score in adapter_learner.buffer)
 
 
 # -- NAOqi ALMemory payloads -------------------------------------------------------------
