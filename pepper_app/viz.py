@@ -145,7 +145,7 @@ class Viz:
                 raise VizError(f"--viewer: cannot start the rerun viewer ({exc})") from exc
             sinks.append(rr.GrpcSink())
         rec.set_sinks(*sinks)
-        rec.send_blueprint(blueprint())
+        _send_blueprint(rec, application_id)
         self._rec = rec
 
     def set_time(self, t: float, tick: int) -> None:
@@ -339,6 +339,31 @@ class Viz:
         tb: TracebackType | None,
     ) -> None:
         self.close()
+
+
+def _send_blueprint(rec: rr.RecordingStream, application_id: str) -> None:
+    """Send `blueprint()` to `rec`, then close the stream it was built in.
+
+    `RecordingStream.send_blueprint` builds the blueprint in a stream of its
+    own (two threads) that it never closes: a process recording session after
+    session (`run --sessions`) would keep two threads per recording. This does
+    what rerun 0.41's `send_blueprint` does (the SDK is pinned to 0.41) and
+    disconnects that stream once its storage is sent.
+    """
+    stream = rr.RecordingStream._from_native(
+        rerun_bindings.new_blueprint(
+            application_id=application_id,
+            make_default=False,
+            make_thread_default=False,
+            default_enabled=True,
+        )
+    )
+    stream.set_time("blueprint", sequence=0)
+    blueprint()._log_to_stream(stream)
+    memory = stream.memory_recording()
+    rerun_bindings.send_blueprint(memory.storage, True, True, recording=rec.to_native())
+    stream.disconnect()
+    del memory, stream
 
 
 def _heading(x: float, y: float, heading: float, length: float = 0.5) -> list[tuple[float, float]]:

@@ -10,9 +10,6 @@ import rerun as rr
 from pepper_app.viz import Viz
 
 RECORDINGS = 6
-# rerun 0.41 keeps the in-memory blueprint stream that `send_blueprint` makes
-# (two threads) whatever the caller does; the recording's own two are released.
-BLUEPRINT_THREADS = 2
 
 
 def _os_threads() -> int:
@@ -32,5 +29,5 @@ def test_closed_recordings_release_their_stream_threads(tmp_path: Path) -> None:
     for k in range(RECORDINGS):
         _record(tmp_path / f"r{k}.rrd")
     grew = _os_threads() - before
-    assert grew <= RECORDINGS * BLUEPRINT_THREADS, f"{grew} threads left by {RECORDINGS} recordings"
+    assert grew <= 0, f"{grew} threads left by {RECORDINGS} recordings"
     assert all((tmp_path / f"r{k}.rrd").stat().st_size > 0 for k in range(RECORDINGS))
