@@ -4,6 +4,7 @@ tiny byte-level tokenizer trained here (nothing downloaded)."""
 
 from __future__ import annotations
 
+import os
 import random
 import signal
 from collections.abc import Callable
@@ -11,6 +12,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, settings
 
 from pepper_app.clock import VirtualClock
 
@@ -26,6 +28,24 @@ TOKENIZER_TEXT = [
     "Robot: Do you have a pet? User: a cat and a dog, and a fish.",
     "Robot: I am sorry to hear that. User: thanks, it was a hard week.",
 ]
+
+
+# Hypothesis profiles for the fuzz tests: "ci" (moderate, derandomized, a deadline per
+# example) unless HYPOTHESIS_PROFILE=soak asks for ten times more, with random seeds.
+settings.register_profile(
+    "ci",
+    max_examples=60,
+    deadline=2000,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture],
+    derandomize=True,
+)
+settings.register_profile(
+    "soak",
+    max_examples=600,
+    deadline=5000,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture],
+)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 
 
 @pytest.fixture

@@ -15,7 +15,6 @@ import dataclasses
 import io
 import json
 import math
-import os
 import random
 import shutil
 import tomllib
@@ -26,7 +25,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, assume, example, given, settings
+from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 
 from hardware.naoqi import payloads
@@ -46,22 +45,6 @@ from pepper_app.policy.online import META_FILE, MIN_SAMPLES, STATE_FILE, WEIGHTS
 from pepper_app.policy.preference import PREFERENCE_FILE, PreferenceModel
 from pepper_app.treeloader import TreeError, load_tree
 from trees import TREES_DIR
-
-settings.register_profile(
-    "ci",
-    max_examples=60,
-    deadline=2000,
-    suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture],
-    derandomize=True,
-)
-settings.register_profile(
-    "soak",
-    max_examples=600,
-    deadline=5000,
-    suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture],
-)
-settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
-
 
 # -- the bus codec ------------------------------------------------------------------
 

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import socket
 import time
 from collections.abc import Iterator
@@ -26,7 +25,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from hypothesis import HealthCheck, example, given, settings
+from hypothesis import example, given
 from hypothesis import strategies as st
 
 from pepper_app.errors import DataError, PepperAppError, UsageError
@@ -35,21 +34,6 @@ from pepper_app.study.design import ASSIGNMENT_FILE, STUDY_FILE, Study, load_stu
 from pepper_app.study.questionnaires import load_file
 from pepper_app.study.runner import tablet_settings
 from pepper_app.study.server import MAX_BODY, TabletServer
-
-settings.register_profile(
-    "ci",
-    max_examples=60,
-    deadline=2000,
-    suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture],
-    derandomize=True,
-)
-settings.register_profile(
-    "soak",
-    max_examples=600,
-    deadline=5000,
-    suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture],
-)
-settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 
 CASE_LIMIT_S = 4.0
 """No case may take longer (the server's read timeout is 0.5 s here)."""
