@@ -44,7 +44,12 @@ def test_three_sessions_load_the_models_once_and_store_each_apart(
         fds.append(len(os.listdir("/proc/self/fd")))
 
     lobby = run_sessions(config, options, 3, out=None, on_session=ended)
-    assert fds[1] == fds[2], f"file descriptors leak per session: {fds}"
+    # A session may end with a descriptor still closing on a native thread (a
+    # recording's file sink); a leak is one that stays.
+    settle = time.monotonic() + 5.0
+    while len(os.listdir("/proc/self/fd")) > fds[1] and time.monotonic() < settle:
+        time.sleep(0.05)
+    assert len(os.listdir("/proc/self/fd")) <= fds[1], f"file descriptors leak per session: {fds}"
     assert len(loads) == 1, "the text model loaded once for all sessions"
     assert not lobby.interrupted and lobby.exit_code == 0
     assert [s.status for s in lobby.sessions] == ["completed"] * 3

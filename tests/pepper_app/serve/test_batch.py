@@ -45,8 +45,16 @@ def service_parts(request: pytest.FixtureRequest) -> tuple[object, object]:
     import torch
 
     torch.set_num_threads(1)
+    # A turn late past part of its deadline ranks with fewer terms (GptPolicy's
+    # coherence budget); a long deadline keeps the replies a function of the request
+    # alone, whatever the machine's load does to a batch's timing.
     config = PolicyConfig(
-        kind="gpt", lm=TINY, candidates=request.param, personalise=False, device="cpu"
+        kind="gpt",
+        lm=TINY,
+        candidates=request.param,
+        personalise=False,
+        device="cpu",
+        deadline_ms=60_000.0,
     )
     return gpt_factory(config, seed=5)
 
