@@ -504,7 +504,8 @@ class Runtime:
             self._ensure_record()
         user = self.conversation.user_id
         for note in notes:
-            self.printer.note(note, user)
+            if not isinstance(note, TurnCompleted):
+                self.printer.note(note, user)
             if isinstance(note, Said):
                 speaker = self.robot.robot_id if note.speaker == "robot" else user
                 self.viz.log_transcript(speaker, note.text)
@@ -556,6 +557,8 @@ class Runtime:
             elif isinstance(note, TurnCompleted):
                 record = turn_record(note.turn)
                 self.store.add_turn(self.session_id, record)
+                # Printed once committed: a "stored" line is a promise that the turn is.
+                self.printer.note(note, user)
                 if note.turn.heard_confidence is not None:
                     heard = {
                         "turn": note.turn.index,
