@@ -1,6 +1,6 @@
 """Fixtures shared by every test package: a virtual clock, seeded randomness, a
-child process that takes SIGINT, the shipped text model (loaded once per run) and a
-tiny byte-level tokenizer trained here (nothing downloaded)."""
+child process that takes SIGINT, the shipped text model (loaded once per run), a
+tiny byte-level tokenizer trained here and tiny random GPT-2s on it (nothing downloaded)."""
 
 from __future__ import annotations
 
@@ -17,7 +17,7 @@ from hypothesis import HealthCheck, settings
 from pepper_app.clock import VirtualClock
 
 if TYPE_CHECKING:
-    from transformers import PreTrainedTokenizerFast
+    from transformers import GPT2LMHeadModel, PreTrainedTokenizerFast
 
     from pepper_app.affect.text import TextAffectModel
 
@@ -28,6 +28,8 @@ TOKENIZER_TEXT = [
     "Robot: Do you have a pet? User: a cat and a dog, and a fish.",
     "Robot: I am sorry to hear that. User: thanks, it was a hard week.",
 ]
+
+LMFactory = Callable[[int], tuple["GPT2LMHeadModel", "GPT2LMHeadModel"]]
 
 
 # Hypothesis profiles for the fuzz tests: "ci" (moderate, derandomized, a deadline per
@@ -99,3 +101,31 @@ def tiny_tokenizer() -> PreTrainedTokenizerFast:
     )
     tok.train_from_iterator(TOKENIZER_TEXT * 4, trainer=trainer)
     return PreTrainedTokenizerFast(tokenizer_object=tok, eos_token=EOS, bos_token=EOS)
+
+
+@pytest.fixture(scope="session")
+def tiny_lm(tiny_tokenizer: PreTrainedTokenizerFast) -> LMFactory:
+    """make(seed) -> (policy, reference): identical random tiny GPT-2s, fresh per call.
+
+    Random weights and a 2-layer, 64-wide trunk keep every PPO step to milliseconds.
+    """
+    import copy
+
+    import torch
+    from transformers import GPT2Config, GPT2LMHeadModel
+
+    def make(seed: int = 0) -> tuple[GPT2LMHeadModel, GPT2LMHeadModel]:
+        torch.manual_seed(seed)
+        config = GPT2Config(
+            n_layer=2,
+            n_embd=64,
+            n_head=2,
+            n_positions=128,
+            vocab_size=len(tiny_tokenizer),
+            bos_token_id=tiny_tokenizer.eos_token_id,
+            eos_token_id=tiny_tokenizer.eos_token_id,
+        )
+        policy = GPT2LMHeadModel(config).eval()
+        return policy, copy.deepcopy(policy)
+
+    return make

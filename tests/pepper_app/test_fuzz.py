@@ -10,7 +10,6 @@ moderate so the whole file runs in well under a minute on a busy CI machine;
 from __future__ import annotations
 
 import contextlib
-import copy
 import dataclasses
 import io
 import json
@@ -353,26 +352,13 @@ ADAPTER_QUERY = "[topic: pets] [mood: joy]\nUser: I love my cat!\nRobot:"
 
 
 @pytest.fixture(scope="module")
-def adapter_learner(tiny_tokenizer: Any) -> Any:
+def adapter_learner(tiny_lm: Any, tiny_tokenizer: Any) -> Any:
     """A tiny learner with a whole adapter saved (weights, optimiser state, buffer)."""
-    import torch
-    from transformers import GPT2Config, GPT2LMHeadModel
-
     from pepper_app.policy.ppo import PPOConfig
 
-    torch.manual_seed(0)
-    config = GPT2Config(
-        n_layer=1,
-        n_embd=32,
-        n_head=2,
-        n_positions=64,
-        vocab_size=len(tiny_tokenizer),
-        bos_token_id=tiny_tokenizer.eos_token_id,
-        eos_token_id=tiny_tokenizer.eos_token_id,
-    )
-    policy = GPT2LMHeadModel(config).eval()
+    policy, reference = tiny_lm(0)
     ppo = PPOConfig.online(learning_rate=1e-3, ppo_epochs=1, seed=0)
-    learner = OnlineLearner(policy, copy.deepcopy(policy), tiny_tokenizer, config=ppo)
+    learner = OnlineLearner(policy, reference, tiny_tokenizer, config=ppo)
     for k in range(MIN_SAMPLES):
         learner.step(ADAPTER_QUERY, "a cat." if k % 2 else "a dog!", 0.5 - k / 8)
     return learner
