@@ -24,6 +24,12 @@ W * (relevance * capped cos(user line, response) - congruence * [stance misfits
 the mood]), the parts weighted by `--coherence-relevance` and
 `--coherence-congruence`. The checkpoint records the weights, and `--resume`
 keeps them.
+
+`--ptx-coef G` (0 = off) mixes the pre-training loss into every PPO update
+(`pepper_app.policy.pretrain_mix`, "PPO-ptx"): G times the next-token loss on
+`--ptx-batch` examples of the shipped corpus's training split, which keeps the
+tuned policy's replies whole and fluent. The score PPO maximises is unchanged.
+The checkpoint records the mix, and `--resume` keeps it.
 """
 
 from __future__ import annotations
@@ -40,6 +46,7 @@ from pepper_app.errors import UsageError
 
 if TYPE_CHECKING:
     from pepper_app.policy.coherence_reward import CoherenceReward, CoherenceRewardConfig
+    from pepper_app.policy.pretrain_mix import PretrainMix, PretrainMixConfig
     from pepper_app.policy.reward import RewardModel
 
 PLOTTED = ("reward", "kl", "beta", "entropy", "value_loss")
@@ -89,6 +96,15 @@ def add_parser(sub: Any) -> None:
     parser.add_argument(
         "--coherence-congruence", type=float, default=1.0, help="congruence part of the term"
     )
+    parser.add_argument(
+        "--ptx-coef",
+        type=float,
+        default=0.0,
+        help="weight of the pre-training loss mixed into each update (0 = off; PPO-ptx)",
+    )
+    parser.add_argument(
+        "--ptx-batch", type=int, default=16, help="corpus examples per update for --ptx-coef"
+    )
     parser.add_argument("--out", type=Path, required=True, help="checkpoint directory")
     parser.add_argument("--resume", action="store_true", help="continue the checkpoint in --out")
     parser.add_argument("--save-every", type=int, default=10, help="checkpoint every N steps")
@@ -100,9 +116,16 @@ def add_parser(sub: Any) -> None:
 
 
 def _check_args(args: argparse.Namespace) -> None:
-    for name, low in (("steps", 1), ("batch", 1), ("minibatches", 1), ("epochs", 1)):
+    for name, low in (
+        ("steps", 1),
+        ("batch", 1),
+        ("minibatches", 1),
+        ("epochs", 1),
+        ("ptx_batch", 1),
+    ):
         if getattr(args, name) < low:
-            raise UsageError(f"--{name} {getattr(args, name)}: expected an integer >= {low}")
+            flag = "--" + name.replace("_", "-")
+            raise UsageError(f"{flag} {getattr(args, name)}: expected an integer >= {low}")
     if args.response_length < 1:
         raise UsageError(f"--response-length {args.response_length}: expected an integer >= 1")
     if args.minibatches > args.batch:
@@ -119,7 +142,7 @@ def _check_args(args: argparse.Namespace) -> None:
         raise UsageError("--beta 0 with --kl adaptive: an adaptive beta must start above 0")
     if args.lr is not None and not 0.0 < args.lr < 1.0:
         raise UsageError(f"--lr {args.lr}: expected a learning rate in (0, 1)")
-    for name in ("coherence_weight", "coherence_relevance", "coherence_congruence"):
+    for name in ("coherence_weight", "coherence_relevance", "coherence_congruence", "ptx_coef"):
         value = getattr(args, name)
         if not 0.0 <= value <= 100.0:
             flag = "--" + name.replace("_", "-")
@@ -221,6 +244,24 @@ def build_coherence(config: CoherenceRewardConfig, reward: RewardModel) -> Coher
     return CoherenceReward(config, emotions=emotions)
 
 
+def build_pretrain_mix(config: PretrainMixConfig, model: Any, tokenizer: Any) -> PretrainMix | None:
+    """The pre-training mix on the shipped corpus's training split (None when off)."""
+    if not config.active:
+        return None
+    from pepper_app.policy.ppo import resolve_pad_id
+    from pepper_app.policy.pretrain_mix import PretrainMix, corpus_texts
+
+    eos = tokenizer.eos_token or ""
+    max_tokens = int(getattr(model.config, "n_positions", 0) or tokenizer.model_max_length)
+    return PretrainMix(
+        config,
+        corpus_texts(eos),
+        tokenizer,
+        pad_id=resolve_pad_id(tokenizer),
+        max_tokens=min(max_tokens, 1024),
+    )
+
+
 def model_card(meta: dict[str, Any], summary: dict[str, Any]) -> str:
     """OUT/MODEL_CARD.md: what the run optimised, how, and where its training ended."""
     coherence = meta["coherence_reward"]
@@ -233,6 +274,13 @@ def model_card(meta: dict[str, Any], summary: dict[str, Any]) -> str:
             f"{coherence['congruence']} * [stance does not fit the mood]) "
             "(pepper_app.policy.coherence_reward)"
         )
+    ptx = meta["pretrain_mix"]
+    mix = (
+        "off"
+        if ptx["coef"] == 0.0
+        else f"on: each update's loss + {ptx['coef']} * the LM loss on {ptx['batch_size']} "
+        "corpus training examples (pepper_app.policy.pretrain_mix)"
+    )
     lines = [
         "# PPO-tuned GPT policy",
         "",
@@ -240,6 +288,7 @@ def model_card(meta: dict[str, Any], summary: dict[str, Any]) -> str:
         f"- contexts: `{meta['contexts']}` (train split)",
         f"- reward: `{meta['reward']}` (the psychological reward r)",
         f"- coherence term: {term}",
+        f"- pre-training mix: {mix}",
         f"- steps: {summary['steps']} of batch {summary['batch']}, "
         f"{summary['seconds']:.0f} s this run",
         f"- score PPO maximised, first/last steps: {summary['reward_first']:.3f} -> "
@@ -312,6 +361,7 @@ def run(args: argparse.Namespace) -> int:
     from pepper_app.policy.coherence_reward import CoherenceRewardConfig
     from pepper_app.policy.lm import default_lm_dir, load_lm
     from pepper_app.policy.ppo import PPOConfig, PPOTrainer
+    from pepper_app.policy.pretrain_mix import PretrainMixConfig
     from pepper_app.viz import Viz
 
     out: Path = args.out
@@ -324,6 +374,7 @@ def run(args: argparse.Namespace) -> int:
         contexts_spec = str(ckpt.meta.get("contexts", args.contexts))
         reward_spec = str(ckpt.meta.get("reward", args.reward))
         coherence_config = CoherenceRewardConfig.from_dict(ckpt.meta.get("coherence_reward"))
+        mix_config = PretrainMixConfig.from_dict(ckpt.meta.get("pretrain_mix"))
         if ckpt.step >= args.steps:
             raise UsageError(
                 f"--resume --steps {args.steps}: the checkpoint in {out} is already at step "
@@ -355,6 +406,7 @@ def run(args: argparse.Namespace) -> int:
             relevance=args.coherence_relevance,
             congruence=args.coherence_congruence,
         )
+        mix_config = PretrainMixConfig(coef=args.ptx_coef, batch_size=args.ptx_batch)
     config.validate()
     torch.manual_seed(config.seed)
     contexts = load_contexts(contexts_spec, held_out=False)
@@ -365,7 +417,8 @@ def run(args: argparse.Namespace) -> int:
         policy = copy.deepcopy(base.model)
     reward = build_reward(reward_spec, out, args.meld, base.model, base.tokenizer, lm_name)
     coherence = build_coherence(coherence_config, reward)
-    trainer = PPOTrainer(policy, base.model, base.tokenizer, config)
+    mix = build_pretrain_mix(mix_config, policy, base.tokenizer)
+    trainer = PPOTrainer(policy, base.model, base.tokenizer, config, pretrain_mix=mix)
     if args.resume:
         restore(trainer, ckpt)
         print(f"resumed {out} at step {trainer.global_step}")
@@ -375,6 +428,7 @@ def run(args: argparse.Namespace) -> int:
         "contexts": contexts_spec,
         "reward": reward_spec,
         "coherence_reward": coherence_config.to_dict(),
+        "pretrain_mix": mix_config.to_dict(),
         "command": command,
     }
     out.mkdir(parents=True, exist_ok=True)
@@ -385,7 +439,7 @@ def run(args: argparse.Namespace) -> int:
         viz.set_time(stats["step"], int(stats["step"]))
         for key in (*PLOTTED, "policy_loss", "clipfrac", "response_length"):
             viz.log_scalar(f"ppo/{key}", stats[key])
-        for key in ("psych_reward", "bonus"):
+        for key in ("psych_reward", "bonus", "ptx_loss"):
             if key in stats:
                 viz.log_scalar(f"ppo/{key}", stats[key])
 
@@ -421,6 +475,7 @@ def run(args: argparse.Namespace) -> int:
     window = max(1, min(5, len(history) // 4))
     last = history[-window:]
     split = all("psych_reward" in h for h in last)
+    with_mix = all("ptx_loss" in h for h in last)
     summary = {
         "verb": "policy train",
         "out": str(out),
@@ -434,6 +489,8 @@ def run(args: argparse.Namespace) -> int:
         "psych_reward_last": _mean([h["psych_reward"] for h in last]) if split else None,
         "bonus_last": _mean([h["bonus"] for h in last]) if split else None,
         "coherence_reward": coherence_config.to_dict(),
+        "pretrain_mix": mix_config.to_dict(),
+        "ptx_loss_last": _mean([h["ptx_loss"] for h in last]) if with_mix else None,
         "beta": trainer.kl_ctl.value,
         "seconds": seconds,
         "recording": str(out / "train.rrd"),
@@ -459,6 +516,8 @@ def _argv(args: argparse.Namespace) -> list[str]:
         parts += ["--coherence-weight", str(args.coherence_weight)]
         parts += ["--coherence-relevance", str(args.coherence_relevance)]
         parts += ["--coherence-congruence", str(args.coherence_congruence)]
+    if args.ptx_coef != 0.0:
+        parts += ["--ptx-coef", str(args.ptx_coef), "--ptx-batch", str(args.ptx_batch)]
     if args.lm is not None:
         parts = ["--lm", str(args.lm), *parts]
     return parts

@@ -37,6 +37,7 @@ from pepper_app.policy.lm import fuse_activations
 from pepper_app.policy.value_head import ValueHead
 
 if TYPE_CHECKING:
+    from pepper_app.policy.pretrain_mix import PretrainMix
     from pepper_app.policy.reward import RewardModel
 
 SENTENCE_ENDS: tuple[str, ...] = (".", "!", "?")
@@ -498,12 +499,28 @@ ScoreBonus = Callable[[Sequence[str], Sequence[str]], Sequence[float]]
 
 
 class PPOTrainer:
-    """PPO on `model` (the policy) against a frozen `ref_model`."""
+    """PPO on `model` (the policy) against a frozen `ref_model`.
+
+    Args:
+        model: the policy; its trainable parameters are updated.
+        ref_model: the frozen reference the KL penalty is measured against.
+        tokenizer: the policy's tokenizer.
+        config: the hyper-parameters.
+        pretrain_mix: adds its weighted pre-training loss to every update
+            (`pepper_app.policy.pretrain_mix`); None is lm-human-preferences' update.
+    """
 
     def __init__(
-        self, model: nn.Module, ref_model: nn.Module, tokenizer: Any, config: PPOConfig
+        self,
+        model: nn.Module,
+        ref_model: nn.Module,
+        tokenizer: Any,
+        config: PPOConfig,
+        *,
+        pretrain_mix: PretrainMix | None = None,
     ) -> None:
         config.validate()
+        self.pretrain_mix = pretrain_mix
         fuse_activations(model)
         fuse_activations(ref_model)
         self.model: Any = model
@@ -616,6 +633,8 @@ class PPOTrainer:
         n = rollout.input_ids.shape[0]
         everything = torch.arange(n, device=self.device)
         totals = {"policy_loss": 0.0, "value_loss": 0.0, "clipfrac": 0.0, "approxkl": 0.0}
+        if self.pretrain_mix is not None:
+            totals["ptx_loss"] = 0.0
         n_updates = 0
         for epoch in range(cfg.ppo_epochs):
             if cfg.minibatches == 1:
@@ -638,6 +657,10 @@ class PPOTrainer:
                     new.values, old_values[index], returns[index], m, cfg.cliprange_value
                 )
                 loss = pg + cfg.vf_coef * vf
+                if self.pretrain_mix is not None:
+                    ptx = self.pretrain_mix.loss(self.model, self.generator)
+                    loss = loss + self.pretrain_mix.config.coef * ptx
+                    totals["ptx_loss"] += ptx.item()
                 self.optimizer.zero_grad(set_to_none=True)
                 loss.backward()
                 nn.utils.clip_grad_norm_(self.trainable_parameters(), cfg.max_grad_norm)
