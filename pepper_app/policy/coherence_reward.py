@@ -21,10 +21,10 @@ text emotion model's probabilities for the response). Why each part:
   reply reaches) so that parroting the user's words earns no more than answering
   them.
 
-There is no fluency part (the ranking term has one): the KL penalty to the frozen
-reference LM already keeps the policy's text close to the language it was
-pre-trained on, and rewarding the policy's own log-probability would reward
-repeating its likeliest lines. `weight` 0 switches the term off and leaves the
+There is no fluency part (the ranking term has one): rewarding the policy's own
+log-probability would reward repeating its likeliest lines. Fluency is kept by the
+KL penalty to the frozen reference LM and, where asked for, by mixing the
+pre-training loss into each update (`pepper_app.policy.pretrain_mix`). `weight` 0 switches the term off and leaves the
 scores exactly the psychological reward.
 """
 
