@@ -172,14 +172,16 @@ def ppo_row_name(directory: Path, n_runs: int) -> str:
 
 
 def ppo_summary(directory: Path) -> str:
-    """What a `policy train` checkpoint says it optimised (step, reward, coherence term)."""
+    """What a `policy train` checkpoint says it optimised (step, reward, terms, KL)."""
     from pepper_app.policy.checkpoint import read_checkpoint
 
     meta = read_checkpoint(directory).meta
     term = meta.get("coherence_reward") or {"weight": 0.0}
+    mix = meta.get("pretrain_mix") or {"coef": 0.0}
     return (
         f"step {meta['step']}, reward {meta.get('reward')}, coherence term "
-        f"{'off' if term['weight'] == 0.0 else term}, kl {meta['config']['kl']} "
+        f"{'off' if term['weight'] == 0.0 else term}, pre-training mix "
+        f"{'off' if mix['coef'] == 0.0 else mix}, kl {meta['config']['kl']} "
         f"beta {meta['config']['beta']} target {meta['config']['kl_target']}"
     )
 
