@@ -85,15 +85,11 @@ def run(args: argparse.Namespace) -> int:
         raise PepperAppError(f"{exc} (is another NAOqi or emulator using that port?)") from exc
     who = "nobody" if backing is None else f"persona {args.persona}, seed {args.seed}"
     with Foreground() as foreground:
-        sys.stdout.write(
-            f"NAOqi emulator serving on {emulator.url} ({who}, speed {args.speed:g}x); "
-            "Ctrl-C to stop\n"
+        foreground.serve(
+            f"NAOqi emulator serving on {emulator.url} ({who}, speed {args.speed:g}x)",
+            emulator.stop,
+            args.duration,
         )
-        sys.stdout.flush()
-        try:
-            foreground.wait(args.duration)
-        finally:
-            emulator.stop()
     served = foreground.served_s
     sys.stdout.write(f"NAOqi emulator stopped after {served:.1f} s\n")
     if args.json:

@@ -69,14 +69,11 @@ def run(args: argparse.Namespace) -> int:
     router = Router(config)
     with Foreground() as foreground:
         endpoints = router.endpoints()
-        sys.stdout.write(
-            f"zenoh router on {', '.join(endpoints)} (zid {router.zid}); Ctrl-C to stop\n"
+        foreground.serve(
+            f"zenoh router on {', '.join(endpoints)} (zid {router.zid})",
+            router.close,
+            args.duration,
         )
-        sys.stdout.flush()
-        try:
-            foreground.wait(args.duration)
-        finally:
-            router.close()
     served = foreground.served_s
     sys.stdout.write(f"router stopped after {served:.1f} s\n")
     if args.json:

@@ -111,19 +111,21 @@ def run(args: argparse.Namespace) -> int:
         server, service = start_policy_server(config, seed=args.seed)
     else:
         server, service = start_affect_server(config)
+
+    def stop() -> dict[str, Any]:
+        if args.what == "policy":
+            service.save_all()
+            if service.batcher is not None:
+                service.batcher.close()
+        status = server.status()
+        server.close()
+        return status
+
     with Foreground() as foreground:
         endpoints = ", ".join(server.endpoints()) or ", ".join(config.serve.connect)
-        sys.stdout.write(f"serving {args.what} on {endpoints} (zid {server.zid}); Ctrl-C to stop\n")
-        sys.stdout.flush()
-        try:
-            foreground.wait(args.duration)
-        finally:
-            if args.what == "policy":
-                service.save_all()
-                if service.batcher is not None:
-                    service.batcher.close()
-            status = server.status()
-            server.close()
+        status = foreground.serve(
+            f"serving {args.what} on {endpoints} (zid {server.zid})", stop, args.duration
+        )
     served = foreground.served_s
     sys.stdout.write(
         f"{args.what} server stopped after {served:.1f} s ({status['requests']} requests)\n"
