@@ -504,72 +504,72 @@ class Runtime:
             self._ensure_record()
         user = self.conversation.user_id
         for note in notes:
-            if not isinstance(note, TurnCompleted):
-                self.printer.note(note, user)
-            if isinstance(note, Said):
-                speaker = self.robot.robot_id if note.speaker == "robot" else user
-                self.viz.log_transcript(speaker, note.text)
-            elif isinstance(note, AffectEstimated):
-                self.viz.log_affect(note.affect)
-                self.viz.log_scalar("reward/affect", note.reward)
-            elif isinstance(note, ResponseChosen):
-                if note.fell_back:
-                    self.fallbacks += 1
-                if note.rejected:
-                    self.store.add_event(
-                        self.session_id,
-                        note.t,
-                        "fallback" if note.fell_back else "rejected",
-                        {"source": note.response.source, "rejected": list(note.rejected)},
-                    )
-                self.viz.log_scalar("policy/latency_ms", note.response.latency_s * 1000)
-            elif isinstance(note, Learned):
-                self.viz.log_scalar("reward/score", note.score)
-                if note.stats.updated:
-                    self.viz.log_scalar("policy/kl", note.stats.kl)
-                    self.viz.log_scalar("policy/beta", note.stats.beta)
-                    self.viz.log_scalar("policy/loss", note.stats.loss)
-            elif isinstance(note, SelfReported):
-                self.self_report = {"valence": note.valence, "arousal": note.arousal}
-                self.store.add_event(self.session_id, note.t, "self_report", self.self_report)
-                self.viz.log_scalar("reward/sam_valence", float(note.valence))
-            elif isinstance(note, PersonAbsence):
-                payload = {"person": note.person, "unseen_s": round(note.unseen_s, 3)}
-                self.store.add_event(self.session_id, note.t, f"person_{note.phase}", payload)
-                self.viz.log_event(
-                    f"person {note.phase}: {note.person} ({note.unseen_s:.1f} s unseen)"
+            self._store_and_log(note, user)
+            # Printed once stored: a printed line (a turn's "stored") is a promise that it is.
+            self.printer.note(note, user)
+
+    def _store_and_log(self, note: Note, user: str) -> None:
+        """A note's store writes, then its rerun logs; prints nothing (`_route` prints after)."""
+        if isinstance(note, Said):
+            speaker = self.robot.robot_id if note.speaker == "robot" else user
+            self.viz.log_transcript(speaker, note.text)
+        elif isinstance(note, AffectEstimated):
+            self.viz.log_affect(note.affect)
+            self.viz.log_scalar("reward/affect", note.reward)
+        elif isinstance(note, ResponseChosen):
+            if note.fell_back:
+                self.fallbacks += 1
+            if note.rejected:
+                self.store.add_event(
+                    self.session_id,
+                    note.t,
+                    "fallback" if note.fell_back else "rejected",
+                    {"source": note.response.source, "rejected": list(note.rejected)},
                 )
-                self.viz.log_scalar("perception/unseen_s", note.unseen_s)
-            elif isinstance(note, TabletOutage):
-                payload = {
-                    "questionnaire": note.questionnaire,
-                    "reason": note.reason,
-                    "down_s": round(note.down_s, 3),
+            self.viz.log_scalar("policy/latency_ms", note.response.latency_s * 1000)
+        elif isinstance(note, Learned):
+            self.viz.log_scalar("reward/score", note.score)
+            if note.stats.updated:
+                self.viz.log_scalar("policy/kl", note.stats.kl)
+                self.viz.log_scalar("policy/beta", note.stats.beta)
+                self.viz.log_scalar("policy/loss", note.stats.loss)
+        elif isinstance(note, SelfReported):
+            self.self_report = {"valence": note.valence, "arousal": note.arousal}
+            self.store.add_event(self.session_id, note.t, "self_report", self.self_report)
+            self.viz.log_scalar("reward/sam_valence", float(note.valence))
+        elif isinstance(note, PersonAbsence):
+            payload = {"person": note.person, "unseen_s": round(note.unseen_s, 3)}
+            self.store.add_event(self.session_id, note.t, f"person_{note.phase}", payload)
+            self.viz.log_event(f"person {note.phase}: {note.person} ({note.unseen_s:.1f} s unseen)")
+            self.viz.log_scalar("perception/unseen_s", note.unseen_s)
+        elif isinstance(note, TabletOutage):
+            payload = {
+                "questionnaire": note.questionnaire,
+                "reason": note.reason,
+                "down_s": round(note.down_s, 3),
+            }
+            self.store.add_event(self.session_id, note.t, f"tablet_{note.phase}", payload)
+            self.viz.log_event(f"tablet {note.phase}: {note.questionnaire}: {note.reason}")
+        elif isinstance(note, LinkAbsence):
+            self._store_absence(note)
+            self.viz.log_event(
+                f"{note.link} {note.phase}: {note.meanwhile} ({note.away_s:.1f} s away)"
+            )
+            self.viz.log_scalar(f"links/{note.link.replace(' ', '_')}_away_s", note.away_s)
+        elif isinstance(note, TurnCompleted):
+            record = turn_record(note.turn)
+            self.store.add_turn(self.session_id, record)
+            if note.turn.heard_confidence is not None:
+                heard = {
+                    "turn": note.turn.index,
+                    "text": note.turn.user_text,
+                    "confidence": round(note.turn.heard_confidence, 4),
+                    "engine": note.turn.heard_engine,
                 }
-                self.store.add_event(self.session_id, note.t, f"tablet_{note.phase}", payload)
-                self.viz.log_event(f"tablet {note.phase}: {note.questionnaire}: {note.reason}")
-            elif isinstance(note, LinkAbsence):
-                self._store_absence(note)
-                self.viz.log_event(
-                    f"{note.link} {note.phase}: {note.meanwhile} ({note.away_s:.1f} s away)"
-                )
-                self.viz.log_scalar(f"links/{note.link.replace(' ', '_')}_away_s", note.away_s)
-            elif isinstance(note, TurnCompleted):
-                record = turn_record(note.turn)
-                self.store.add_turn(self.session_id, record)
-                # Printed once committed: a "stored" line is a promise that the turn is.
-                self.printer.note(note, user)
-                if note.turn.heard_confidence is not None:
-                    heard = {
-                        "turn": note.turn.index,
-                        "text": note.turn.user_text,
-                        "confidence": round(note.turn.heard_confidence, 4),
-                        "engine": note.turn.heard_engine,
-                    }
-                    self.store.add_event(self.session_id, note.t, "heard", heard)
-                self.turns.append(record)
-                if record.reward is not None:
-                    self.viz.log_scalar("reward/turn", record.reward)
+                self.store.add_event(self.session_id, note.t, "heard", heard)
+            self.turns.append(record)
+            if record.reward is not None:
+                self.viz.log_scalar("reward/turn", record.reward)
 
 
 _STORED_EVENTS = (PersonArrived, PersonLeft, ConnectionChanged)
