@@ -58,7 +58,7 @@ class TabletForms(Protocol):
         ...
 
     def shown(self, form: Form) -> None:
-        """The leaf just asked the tablet to show the form's page (the load check restarts)."""
+        """The leaf is about to ask the tablet to show the form's page (the load check restarts)."""
         ...
 
     def health(self, form: Form) -> FormFault | None:

@@ -59,13 +59,15 @@ class TabletPage:
             RobotError: any other robot failure (the leaf's usual handling applies).
         """
         self._shown_at = self._now()
+        # Before the call: a tablet may fetch the page before show_tablet returns, and
+        # a load older than the show would read as a page that never loaded.
+        self._forms.shown(self.form)
         try:
             self._services.robot.show_tablet(self.form.url)
         except TabletPageError as exc:
             self._load_error = f"the tablet could not load the page ({exc})"
             return
         self._load_error = None
-        self._forms.shown(self.form)
 
     def answers(self) -> dict[str, int | None] | None:
         """The submitted answers, or None (yet)."""

@@ -301,8 +301,10 @@ class _Handler(BaseHTTPRequestHandler):
         if record.used:
             self._html(HTTPStatus.FORBIDDEN, render_error("this page was already answered"))
             return
-        self._html(HTTPStatus.OK, render_questionnaire(self.app.questionnaires[qid], token))
+        page = render_questionnaire(self.app.questionnaires[qid], token)
+        # Recorded before the reply: a tablet that has read the page may be asked at once.
         self.app.page_loaded(token)
+        self._html(HTTPStatus.OK, page)
 
     def _error(self, status: int, message: str) -> None:
         self._json(status, {"error": message if len(message) <= 300 else message[:297] + "..."})

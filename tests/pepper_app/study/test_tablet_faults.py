@@ -265,6 +265,22 @@ def test_a_page_that_never_loads_is_caught_by_the_servers_load_check(
     assert robot.shows >= 2
 
 
+def test_a_page_the_tablet_loads_while_being_shown_stays_healthy(
+    harness: Any, clock: Any, served: tuple[TabletServer, StudyDB]
+) -> None:
+    """The emulator and this robot fetch the page inside show_tablet: the load is older
+    than show_tablet's return, and must still count as the load of that show."""
+    srv, _ = served
+    h, robot, _, _ = _leaf(
+        harness, clock, srv, '<Questionnaire name="q" questionnaire="nars"/>', load_timeout_s=0.1
+    )
+    deadline = time.monotonic() + 0.6
+    while time.monotonic() < deadline:
+        assert h.tick() == Status.RUNNING
+        time.sleep(0.01)
+    assert robot.shows == 1 and _outages(h) == []
+
+
 def test_an_outage_past_the_bound_records_the_form_missing_and_refuses_late_answers(
     harness: Any, clock: Any, served: tuple[TabletServer, StudyDB]
 ) -> None:
