@@ -30,6 +30,11 @@ keeps them.
 `--ptx-batch` examples of the shipped corpus's training split, which keeps the
 tuned policy's replies whole and fluent. The score PPO maximises is unchanged.
 The checkpoint records the mix, and `--resume` keeps it.
+
+Rollouts stop at the first sentence end (lm-human-preferences' truncation);
+`--whole-reply` samples to the end of text instead, so PPO trains every sentence
+the live policy says (give a `--response-length` as long as the live reply,
+24 tokens for the embedded model).
 """
 
 from __future__ import annotations
@@ -72,6 +77,12 @@ def add_parser(sub: Any) -> None:
     parser.add_argument("--minibatches", type=int, default=1, help="minibatches per PPO epoch")
     parser.add_argument("--epochs", type=int, default=4, help="PPO epochs over each batch")
     parser.add_argument("--response-length", type=int, default=16, help="max response tokens")
+    parser.add_argument(
+        "--whole-reply",
+        action="store_true",
+        help="sample whole replies (to end of text, as the live policy says them) rather "
+        "than stopping at the first sentence end",
+    )
     parser.add_argument("--lr", type=float, default=None, help="Adam learning rate (1e-4)")
     parser.add_argument("--kl", choices=("fixed", "adaptive"), default="adaptive")
     parser.add_argument("--beta", type=float, default=0.15, help="initial KL coefficient")
@@ -393,6 +404,7 @@ def run(args: argparse.Namespace) -> int:
             minibatches=args.minibatches,
             ppo_epochs=args.epochs,
             response_length=args.response_length,
+            stop_at_sentence_end=not args.whole_reply,
             kl=args.kl,
             beta=args.beta,
             kl_target=args.kl_target,
@@ -512,6 +524,8 @@ def _argv(args: argparse.Namespace) -> list[str]:
     parts = ["--contexts", args.contexts, "--steps", str(args.steps), "--batch", str(args.batch)]
     parts += ["--kl", args.kl, "--beta", str(args.beta), "--kl-target", str(args.kl_target)]
     parts += ["--reward", args.reward, "--out", str(args.out), "--seed", str(args.seed)]
+    if args.whole_reply:
+        parts += ["--whole-reply", "--response-length", str(args.response_length)]
     if args.coherence_weight != 0.0:
         parts += ["--coherence-weight", str(args.coherence_weight)]
         parts += ["--coherence-relevance", str(args.coherence_relevance)]

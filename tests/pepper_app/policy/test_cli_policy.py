@@ -115,3 +115,23 @@ def test_eval_rejects_a_directory_that_is_no_model(tmp_path: Path, capsys) -> No
     assert "neither a `policy train` output" in capsys.readouterr().err
     assert main(["policy", "eval", "--model", str(tmp_path), "--n", "0"]) == 2
     assert "--n 0" in capsys.readouterr().err
+
+
+def test_whole_reply_is_recorded_in_the_checkpoint_and_its_command(
+    tmp_path: Path, tiny_dirs, capsys
+) -> None:
+    lm_dir, head = tiny_dirs
+    out = tmp_path / "run"
+    argv = ["policy", "train", "--lm", str(lm_dir), "--reward", f"lm:{head}"]
+    argv += ["--batch", "2", "--epochs", "1", "--steps", "1", "--no-progress", "--json"]
+    whole = ["--whole-reply", "--response-length", "5"]
+    assert main([*argv, "--out", str(out), *whole]) == 0
+    meta = json.loads((out / "checkpoint.json").read_text())
+    assert meta["config"]["stop_at_sentence_end"] is False
+    assert meta["config"]["response_length"] == 5
+    assert "--whole-reply --response-length 5" in meta["command"]
+    assert main([*argv, "--out", str(tmp_path / "plain")]) == 0
+    capsys.readouterr()
+    plain = json.loads((tmp_path / "plain" / "checkpoint.json").read_text())
+    assert plain["config"]["stop_at_sentence_end"] is True
+    assert "--whole-reply" not in plain["command"]
