@@ -292,6 +292,8 @@ def model_card(meta: dict[str, Any], summary: dict[str, Any]) -> str:
         else f"on: each update's loss + {ptx['coef']} * the LM loss on {ptx['batch_size']} "
         "corpus training examples (pepper_app.policy.pretrain_mix)"
     )
+    whole = not meta["config"].get("stop_at_sentence_end", True)
+    rollouts = "whole replies (to end of text)" if whole else "to the first sentence end"
     lines = [
         "# PPO-tuned GPT policy",
         "",
@@ -300,6 +302,7 @@ def model_card(meta: dict[str, Any], summary: dict[str, Any]) -> str:
         f"- reward: `{meta['reward']}` (the psychological reward r)",
         f"- coherence term: {term}",
         f"- pre-training mix: {mix}",
+        f"- rollouts: {rollouts}, at most {meta['config']['response_length']} tokens",
         f"- steps: {summary['steps']} of batch {summary['batch']}, "
         f"{summary['seconds']:.0f} s this run",
         f"- score PPO maximised, first/last steps: {summary['reward_first']:.3f} -> "
@@ -441,6 +444,7 @@ def run(args: argparse.Namespace) -> int:
         "reward": reward_spec,
         "coherence_reward": coherence_config.to_dict(),
         "pretrain_mix": mix_config.to_dict(),
+        "config": config.to_dict(),
         "command": command,
     }
     out.mkdir(parents=True, exist_ok=True)
