@@ -56,9 +56,9 @@ def test_the_loss_is_the_mean_next_token_loss_of_the_drawn_examples(tiny_lm, tin
         max_tokens=128,
     )
     ids = torch.tensor([tiny_tokenizer(TEXTS[0])["input_ids"]])
-    logits = model(input_ids=ids).logits[0, :-1]
-    by_hand = torch.nn.functional.cross_entropy(logits, ids[0, 1:])
     with torch.no_grad():
+        logits = model(input_ids=ids).logits[0, :-1]
+        by_hand = torch.nn.functional.cross_entropy(logits, ids[0, 1:])
         got = mix.loss(model, torch.Generator().manual_seed(0))
     assert float(got) == pytest.approx(float(by_hand), rel=1e-5)
 
