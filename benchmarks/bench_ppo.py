@@ -171,6 +171,7 @@ def bench_ours(model_dir: Path, reward_dir: Path, prompts: list[str], steps: int
         ppo_epochs=EPOCHS,
         minibatches=1,
         stop_at_sentence_end=False,
+        stop_at_line_break=False,
         learning_rate=1e-4,
     )
     trainer = PPOTrainer(policy, ref, tok, config)

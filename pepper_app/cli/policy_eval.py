@@ -116,6 +116,7 @@ def run(args: argparse.Namespace) -> int:
         response_length=response_length,
         temperature=float(trained.get("temperature", 1.0)),
         stop_at_sentence_end=bool(trained.get("stop_at_sentence_end", True)),
+        stop_at_line_break=bool(trained.get("stop_at_line_break", True)),
     )
     contexts = load_contexts(contexts_spec, held_out=True)
     picker = torch.Generator().manual_seed(args.seed)

@@ -32,7 +32,8 @@ tuned policy's replies whole and fluent. The score PPO maximises is unchanged.
 The checkpoint records the mix, and `--resume` keeps it.
 
 Rollouts stop at the first sentence end (lm-human-preferences' truncation);
-`--whole-reply` samples to the end of text instead, so PPO trains every sentence
+`--whole-reply` samples to the end of text or the first line break (the next
+turn) instead, so PPO trains every sentence
 the live policy says (give a `--response-length` as long as the live reply,
 24 tokens for the embedded model).
 """
@@ -80,8 +81,8 @@ def add_parser(sub: Any) -> None:
     parser.add_argument(
         "--whole-reply",
         action="store_true",
-        help="sample whole replies (to end of text, as the live policy says them) rather "
-        "than stopping at the first sentence end",
+        help="sample whole replies (to end of text or a line break, as the live policy says "
+        "them) rather than stopping at the first sentence end",
     )
     parser.add_argument("--lr", type=float, default=None, help="Adam learning rate (1e-4)")
     parser.add_argument("--kl", choices=("fixed", "adaptive"), default="adaptive")
@@ -293,7 +294,9 @@ def model_card(meta: dict[str, Any], summary: dict[str, Any]) -> str:
         "corpus training examples (pepper_app.policy.pretrain_mix)"
     )
     whole = not meta["config"].get("stop_at_sentence_end", True)
-    rollouts = "whole replies (to end of text)" if whole else "to the first sentence end"
+    rollouts = (
+        "whole replies (to end of text or a line break)" if whole else "to the first sentence end"
+    )
     lines = [
         "# PPO-tuned GPT policy",
         "",

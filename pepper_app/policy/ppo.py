@@ -67,6 +67,7 @@ class PPOConfig:
     max_grad_norm: float = 1.0
     adam_eps: float = 1e-5
     stop_at_sentence_end: bool = True
+    stop_at_line_break: bool = True
     seed: int = 0
 
     def validate(self) -> None:
@@ -303,13 +304,20 @@ class Sampler:
         self._ends = self._end_table(vocab_size)
 
     def _end_table(self, vocab_size: int) -> torch.Tensor:
-        """Tokens that end a response: a sentence end, a line break (the next turn), eos."""
+        """Tokens that end a response: eos, a line break (the next turn), a sentence end.
+
+        The last two as the config asks: a sample that runs past a line break
+        would be scored on the next turn's text as well.
+        """
         table = torch.zeros(vocab_size, dtype=torch.bool)
-        if self.config.stop_at_sentence_end:
+        sentence, line = self.config.stop_at_sentence_end, self.config.stop_at_line_break
+        if sentence or line:
             n = min(vocab_size, len(self.tokenizer))
             pieces = self.tokenizer.batch_decode([[i] for i in range(n)])
             for i, piece in enumerate(pieces):
-                if "\n" in piece or piece.rstrip().endswith(SENTENCE_ENDS):
+                if (line and "\n" in piece) or (
+                    sentence and piece.rstrip().endswith(SENTENCE_ENDS)
+                ):
                     table[i] = True
         eos = self.tokenizer.eos_token_id
         if eos is not None and eos != self.pad_id and eos < vocab_size:

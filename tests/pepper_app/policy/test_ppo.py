@@ -114,6 +114,30 @@ def test_responses_are_masked_after_their_sentence_end(tiny_lm, tiny_tokenizer) 
     assert any(m.sum() < mask.shape[1] for m in mask)
 
 
+@pytest.mark.parametrize(
+    ("sentence", "line", "ends"),
+    [
+        (True, True, ["a cat.", " yes!", "\n"]),
+        (False, True, ["\n"]),
+        (False, False, []),
+    ],
+)
+def test_what_ends_a_response_follows_the_config(
+    tiny_lm, tiny_tokenizer, sentence: bool, line: bool, ends: list[str]
+) -> None:
+    """A whole reply (`policy train --whole-reply`) still ends at a line break: the next turn.
+
+    (This tokenizer's eos is also its pad, which is never sampled, so eos is no probe.)
+    """
+    policy, ref = tiny_lm(0)
+    config = PPOConfig(batch_size=1, stop_at_sentence_end=sentence, stop_at_line_break=line)
+    table = PPOTrainer(policy, ref, tiny_tokenizer, config).sampler._ends
+    probes = ["a cat.", " yes!", "\n", " cat"]
+    for probe in probes:
+        last = tiny_tokenizer(probe)["input_ids"][-1]
+        assert bool(table[last]) == (probe in ends), probe
+
+
 def test_first_update_starts_at_zero_kl_and_moves_the_policy(tiny_lm, tiny_tokenizer) -> None:
     policy, ref = tiny_lm(2)
     trainer = PPOTrainer(policy, ref, tiny_tokenizer, PPOConfig(batch_size=8, learning_rate=1e-3))
@@ -172,6 +196,7 @@ def test_short_training_run_raises_a_toy_reward(tiny_lm, tiny_tokenizer) -> None
         kl="fixed",
         beta=0.01,
         stop_at_sentence_end=False,
+        stop_at_line_break=False,
         seed=3,
     )
     trainer = PPOTrainer(policy, ref, tiny_tokenizer, config)
