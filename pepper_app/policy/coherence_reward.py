@@ -24,8 +24,8 @@ text emotion model's probabilities for the response). Why each part:
 There is no fluency part (the ranking term has one): rewarding the policy's own
 log-probability would reward repeating its likeliest lines. Fluency is kept by the
 KL penalty to the frozen reference LM and, where asked for, by mixing the
-pre-training loss into each update (`pepper_app.policy.pretrain_mix`). `weight` 0 switches the term off and leaves the
-scores exactly the psychological reward.
+pre-training loss into each update (`pepper_app.policy.pretrain_mix`). `weight` 0
+switches the term off and leaves the scores exactly the psychological reward.
 """
 
 from __future__ import annotations
