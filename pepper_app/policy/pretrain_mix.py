@@ -18,7 +18,6 @@ unchanged (the psychological reward, plus the coherence term if asked for);
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -46,9 +45,7 @@ class PretrainMixConfig:
 
     def validate(self) -> None:
         """Raises ConfigError naming the field when a setting is out of range."""
-        if not (isinstance(self.coef, int | float) and math.isfinite(self.coef)):
-            raise ConfigError("pre-training mix", "coef", self.coef, "a number in [0, 100]")
-        if not 0.0 <= self.coef <= 100.0:
+        if not (isinstance(self.coef, int | float) and 0.0 <= self.coef <= 100.0):
             raise ConfigError("pre-training mix", "coef", self.coef, "a number in [0, 100]")
         if not (isinstance(self.batch_size, int) and 1 <= self.batch_size <= 4096):
             raise ConfigError(
