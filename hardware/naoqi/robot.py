@@ -47,6 +47,8 @@ SELF_REPORT = "PepperApp/SelfReport"
 SHOW_PAGE_TRIES = 3
 SHOW_PAGE_RETRY_S = 0.5
 SUBSCRIBE_RETRY_S = 0.2
+# How long disconnect keeps stopping a say that reached the robot after stopAll.
+LATE_SPEECH_WAIT_S = 1.0
 
 # Gestures are played as animation annotations of ALAnimatedSpeech.
 ANIMATIONS: dict[str, str] = {
@@ -67,6 +69,7 @@ class _Utterance:
         self.text = text
         self.interrupted = False
         self.done = False
+        self.future: Any = None
 
 
 class NaoqiRobot(Robot):
@@ -244,7 +247,8 @@ class NaoqiRobot(Robot):
     def disconnect(self) -> None:
         """Leave the robot safe, then close: speech stopped, LEDs reset, life restored."""
         with self._lock:
-            for utterance in self._speech:
+            in_flight = list(self._speech)
+            for utterance in in_flight:
                 utterance.interrupted = True
         if self.is_connected:
             steps: list[tuple[str, str, tuple[Any, ...]]] = [("ALTextToSpeech", "stopAll", ())]
@@ -264,6 +268,7 @@ class NaoqiRobot(Robot):
                     self._conn.call(service, method, *args)
                 except RobotError as exc:
                     log.warning("leaving the robot safe: %s.%s failed: %s", service, method, exc)
+            self._stop_late_speech(in_flight)
         self._stop_stt()
         self._perception.stop()
         if self._sink_id is not None:
@@ -280,6 +285,25 @@ class NaoqiRobot(Robot):
         for utterance in cut:
             self._finish(utterance, interrupted=True)
         self._push(ConnectionChanged(self.clock.now(), False, "disconnected"))
+
+    def _stop_late_speech(self, utterances: Sequence[_Utterance]) -> None:
+        """Stop again any say that began after disconnect's stopAll.
+
+        A say is sent asynchronously and the robot runs calls on its own threads, so
+        a say just sent can start after the stopAll that follows it; the robot would
+        then talk on after the app has gone. Waits at most `LATE_SPEECH_WAIT_S`.
+        """
+        deadline = time.monotonic() + LATE_SPEECH_WAIT_S
+        while any(u.future is not None and not u.future.isFinished() for u in utterances):
+            if time.monotonic() >= deadline:
+                log.warning("leaving the robot safe: a say did not stop within the wait")
+                return
+            time.sleep(0.02)
+            try:
+                self._conn.call("ALTextToSpeech", "stopAll")
+            except RobotError as exc:
+                log.warning("leaving the robot safe: ALTextToSpeech.stopAll failed: %s", exc)
+                return
 
     # -- speech ------------------------------------------------------------
 
@@ -299,6 +323,7 @@ class NaoqiRobot(Robot):
             )
         else:
             future = self._conn.call_async("ALTextToSpeech", "say", text)
+        utterance.future = future
         with self._lock:
             self._speech.append(utterance)
         future.addCallback(lambda f: self._spoken(utterance, f))

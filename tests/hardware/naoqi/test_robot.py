@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import time
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import pytest
@@ -163,6 +164,27 @@ def test_disconnect_leaves_the_robot_safe(emulator: NaoqiEmulator, make_config: 
     events = robot.poll_events()
     assert any(isinstance(e, SpeechDone) and e.interrupted for e in events)
     assert isinstance(events[-1], ConnectionChanged) and not events[-1].connected
+
+
+def test_a_say_that_starts_after_the_disconnects_stop_is_stopped_too(
+    emulator: NaoqiEmulator, make_config: Any, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The say is sent asynchronously: the robot may run it after disconnect's stopAll."""
+    started: list[str] = []
+    speak = emulator.speak
+
+    def late(text: str, animations: Sequence[str] = ()) -> None:
+        time.sleep(0.3)
+        started.append(text)
+        speak(text, animations)
+
+    monkeypatch.setattr(emulator, "speak", late)
+    robot = NaoqiRobot(make_config(emulator.url), WallClock())
+    robot.connect()
+    robot.say(" ".join(["long"] * 500))
+    robot.disconnect()
+    time.sleep(0.5)
+    assert started and not emulator.speaking
 
 
 def test_missing_optional_services_lower_capabilities(
