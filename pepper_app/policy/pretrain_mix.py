@@ -20,11 +20,14 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import torch
 
 from pepper_app.errors import ConfigError, DataError
+
+if TYPE_CHECKING:
+    from pepper_app.policy.corpus import Exchange
 
 
 @dataclass(frozen=True)
@@ -93,7 +96,7 @@ class PretrainMix:
             raise DataError("pre-training mix: no corpus examples given; expected at least one")
         if max_tokens < 2:
             raise ConfigError("pre-training mix", "max_tokens", max_tokens, "an integer >= 2")
-        rows = [ids[-max_tokens:] for ids in tokenizer(list(texts))["input_ids"]]
+        rows = encode_examples(tokenizer, texts, max_tokens)
         short = next((i for i, row in enumerate(rows) if len(row) < 2), None)
         if short is not None:
             raise DataError(
@@ -107,15 +110,8 @@ class PretrainMix:
     def loss(self, model: Any, generator: torch.Generator) -> torch.Tensor:
         """The mean next-token loss (nats) of `model` on a minibatch drawn with `generator`."""
         picks = torch.randint(len(self.rows), (self.config.batch_size,), generator=generator)
-        chosen = [self.rows[i] for i in picks.tolist()]
-        width = max(len(r) for r in chosen)
+        ids, mask, labels = lm_batch([self.rows[i] for i in picks.tolist()], self.pad_id)
         device = next(model.parameters()).device
-        ids = torch.full((len(chosen), width), self.pad_id, dtype=torch.long)
-        mask = torch.zeros((len(chosen), width), dtype=torch.long)
-        for i, row in enumerate(chosen):
-            ids[i, : len(row)] = torch.tensor(row)
-            mask[i, : len(row)] = 1
-        labels = ids.masked_fill(mask == 0, -100)
         out = model(
             input_ids=ids.to(device), attention_mask=mask.to(device), labels=labels.to(device)
         )
@@ -123,9 +119,36 @@ class PretrainMix:
         return loss
 
 
+def example_texts(exchanges: Sequence[Exchange], eos: str) -> list[str]:
+    """Pre-training examples: each exchange's prompt, the robot's reply, end of text."""
+    from pepper_app.policy.prompting import training_text
+
+    return [training_text(e.prompt(), e.robot, eos) for e in exchanges]
+
+
 def corpus_texts(eos: str) -> list[str]:
     """The shipped corpus's training examples, as the embedded LM was pre-trained on them."""
     from pepper_app.policy.corpus import load_corpus
-    from pepper_app.policy.prompting import training_text
 
-    return [training_text(e.prompt(), e.robot, eos) for e in load_corpus(split="train")]
+    return example_texts(load_corpus(split="train"), eos)
+
+
+def encode_examples(tokenizer: Any, texts: Sequence[str], max_tokens: int) -> list[list[int]]:
+    """Token ids of each example, left-truncated to `max_tokens`.
+
+    The end of an example (the reply and end of text) is what matters.
+    """
+    return [ids[-max_tokens:] for ids in tokenizer(list(texts))["input_ids"]]
+
+
+def lm_batch(
+    rows: Sequence[list[int]], pad_id: int
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """(input ids, attention mask, labels) of right-padded rows; padding is never a label."""
+    width = max(len(r) for r in rows)
+    ids = torch.full((len(rows), width), pad_id, dtype=torch.long)
+    mask = torch.zeros((len(rows), width), dtype=torch.long)
+    for i, row in enumerate(rows):
+        ids[i, : len(row)] = torch.tensor(row)
+        mask[i, : len(row)] = 1
+    return ids, mask, ids.masked_fill(mask == 0, -100)

@@ -25,8 +25,8 @@ from transformers import GPT2Config, GPT2LMHeadModel, PreTrainedTokenizerFast
 
 from pepper_app.atomic import atomic_dir, write_text
 from pepper_app.errors import DataError, UsageError
-from pepper_app.policy.corpus import Exchange, load_corpus
-from pepper_app.policy.prompting import training_text
+from pepper_app.policy.corpus import load_corpus
+from pepper_app.policy.pretrain_mix import encode_examples, example_texts, lm_batch
 
 EOS = "<|endoftext|>"
 PAD = "<|pad|>"
@@ -103,33 +103,13 @@ def train_tokenizer(texts: Sequence[str], vocab_size: int) -> PreTrainedTokenize
     )
 
 
-def _encode(
-    tokenizer: PreTrainedTokenizerFast, texts: Sequence[str], max_len: int
-) -> list[list[int]]:
-    # Left-truncate: the end of an example (the robot's line and eos) is what matters.
-    return [ids[-max_len:] for ids in tokenizer(list(texts))["input_ids"]]
-
-
-def _batch(
-    rows: Sequence[list[int]], pad_id: int
-) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    width = max(len(r) for r in rows)
-    ids = torch.full((len(rows), width), pad_id, dtype=torch.long)
-    mask = torch.zeros((len(rows), width), dtype=torch.long)
-    for i, row in enumerate(rows):
-        ids[i, : len(row)] = torch.tensor(row)
-        mask[i, : len(row)] = 1
-    labels = ids.masked_fill(mask == 0, -100)
-    return ids, mask, labels
-
-
 @torch.no_grad()
 def _mean_loss(model: GPT2LMHeadModel, rows: Sequence[list[int]], pad_id: int, batch: int) -> float:
     """Token-weighted mean next-token loss (nats) over `rows`."""
     model.eval()
     total, count = 0.0, 0
     for start in range(0, len(rows), batch):
-        ids, mask, labels = _batch(rows[start : start + batch], pad_id)
+        ids, mask, labels = lm_batch(rows[start : start + batch], pad_id)
         tokens = int((labels[:, 1:] != -100).sum())
         total += float(model(input_ids=ids, attention_mask=mask, labels=labels).loss) * tokens
         count += tokens
@@ -142,10 +122,6 @@ def _lr_at(step: int, config: PretrainConfig) -> float:
         return config.lr * (step + 1) / config.warmup_steps
     progress = (step - config.warmup_steps) / max(1, config.steps - config.warmup_steps)
     return config.lr * (0.1 + 0.9 * 0.5 * (1.0 + math.cos(math.pi * progress)))
-
-
-def _texts(exchanges: Sequence[Exchange]) -> list[str]:
-    return [training_text(e.prompt(), e.robot, EOS) for e in exchanges]
 
 
 def _plot(losses: Sequence[float], held_out: float, path: Path) -> None:
@@ -237,10 +213,11 @@ def pretrain(
     start = time.perf_counter()
     cpu_start = time.process_time()
 
-    tokenizer = train_tokenizer(_texts(train), config.vocab_size)
+    train_texts = example_texts(train, EOS)
+    tokenizer = train_tokenizer(train_texts, config.vocab_size)
     pad_id = tokenizer.pad_token_id
-    train_rows = _encode(tokenizer, _texts(train), config.n_positions)
-    held_rows = _encode(tokenizer, _texts(held), config.n_positions)
+    train_rows = encode_examples(tokenizer, train_texts, config.n_positions)
+    held_rows = encode_examples(tokenizer, example_texts(held, EOS), config.n_positions)
     model_config = GPT2Config(
         vocab_size=len(tokenizer),
         n_positions=config.n_positions,
@@ -274,7 +251,7 @@ def pretrain(
             rng.shuffle(fresh)
             order.extend(fresh)
         picked, order = order[: config.batch_size], order[config.batch_size :]
-        ids, mask, labels = _batch([train_rows[i] for i in picked], pad_id)
+        ids, mask, labels = lm_batch([train_rows[i] for i in picked], pad_id)
         for group in optimiser.param_groups:
             group["lr"] = _lr_at(step, config)
         loss = model(input_ids=ids, attention_mask=mask, labels=labels).loss
