@@ -22,6 +22,8 @@ from pepper_app.policy.coherence_reward import (
 from pepper_app.policy.ppo import PPOConfig, PPOTrainer
 from pepper_app.policy.prompting import format_prompt
 
+from .conftest import FractionOfA
+
 
 def _words(texts: Sequence[str]) -> np.ndarray:
     """A bag-of-words 'encoder' over a fixed vocabulary, so cosines are known by hand."""
@@ -104,21 +106,12 @@ def test_weight_zero_is_off_and_bad_weights_are_refused() -> None:
     assert CoherenceRewardConfig.from_dict(None) == CoherenceRewardConfig()
 
 
-class _FractionOfA:
-    def score(self, texts: Sequence[str]) -> list[float]:
-        out = []
-        for t in texts:
-            letters = [c for c in t if c.isalpha()]
-            out.append(letters.count("a") / len(letters) if letters else 0.0)
-        return out
-
-
 def _train(tiny_lm, tiny_tokenizer, bonus) -> tuple[list[dict[str, float]], torch.nn.Module]:
     policy, ref = tiny_lm(5)
     config = PPOConfig(batch_size=4, response_length=6, ppo_epochs=1, kl="fixed", beta=0.05)
     trainer = PPOTrainer(policy, ref, tiny_tokenizer, config)
     prompts = [format_prompt("pets", "a cat, a hat.", "joy")]
-    history = trainer.train(prompts, _FractionOfA(), steps=3, progress=False, bonus=bonus)
+    history = trainer.train(prompts, FractionOfA(), steps=3, progress=False, bonus=bonus)
     return history, policy
 
 

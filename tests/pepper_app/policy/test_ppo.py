@@ -19,6 +19,8 @@ from pepper_app.policy.ppo import (
     whiten,
 )
 
+from .conftest import FractionOfA
+
 
 def test_gae_by_hand() -> None:
     rewards = torch.tensor([[1.0, 2.0]])
@@ -176,17 +178,6 @@ def test_step_rejects_mismatched_or_empty_input(tiny_lm, tiny_tokenizer) -> None
         trainer.step(["a", "b"], ["x", "y"], [1.0, float("nan")])
 
 
-class _FractionOfA:
-    """Toy reward: the fraction of the response's letters that are 'a'."""
-
-    def score(self, texts):
-        out = []
-        for t in texts:
-            letters = [c for c in t if c.isalpha()]
-            out.append(letters.count("a") / len(letters) if letters else 0.0)
-        return out
-
-
 def test_short_training_run_raises_a_toy_reward(tiny_lm, tiny_tokenizer) -> None:
     policy, ref = tiny_lm(3)
     config = PPOConfig(
@@ -200,7 +191,7 @@ def test_short_training_run_raises_a_toy_reward(tiny_lm, tiny_tokenizer) -> None
         seed=3,
     )
     trainer = PPOTrainer(policy, ref, tiny_tokenizer, config)
-    history = trainer.train(["User: hi\nRobot:"], _FractionOfA(), steps=30, progress=False)
+    history = trainer.train(["User: hi\nRobot:"], FractionOfA(), steps=30, progress=False)
     first = sum(h["reward"] for h in history[:5]) / 5
     last = sum(h["reward"] for h in history[-5:]) / 5
     assert last > first + 0.2

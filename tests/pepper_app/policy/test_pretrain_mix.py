@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-from collections.abc import Sequence
 from pathlib import Path
 
 import pytest
@@ -15,21 +14,12 @@ from pepper_app.policy.ppo import PPOConfig, PPOTrainer, resolve_pad_id
 from pepper_app.policy.pretrain_mix import PretrainMix, PretrainMixConfig, corpus_texts
 from pepper_app.policy.prompting import format_prompt
 
+from .conftest import FractionOfA
+
 TEXTS = (
     "Topic: pets\nUser: my cat sleeps all day.\nRobot: Cats sleep a lot.<|endoftext|>",
     "Topic: food\nUser: I cooked soup today.\nRobot: Soup is good on a cold day.<|endoftext|>",
 )
-
-
-class _FractionOfA:
-    """A reward that pulls the policy towards the letter 'a', away from the corpus."""
-
-    def score(self, texts: Sequence[str]) -> list[float]:
-        out = []
-        for t in texts:
-            letters = [c for c in t if c.isalpha()]
-            out.append(letters.count("a") / len(letters) if letters else 0.0)
-        return out
 
 
 def _mix(tokenizer, coef: float = 1.0, batch: int = 4) -> PretrainMix:
@@ -90,7 +80,7 @@ def _train(tiny_lm, tiny_tokenizer, mix: PretrainMix | None):
     )
     trainer = PPOTrainer(policy, ref, tiny_tokenizer, config, pretrain_mix=mix)
     prompts = [format_prompt("pets", "a cat, a hat.", "joy")]
-    history = trainer.train(prompts, _FractionOfA(), steps=6, progress=False)
+    history = trainer.train(prompts, FractionOfA(), steps=6, progress=False)
     return history, policy, ref
 
 
