@@ -33,9 +33,8 @@ The checkpoint records the mix, and `--resume` keeps it.
 
 Rollouts stop at the first sentence end (lm-human-preferences' truncation);
 `--whole-reply` samples to the end of text or the first line break (the next
-turn) instead, so PPO trains every sentence
-the live policy says (give a `--response-length` as long as the live reply,
-24 tokens for the embedded model).
+turn) instead, so PPO trains every sentence the live policy says (give a
+`--response-length` as long as the live reply, 24 tokens for the embedded model).
 """
 
 from __future__ import annotations
