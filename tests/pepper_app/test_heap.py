@@ -41,6 +41,9 @@ def test_release_gives_back_the_pages_freed_below_a_live_allocation() -> None:
     # glibc's mmap threshold, so they come from the heap), then all freed but
     # every 32nd and the last, which pins the heap's top as a user's restored
     # optimiser state does. glibc keeps the freed pages; release hands them back.
+    # Released first: free pages an earlier test left resident would otherwise be
+    # reused, and the allocation would not show in the RSS at all.
+    release_free_heap()
     before = _rss()
     blocks: list[bytes] = []
     worker = threading.Thread(target=lambda: blocks.extend(b"\x01" * 65536 for _ in range(2560)))
