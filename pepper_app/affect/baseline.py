@@ -56,8 +56,10 @@ class NeutralBaseline:
         seen = self._seen.get(user_id)
         if not seen:
             return self.prior.copy()
-        n = sum(w for _, w in seen)
-        return (n * self._median(seen) + self.prior_weight * self.prior) / (n + self.prior_weight)
+        n = float(sum(w for _, w in seen))
+        weighted_sum: np.ndarray = n * self._median(seen) + self.prior_weight * self.prior
+        blended: np.ndarray = weighted_sum / (n + self.prior_weight)
+        return blended
 
     def absorb(self, user_id: str, vectors: np.ndarray, amounts: np.ndarray | None = None) -> None:
         """Add frames (n, d) to the user's baseline until it holds `frames` worth of them."""

@@ -306,10 +306,7 @@ def test_recording_read_back(tmp_path: Path, estimator: AffectEstimator) -> None
 
 def test_gpt_policy_session(tmp_path: Path, estimator: AffectEstimator) -> None:
     from pepper_app.policy.factory import build_policy
-    from pepper_app.policy.lm import default_lm_dir
 
-    if not (default_lm_dir() / "config.json").is_file():
-        pytest.skip(f"the embedded language model is not shipped yet ({default_lm_dir()})")
     config = PolicyConfig(kind="gpt", deadline_ms=5000.0, users_dir=tmp_path / "users")
     policy = build_policy(config, seed=0, user_id="anonymous")
     summary, transcript = session(tmp_path, estimator, turns=3, policy=policy, deadline_ms=5000)

@@ -165,13 +165,7 @@ def test_config_table_is_validated() -> None:
         from_table(AffectConfig, {"fusion": "late"}, "[affect]")
 
 
-def test_default_text_model_when_it_ships() -> None:
-    try:
-        from pepper_app.affect.text import TextAffectModel
-
-        TextAffectModel.load_default()
-    except Exception as exc:  # the text model is another team's deliverable
-        pytest.skip(f"the default text affect model is not available here: {exc}")
+def test_default_text_model_ships_and_reads_text() -> None:
     est = build_estimator(AffectConfig())
     result = est.estimate(turn(text="I am so happy to see you, this is wonderful!", face=()))
     assert "text" in result.per_modality

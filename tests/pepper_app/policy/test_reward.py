@@ -7,6 +7,7 @@ from pathlib import Path
 import pytest
 
 from pepper_app.affect.meld import MeldUtterance
+from pepper_app.affect.text import TextAffectModel
 from pepper_app.errors import DataError
 from pepper_app.policy.reward import LMRewardModel, MiniLMRewardModel
 
@@ -74,10 +75,6 @@ def test_lm_reward_fit_needs_both_splits(tiny_lm, tiny_tokenizer) -> None:
 
 
 def test_minilm_reward_ranks_happy_above_hostile() -> None:
-    text = pytest.importorskip("pepper_app.affect.text", reason="affect text model not built yet")
-    try:
-        model = MiniLMRewardModel(text.TextAffectModel.load_default())
-    except DataError as exc:
-        pytest.skip(f"shipped text head not available: {exc}")
+    model = MiniLMRewardModel(TextAffectModel.load_default())
     happy, hostile = model.score(["I love this, what a wonderful day!", "I hate you, get lost."])
     assert happy > 0.0 > hostile
