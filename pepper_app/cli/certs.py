@@ -2,12 +2,19 @@
 
 Examples:
   pepper-app certs --out certs --robots pepper1,pepper2 --servers policy-server,affect-server \
-      --names router --host localhost --host 127.0.0.1 --host gpu-box.lab
+      --names router --host router.lab --host gpu-box.lab
   pepper-app certs --out certs --robots pepper3          # adds a robot, same CA
 
 Writes certs/ca.pem and ca.key (made once, then reused) and NAME.pem/NAME.key
 for each name; a certificate's common name is the name, which the router's
-access control matches (a robot's name is its robot id). --acl FILE also
+access control matches (a robot's name is its robot id). A robot's certificate
+is for connecting only (clientAuth, no host names): no TLS client accepts it
+as the router or a server. The router's (--names) is for listening only
+(serverAuth) and a model server's (--servers) for both, since it connects to
+the router and may listen itself. The router's and the servers' certificates
+carry every --host as a subjectAltName, which a connecting robot or server
+checks against the host it dials (unless its config turns that off:
+[remote] or [tls] verify_name = false). --acl FILE also
 writes the default-deny access-control file for these robots and servers
 (server names ending in -server serve the service before it: policy-server
 serves pepper/policy/**). Keys are written with mode 0600: keep ca.key off the
@@ -20,9 +27,12 @@ import argparse
 import json
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from pepper_app.errors import UsageError
+
+if TYPE_CHECKING:
+    from pepper_app.serve.certs import Usage
 
 
 def _names(text: str) -> list[str]:
@@ -41,13 +51,25 @@ def add_parser(sub: Any) -> None:
     parser.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory")
     parser.add_argument("--robots", type=_names, default=[], metavar="ID,...", help="robot ids")
     parser.add_argument(
-        "--servers", type=_names, default=[], metavar="NAME,...", help="model server names"
+        "--servers",
+        type=_names,
+        default=[],
+        metavar="NAME,...",
+        help="model server names (server and client auth)",
     )
     parser.add_argument(
-        "--names", type=_names, default=[], metavar="NAME,...", help="other names (the router)"
+        "--names",
+        type=_names,
+        default=[],
+        metavar="NAME,...",
+        help="listeners such as the router (server auth only)",
     )
     parser.add_argument(
-        "--host", action="append", metavar="HOST", help="a DNS name or IP the holder is reached at"
+        "--host",
+        action="append",
+        metavar="HOST",
+        help="a DNS name or IP the router and model servers are reached at"
+        " (repeatable; default: localhost and 127.0.0.1; robots' certificates carry none)",
     )
     parser.add_argument("--days", type=int, default=825, help="validity of the certificates")
     parser.add_argument("--acl", type=Path, metavar="FILE.json5", help="write the matching ACL")
@@ -66,12 +88,14 @@ def run(args: argparse.Namespace) -> int:
 
     Raises:
         UsageError: no names given, a name given twice, or `--days` outside 1..3650.
+        ConfigError: a `--host` that is no IP address or DNS name (before anything is
+            written), or a name that cannot be a certificate's.
         PepperAppError: from the libraries it drives; `main` prints it on one line
             and exits with its code.
     """
     from pepper_app.cli.output import emit_json
     from pepper_app.serve.acl import fleet_acl
-    from pepper_app.serve.certs import DEFAULT_HOSTS, ensure_ca, issue
+    from pepper_app.serve.certs import DEFAULT_HOSTS, check_host, ensure_ca, issue
 
     names = [*args.robots, *args.servers, *args.names]
     if not names:
@@ -81,8 +105,25 @@ def run(args: argparse.Namespace) -> int:
     if not 1 <= args.days <= 3650:
         raise UsageError(f"--days {args.days}: expected 1..3650")
     hosts = tuple(args.host) if args.host else DEFAULT_HOSTS
+    for host in hosts:
+        check_host(host)  # before anything is written
     ca = ensure_ca(args.out)
-    issued = [issue(args.out, name, hosts=hosts, days=args.days, ca=ca) for name in names]
+    usages: list[tuple[str, Usage]] = [
+        *((name, "client") for name in args.robots),
+        *((name, "both") for name in args.servers),
+        *((name, "server") for name in args.names),
+    ]
+    issued = [
+        issue(
+            args.out,
+            name,
+            usage=usage,
+            hosts=None if usage == "client" else hosts,
+            days=args.days,
+            ca=ca,
+        )
+        for name, usage in usages
+    ]
     for item in issued:
         sys.stdout.write(f"{item.name}: {item.cert} {item.key}\n")
     sys.stdout.write(f"CA: {ca.cert} (keep {ca.key} off the robots)\n")

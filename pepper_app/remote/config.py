@@ -22,7 +22,12 @@ class RemoteConfig:
     (wall-clock seconds; the policy speaks rule fallbacks, the estimator leaves
     the text out meanwhile): past it the session ends as "model server lost".
     0 ends it at the first loss; to fall back for the rest of any session, set
-    it to `[runtime] max_session_s` or more.
+    it to `[runtime] max_session_s` or more. `verify_name` (on by default)
+    refuses a router or server whose certificate does not name the host of the
+    endpoint dialled (`pepper_app.remote.link.TlsFiles.verify_name`);
+    `verify_name = false` accepts any certificate of the CA with serverAuth at
+    any address (for a router reached at an address its certificate was not
+    made for, until it is re-issued with that `--host`).
     """
 
     ca: Path | None = None
@@ -32,6 +37,7 @@ class RemoteConfig:
     learn_queue: int = 256
     timeout_s: float = 10.0
     away_limit_s: float = 60.0
+    verify_name: bool = True
 
     def validate(self) -> None:
         check_range("[remote]", "learn_queue", self.learn_queue, 0, 100_000)
@@ -41,4 +47,4 @@ class RemoteConfig:
 
     @property
     def tls(self) -> TlsFiles:
-        return TlsFiles(ca=self.ca, cert=self.cert, key=self.key)
+        return TlsFiles(ca=self.ca, cert=self.cert, key=self.key, verify_name=self.verify_name)

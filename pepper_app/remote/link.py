@@ -41,13 +41,20 @@ class TlsFiles:
     `ca` verifies the other side; `cert`/`key` are this side's identity (a
     listener's server certificate, a client's certificate under mTLS). `mtls`
     makes a listener demand a certificate from the same CA of every client.
+    `verify_name` (zenoh's `verify_name_on_connect`, on by default) makes a
+    connecting side refuse a listener unless the host of the endpoint it dials
+    (a DNS name or an IP address) is among the subjectAltNames of the
+    listener's certificate, as `pepper-app certs --host` writes them; off, any
+    certificate of the CA with serverAuth is accepted from any address. Whether
+    or not it is on, a connecting side refuses a certificate without serverAuth
+    (a robot's, see `pepper_app.serve.certs`).
     """
 
     ca: Path | None = None
     cert: Path | None = None
     key: Path | None = None
     mtls: bool = True
-    verify_name: bool = False
+    verify_name: bool = True
 
     def validate(self, where: str = "[tls]") -> None:
         for name in ("ca", "cert", "key"):

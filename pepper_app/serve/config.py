@@ -2,7 +2,7 @@
 
 [serve]   listen, connect, insecure, max_request_bytes, workers, max_users,
           batching, max_batch, max_wait_ms, access_control (a JSON5 file)
-[tls]     ca, cert, key, mtls (pepper_app.remote.link.TlsFiles)
+[tls]     ca, cert, key, mtls, verify_name (pepper_app.remote.link.TlsFiles)
 [policy]  the served policy (pepper_app.policy.config.PolicyConfig)
 [affect]  the served affect models (pepper_app.affect.config.AffectConfig)
 """
