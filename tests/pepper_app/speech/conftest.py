@@ -1,4 +1,10 @@
-"""Fixtures: espeak-ng renderings, the domain language model, a tiny random Whisper."""
+"""Fixtures: espeak-ng renderings, the domain language model, a tiny random Whisper.
+
+SENTENCES are verbatim in the text the domain LM is built from (in-domain);
+HELD_OUT_FILE holds everyday sentences that share no phrase with that text
+(`test_speech` checks it), the honest measure of words the robot was not
+written to expect.
+"""
 
 from __future__ import annotations
 
@@ -9,6 +15,8 @@ from pathlib import Path
 import pytest
 
 from pepper_app.speech import synth
+
+HELD_OUT_FILE = Path(__file__).with_name("held_out_sentences.txt")
 
 SENTENCES = (
     "I went to the coast last summer.",
@@ -28,6 +36,20 @@ def speech() -> dict[str, bytes]:
     needs_espeak()
     pad = bytes(16000)
     return {s: pad + synth.render(s) + pad for s in SENTENCES}
+
+
+def held_out_sentences() -> list[str]:
+    """The sentences of HELD_OUT_FILE, one a line, in file order."""
+    lines = HELD_OUT_FILE.read_text(encoding="utf-8").splitlines()
+    return [line.strip() for line in lines if line.strip()]
+
+
+@pytest.fixture(scope="session")
+def held_out_speech() -> dict[str, bytes]:
+    """Each held-out sentence rendered by the default voice, padded with 0.5 s of silence."""
+    needs_espeak()
+    pad = bytes(16000)
+    return {s: pad + synth.render(s) + pad for s in held_out_sentences()}
 
 
 @pytest.fixture(scope="session")

@@ -11,20 +11,35 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from pepper_app.cli.listen import domain_texts
 from pepper_app.cli.main import main
 from pepper_app.config import load_config
 from pepper_app.errors import ConfigError
 from pepper_app.speech.config import ListenConfig
 from pepper_app.speech.factory import build_recogniser
+from pepper_app.speech.lm import split_sentences
 from pepper_app.speech.sphinx import PocketsphinxRecogniser
 from pepper_app.speech.stream import Final, Partial, StreamListener
+from pepper_app.speech.types import Transcript
 from pepper_app.speech.vosk import VoskRecogniser
-from pepper_app.speech.wer import word_error_rate, word_errors
+from pepper_app.speech.wer import normalise, word_error_rate, word_errors
 from pepper_app.speech.whisper import WhisperRecogniser
+from tests.pepper_app.speech.conftest import SENTENCES, held_out_sentences
 
-# Bound on the word error rate of the default engine with the domain LM on the
-# default espeak-ng voice (synthetic speech: a person in a room does worse).
-WER_BOUND = 0.35
+# Bounds on the word error rate of the default engine (pocketsphinx with the domain
+# LM) on the default espeak-ng voice; synthetic speech: a person in a room does worse.
+# In-domain: sentences verbatim in the text the LM is built from (conftest.SENTENCES),
+# what the robot's own conversation sounds like. Held out: everyday sentences that
+# share no phrase with that text, where the domain LM has only its vocabulary to go
+# on; the bound is loose, and catches a broken decoder, model or dictionary.
+IN_DOMAIN_WER_BOUND = 0.35
+HELD_OUT_WER_BOUND = 0.70
+# Shingle length (words) no held-out sentence may share with the LM's text.
+SHINGLE = 4
+# White noise power relative to the clip's mean power, and how much lower the mean
+# confidence of speech buried in it must be than on the same clean speech.
+NOISE_SNR_DB = 0.0
+CONFIDENCE_MARGIN = 0.2
 
 
 def write_wav(path: Path, pcm: bytes, rate: int = 16000, channels: int = 1, width: int = 2) -> Path:
@@ -42,17 +57,78 @@ def test_word_errors_count_edits_against_the_reference() -> None:
     assert word_error_rate([("a b", "a b"), ("c d", "x")]) == 0.5
 
 
-def test_pocketsphinx_with_the_domain_lm_gets_most_words_right(
+def bury_in_noise(pcm: bytes, snr_db: float, rng: np.random.Generator) -> bytes:
+    """`pcm` (16-bit) plus white Gaussian noise `snr_db` below the clip's mean power."""
+    clean = np.frombuffer(pcm, "<i2").astype(np.float64)
+    sigma = float(np.sqrt(np.mean(clean**2) / 10 ** (snr_db / 10)))
+    noisy = clean + rng.normal(0.0, sigma, clean.size)
+    return np.clip(np.rint(noisy), -32768, 32767).astype("<i2").tobytes()
+
+
+def transcribe_all(config: ListenConfig, clips: dict[str, bytes]) -> list[Transcript]:
+    """Each clip through one fresh pocketsphinx recogniser, in order."""
+    recogniser = build_recogniser(config)
+    assert isinstance(recogniser, PocketsphinxRecogniser)
+    return [recogniser.transcribe(pcm) for pcm in clips.values()]
+
+
+def test_pocketsphinx_with_the_domain_lm_beats_the_general_one_in_domain(
     speech: dict[str, bytes], domain_lm: Path
 ) -> None:
     recogniser = build_recogniser(ListenConfig(lm_dir=domain_lm))
     assert isinstance(recogniser, PocketsphinxRecogniser) and recogniser.domain_lm is not None
-    pairs = []
-    for sentence, pcm in speech.items():
-        transcript = recogniser.transcribe(pcm)
-        assert transcript.engine == "pocketsphinx" and 0.0 <= transcript.confidence <= 1.0
-        pairs.append((sentence, transcript.text))
-    assert word_error_rate(pairs) <= WER_BOUND, pairs
+    domain = transcribe_all(ListenConfig(lm_dir=domain_lm), speech)
+    general = transcribe_all(ListenConfig(domain_lm=False), speech)
+    assert all(t.engine == "pocketsphinx" for t in domain + general)
+    domain_pairs = [(s, t.text) for s, t in zip(speech, domain, strict=True)]
+    general_pairs = [(s, t.text) for s, t in zip(speech, general, strict=True)]
+    domain_wer = word_error_rate(domain_pairs)
+    assert domain_wer <= IN_DOMAIN_WER_BOUND, domain_pairs
+    assert domain_wer < word_error_rate(general_pairs), (domain_pairs, general_pairs)
+
+
+def test_held_out_sentences_share_no_phrase_with_the_domain_lm_text() -> None:
+    held_out = held_out_sentences()
+    assert len(held_out) >= 15 and len(set(held_out)) == len(held_out)
+    assert not set(held_out) & set(SENTENCES)
+    texts = domain_texts()
+    sentences = {normalise(t) for t in texts} | {" ".join(w) for w in split_sentences(texts)}
+    shingles: set[tuple[str, ...]] = set()
+    for text in texts:
+        words = normalise(text).split()
+        shingles.update(zip(*(words[i:] for i in range(SHINGLE)), strict=False))
+    for sentence in held_out:
+        words = normalise(sentence).split()
+        assert len(words) >= SHINGLE + 2, sentence
+        assert normalise(sentence) not in sentences, sentence
+        shared = set(zip(*(words[i:] for i in range(SHINGLE)), strict=False)) & shingles
+        assert not shared, (sentence, shared)
+
+
+def test_the_default_engine_bounds_its_word_error_rate_on_held_out_sentences(
+    held_out_speech: dict[str, bytes], domain_lm: Path
+) -> None:
+    transcripts = transcribe_all(ListenConfig(lm_dir=domain_lm), held_out_speech)
+    pairs = [(s, t.text) for s, t in zip(held_out_speech, transcripts, strict=True)]
+    assert word_error_rate(pairs) <= HELD_OUT_WER_BOUND, pairs
+
+
+def test_confidence_is_lower_on_speech_buried_in_noise(
+    speech: dict[str, bytes], domain_lm: Path
+) -> None:
+    """The same sentences, clean and under seeded white noise, each set on a fresh decoder
+    (pocketsphinx's cepstral mean carries over from one utterance to the next)."""
+    rng = np.random.default_rng(0)
+    noisy = {s: bury_in_noise(pcm, NOISE_SNR_DB, rng) for s, pcm in speech.items()}
+    config = ListenConfig(lm_dir=domain_lm)
+    clean_heard = transcribe_all(config, speech)
+    noisy_heard = transcribe_all(config, noisy)
+    # Words were heard in the noise, so the comparison rests on their posteriors,
+    # not on the empty-transcript rule.
+    assert sum(bool(t.text) for t in noisy_heard) * 2 >= len(noisy_heard), noisy_heard
+    clean = float(np.mean([t.confidence for t in clean_heard]))
+    buried = float(np.mean([t.confidence for t in noisy_heard]))
+    assert clean - buried >= CONFIDENCE_MARGIN, (clean_heard, noisy_heard)
 
 
 def test_the_endpointer_finds_the_utterance_and_reports_partials(
@@ -74,7 +150,7 @@ def test_the_endpointer_finds_the_utterance_and_reports_partials(
     speech_s = (len(speech[sentence]) - 64000) / 32000
     assert 1.0 < final.start_s < 2.0 and abs((final.end_s - final.start_s) - speech_s) < 1.0
     assert len(final.audio) >= 0.8 * speech_s * 32000
-    assert word_error_rate([(sentence, final.transcript.text)]) <= WER_BOUND
+    assert word_error_rate([(sentence, final.transcript.text)]) <= IN_DOMAIN_WER_BOUND
 
 
 def test_a_click_shorter_than_min_speech_is_not_an_utterance() -> None:
@@ -129,7 +205,7 @@ def test_transcribe_verb_resamples_48k_stereo_and_prints_json_last(
     summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert summary["engine"] == "pocketsphinx" and summary["seconds"] > 0
     assert abs(summary["audio_s"] - len(speech[sentence]) / 32000) < 0.01
-    assert word_error_rate([(sentence, summary["text"])]) <= WER_BOUND
+    assert word_error_rate([(sentence, summary["text"])]) <= IN_DOMAIN_WER_BOUND
 
 
 def test_transcribe_verb_runs_the_whisper_engine(
