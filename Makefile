@@ -17,7 +17,7 @@ PIP_COMPILE := $(BIN)/pip-compile --quiet --generate-hashes --allow-unsafe --str
 	--no-emit-index-url --no-emit-find-links --extra=dev --extra=vision \
 	--output-file=$(LOCK) pyproject.toml requirements/extra.in
 
-.PHONY: setup system demo check test lint lock lock-check format clean
+.PHONY: setup system demo check test lint lock lock-check docs format clean
 
 $(STAMP): $(LOCK) $(NODEPS) pyproject.toml
 	python3 -m venv $(VENV)
@@ -44,7 +44,7 @@ system:
 demo: setup
 	$(BIN)/pepper-app run --backend sim
 
-lint: setup lock-check
+lint: setup lock-check docs
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 	$(BIN)/lint-imports
@@ -57,6 +57,11 @@ lock: setup
 
 lock-check: setup
 	$(PY) requirements/check_lock.py
+
+# The pages under docs/ (mkdocs.yml), strict: a broken link or anchor fails. Not --quiet: it
+# lowers the log level below the warnings that strict mode turns into errors.
+docs: setup
+	@out=$$($(BIN)/mkdocs build --strict 2>&1) || { echo "$$out"; exit 1; }
 
 format: setup
 	$(BIN)/ruff format .
