@@ -31,6 +31,12 @@ keeps them.
 tuned policy's replies whole and fluent. The score PPO maximises is unchanged.
 The checkpoint records the mix, and `--resume` keeps it.
 
+`--kl adaptive` moves beta towards `--kl-target` after every PPO update by at most
+a factor 1 +- 0.2/H, H = `--kl-horizon-updates` (`pepper_app.policy.kl`). The
+horizon counts PPO updates (steps), not episodes; `--resume` converts a
+checkpoint saved with the old episode horizon (`kl_horizon`) to updates by its
+batch size, keeping that run's beta law.
+
 Rollouts stop at the first sentence end (lm-human-preferences' truncation);
 `--whole-reply` samples to the end of text or the first line break (the next
 turn) instead, so PPO trains every sentence the live policy says (give a
@@ -41,6 +47,7 @@ from __future__ import annotations
 
 import argparse
 import copy
+import math
 import shlex
 import time
 from collections.abc import Sequence
@@ -48,6 +55,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from pepper_app.errors import UsageError
+from pepper_app.policy.kl import DEFAULT_HORIZON_UPDATES, MIN_HORIZON_UPDATES
 
 if TYPE_CHECKING:
     from pepper_app.policy.coherence_reward import CoherenceReward, CoherenceRewardConfig
@@ -87,7 +95,16 @@ def add_parser(sub: Any) -> None:
     parser.add_argument("--kl", choices=("fixed", "adaptive"), default="adaptive")
     parser.add_argument("--beta", type=float, default=0.15, help="initial KL coefficient")
     parser.add_argument("--kl-target", type=float, default=6.0, help="adaptive KL target (nats)")
-    parser.add_argument("--kl-horizon", type=float, default=10_000.0, help="adaptive horizon")
+    parser.add_argument(
+        "--kl-horizon-updates",
+        type=float,
+        default=DEFAULT_HORIZON_UPDATES,
+        help="adaptive horizon in PPO updates: beta moves by at most 0.2/H per update "
+        f"(default {DEFAULT_HORIZON_UPDATES:g})",
+    )
+    # The old flag counted episodes; it stays only to refuse it (an argparse prefix
+    # match would otherwise read an episode count as updates).
+    parser.add_argument("--kl-horizon", type=float, default=None, help=argparse.SUPPRESS)
     parser.add_argument(
         "--reward",
         default="minilm",
@@ -147,8 +164,18 @@ def _check_args(args: argparse.Namespace) -> None:
         raise UsageError(f"--beta {args.beta}: expected a number >= 0")
     if not args.kl_target > 0.0:
         raise UsageError(f"--kl-target {args.kl_target}: expected a number of nats > 0")
-    if not args.kl_horizon > 0.0:
-        raise UsageError(f"--kl-horizon {args.kl_horizon}: expected a number > 0")
+    if args.kl_horizon is not None:
+        raise UsageError(
+            f"--kl-horizon {args.kl_horizon}: the horizon no longer counts episodes; give "
+            f"--kl-horizon-updates {args.kl_horizon / max(args.batch, 1):g} "
+            "(episodes / --batch) for the same beta law"
+        )
+    horizon = args.kl_horizon_updates
+    if not (math.isfinite(horizon) and horizon >= MIN_HORIZON_UPDATES):
+        raise UsageError(
+            f"--kl-horizon-updates {horizon}: expected a finite number of PPO updates "
+            f">= {MIN_HORIZON_UPDATES:g}"
+        )
     if args.kl == "adaptive" and args.beta == 0.0:
         raise UsageError("--beta 0 with --kl adaptive: an adaptive beta must start above 0")
     if args.lr is not None and not 0.0 < args.lr < 1.0:
@@ -296,6 +323,14 @@ def model_card(meta: dict[str, Any], summary: dict[str, Any]) -> str:
     rollouts = (
         "whole replies (to end of text or a line break)" if whole else "to the first sentence end"
     )
+    cfg = meta["config"]
+    if cfg.get("kl") == "adaptive":
+        kl = (
+            f"adaptive: beta from {cfg['beta']:g} towards a KL of {cfg['kl_target']:g} nats, "
+            f"horizon {cfg['kl_horizon_updates']:g} PPO updates"
+        )
+    else:
+        kl = f"fixed: beta {cfg['beta']:g}"
     lines = [
         "# PPO-tuned GPT policy",
         "",
@@ -305,6 +340,7 @@ def model_card(meta: dict[str, Any], summary: dict[str, Any]) -> str:
         f"- coherence term: {term}",
         f"- pre-training mix: {mix}",
         f"- rollouts: {rollouts}, at most {meta['config']['response_length']} tokens",
+        f"- KL penalty: {kl}",
         f"- steps: {summary['steps']} of batch {summary['batch']}, "
         f"{summary['seconds']:.0f} s this run",
         f"- score PPO maximised, first/last steps: {summary['reward_first']:.3f} -> "
@@ -385,7 +421,13 @@ def run(args: argparse.Namespace) -> int:
     if args.resume:
         ckpt = read_checkpoint(out)
         lm_name = str(ckpt.meta["lm"])
-        config = PPOConfig(**ckpt.meta["config"])
+        config = PPOConfig.from_dict(ckpt.meta["config"])
+        if "kl_horizon" in ckpt.meta["config"] and config.kl == "adaptive":
+            print(
+                f"converted the checkpoint's KL horizon of {ckpt.meta['config']['kl_horizon']:g} "
+                f"episodes to {config.kl_horizon_updates:g} PPO updates (batch "
+                f"{config.batch_size}): the same beta law"
+            )
         history = list(ckpt.meta.get("history", []))
         contexts_spec = str(ckpt.meta.get("contexts", args.contexts))
         reward_spec = str(ckpt.meta.get("reward", args.reward))
@@ -413,7 +455,7 @@ def run(args: argparse.Namespace) -> int:
             kl=args.kl,
             beta=args.beta,
             kl_target=args.kl_target,
-            kl_horizon=args.kl_horizon,
+            kl_horizon_updates=args.kl_horizon_updates,
             seed=args.seed,
             **overrides,
         )
@@ -529,6 +571,8 @@ def run(args: argparse.Namespace) -> int:
 def _argv(args: argparse.Namespace) -> list[str]:
     parts = ["--contexts", args.contexts, "--steps", str(args.steps), "--batch", str(args.batch)]
     parts += ["--kl", args.kl, "--beta", str(args.beta), "--kl-target", str(args.kl_target)]
+    if args.kl == "adaptive":
+        parts += ["--kl-horizon-updates", f"{args.kl_horizon_updates:g}"]
     parts += ["--reward", args.reward, "--out", str(args.out), "--seed", str(args.seed)]
     if args.whole_reply:
         parts += ["--whole-reply", "--response-length", str(args.response_length)]

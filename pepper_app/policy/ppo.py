@@ -32,7 +32,14 @@ from tqdm import tqdm
 
 from pepper_app.configfile import check_range
 from pepper_app.errors import ConfigError, DataError
-from pepper_app.policy.kl import AdaptiveKLController, FixedKLController, KLController
+from pepper_app.policy.kl import (
+    DEFAULT_HORIZON_UPDATES,
+    AdaptiveKLController,
+    FixedKLController,
+    KLController,
+    check_horizon,
+    upgrade_state,
+)
 from pepper_app.policy.lm import fuse_activations
 from pepper_app.policy.value_head import ValueHead
 
@@ -46,7 +53,12 @@ _MASKED_LOGIT = -1e9
 
 @dataclass(frozen=True)
 class PPOConfig:
-    """Hyper-parameters; defaults are lm-human-preferences' except lr (tiny models)."""
+    """Hyper-parameters; defaults are lm-human-preferences' except lr and the KL horizon.
+
+    The learning rate suits tiny models; the KL horizon counts PPO updates
+    (`pepper_app.policy.kl`) so that an adaptive beta moves within this project's
+    short runs.
+    """
 
     learning_rate: float = 1e-4
     batch_size: int = 16
@@ -58,7 +70,7 @@ class PPOConfig:
     kl: Literal["fixed", "adaptive"] = "adaptive"
     beta: float = 0.15
     kl_target: float = 6.0
-    kl_horizon: float = 10_000.0
+    kl_horizon_updates: float = DEFAULT_HORIZON_UPDATES
     gamma: float = 1.0
     lam: float = 0.95
     cliprange: float = 0.2
@@ -83,7 +95,7 @@ class PPOConfig:
             raise ConfigError(where, "kl", self.kl, "'fixed' or 'adaptive'")
         check_range(where, "beta", self.beta, 0.0, 100.0)
         check_range(where, "kl_target", self.kl_target, 1e-6, 1e6)
-        check_range(where, "kl_horizon", self.kl_horizon, 1.0, 1e9)
+        check_horizon(where, "kl_horizon_updates", self.kl_horizon_updates)
         check_range(where, "gamma", self.gamma, 0.0, 1.0)
         check_range(where, "lam", self.lam, 0.0, 1.0)
         check_range(where, "cliprange", self.cliprange, 0.0, 10.0)
@@ -121,12 +133,41 @@ class PPOConfig:
     def to_dict(self) -> dict[str, Any]:
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> PPOConfig:
+        """The config `to_dict` gave, converting one saved with an episode horizon.
+
+        A config saved before the KL horizon counted PPO updates holds `kl_horizon`
+        in episodes; it becomes `kl_horizon_updates` = kl_horizon / batch_size, the
+        same beta law (one update sees batch_size episodes).
+
+        Raises:
+            ConfigError: a field this config does not have, or both horizons given.
+        """
+        values = dict(data)
+        if "kl_horizon" in values:
+            if "kl_horizon_updates" in values:
+                raise ConfigError(
+                    "PPOConfig",
+                    "kl_horizon",
+                    values["kl_horizon"],
+                    "absent beside kl_horizon_updates (episodes were replaced by updates)",
+                )
+            episodes = float(values.pop("kl_horizon"))
+            batch = int(values.get("batch_size", cls.batch_size))
+            values["kl_horizon_updates"] = episodes / max(batch, 1)
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(values) - known)
+        if unknown:
+            raise ConfigError("PPOConfig", unknown[0], values[unknown[0]], "a PPOConfig field")
+        return cls(**values)
+
 
 def make_kl_controller(config: PPOConfig) -> KLController:
     """The KL controller `config.kl` names, started at `config.beta`."""
     if config.kl == "fixed":
         return FixedKLController(config.beta)
-    return AdaptiveKLController(config.beta, config.kl_target, config.kl_horizon)
+    return AdaptiveKLController(config.beta, config.kl_target, config.kl_horizon_updates)
 
 
 def masked_mean(x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
@@ -681,7 +722,7 @@ class PPOTrainer:
                 totals["clipfrac"] += clipfrac.item()
                 n_updates += 1
         mean_kl = float(kl.sum(dim=1).mean())
-        self.kl_ctl.update(mean_kl, n)
+        self.kl_ctl.update(mean_kl)
         self.global_step += 1
         stats = {k: v / n_updates for k, v in totals.items()}
         stats.update(
@@ -759,8 +800,12 @@ class PPOTrainer:
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore a `state_dict`, converting an episode-horizon KL controller state.
+
+        The conversion uses this trainer's batch size (`pepper_app.policy.kl.upgrade_state`).
+        """
         self.value_head.load_state_dict(state["value_head"])
         self.optimizer.load_state_dict(state["optimizer"])
-        self.kl_ctl.load_state_dict(state["kl_controller"])
+        self.kl_ctl.load_state_dict(upgrade_state(state["kl_controller"], self.config.batch_size))
         self.generator.set_state(state["generator"])
         self.global_step = int(state["global_step"])

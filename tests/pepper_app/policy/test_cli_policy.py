@@ -8,6 +8,7 @@ from pathlib import Path
 
 import pytest
 import rerun.chunk as rc
+import torch
 
 from pepper_app.affect.meld import MeldUtterance
 from pepper_app.cli.main import main
@@ -95,6 +96,9 @@ def test_train_resume_and_eval_on_a_tiny_model(tmp_path: Path, tiny_dirs, capsys
         (["--kl-target", "-1"], "--kl-target -1"),
         (["--reward", "vibes"], "--reward 'vibes'"),
         (["--kl", "adaptive", "--beta", "0"], "adaptive beta"),
+        (["--kl-horizon", "10000"], "--kl-horizon-updates 625"),
+        (["--kl-horizon-updates", "0"], "--kl-horizon-updates 0.0"),
+        (["--kl-horizon-updates", "nan"], "--kl-horizon-updates nan"),
     ],
 )
 def test_train_rejects_bad_arguments(tmp_path: Path, capsys, argv, message) -> None:
@@ -135,3 +139,34 @@ def test_whole_reply_is_recorded_in_the_checkpoint_and_its_command(
     plain = json.loads((tmp_path / "plain" / "checkpoint.json").read_text())
     assert plain["config"]["stop_at_sentence_end"] is True
     assert "--whole-reply" not in plain["command"]
+    assert plain["config"]["kl_horizon_updates"] == 10.0
+    assert "--kl adaptive --beta 0.15 --kl-target 6.0 --kl-horizon-updates 10" in plain["command"]
+    card = (tmp_path / "plain" / "MODEL_CARD.md").read_text()
+    assert "KL penalty: adaptive: beta from 0.15 towards a KL of 6 nats" in card
+    assert "horizon 10 PPO updates" in card
+
+
+def test_resume_converts_a_checkpoint_saved_with_an_episode_horizon(
+    tmp_path: Path, tiny_dirs, capsys
+) -> None:
+    lm_dir, head = tiny_dirs
+    out = tmp_path / "run"
+    common = ["--lm", str(lm_dir), "--reward", f"lm:{head}", "--out", str(out), "--batch", "4"]
+    common += ["--epochs", "1", "--response-length", "6", "--no-progress", "--json"]
+    assert main(["policy", "train", "--steps", "1", "--kl-horizon-updates", "25", *common]) == 0
+    capsys.readouterr()
+    meta = json.loads((out / "checkpoint.json").read_text())
+    del meta["config"]["kl_horizon_updates"]
+    meta["config"]["kl_horizon"] = 100.0  # episodes, as saved before: 25 updates of 4
+    (out / "checkpoint.json").write_text(json.dumps(meta))
+    state = torch.load(out / "trainer.pt", weights_only=True)
+    state["kl_controller"]["horizon"] = state["kl_controller"].pop("horizon_updates") * 4
+    torch.save(state, out / "trainer.pt")
+
+    assert main(["policy", "train", "--steps", "2", "--resume", *common]) == 0
+    printed = capsys.readouterr().out
+    assert "KL horizon of 100 episodes to 25 PPO updates" in printed
+    assert _last_json(printed)["steps"] == 2
+    resaved = json.loads((out / "checkpoint.json").read_text())
+    assert resaved["config"]["kl_horizon_updates"] == 25.0
+    assert "kl_horizon" not in resaved["config"]

@@ -196,3 +196,40 @@ def test_short_training_run_raises_a_toy_reward(tiny_lm, tiny_tokenizer) -> None
     last = sum(h["reward"] for h in history[-5:]) / 5
     assert last > first + 0.2
     assert history[-1]["kl"] > 0.0
+
+
+@pytest.mark.parametrize(("target", "rises"), [(1e-3, True), (50.0, False)])
+def test_adaptive_beta_follows_the_measured_kl_in_a_short_run(
+    tiny_lm, tiny_tokenizer, target: float, rises: bool
+) -> None:
+    """Real PPO updates at the default horizon drive beta by each update's own KL.
+
+    Every update multiplies beta by 1 + clip(KL/target - 1, +-0.2) / 10 with the KL
+    that update measured. Target 1e-3 nats: the policy drifts past it after the
+    first update (which sees KL 0), so over 16 updates beta rises by at least 25%
+    (0.98 * 1.02^15 = 1.32 at most); target 50 nats is never reached, so beta falls
+    at the clip, 0.98 per update (0.72x over the run).
+    """
+    policy, ref = tiny_lm(3)
+    config = PPOConfig(
+        batch_size=16,
+        response_length=8,
+        learning_rate=3e-3,
+        kl="adaptive",
+        beta=0.1,
+        kl_target=target,
+        stop_at_sentence_end=False,
+        stop_at_line_break=False,
+        seed=3,
+    )
+    trainer = PPOTrainer(policy, ref, tiny_tokenizer, config)
+    history = trainer.train(["User: hi\nRobot:"], FractionOfA(), steps=16, progress=False)
+    betas = [h["beta"] for h in history] + [trainer.kl_ctl.value]
+    kls = [h["kl"] for h in history]
+    for kl, before, after in zip(kls, betas, betas[1:], strict=False):
+        error = min(max(kl / target - 1.0, -0.2), 0.2)
+        assert after == pytest.approx(before * (1 + error / 10), rel=1e-9)
+    if rises:
+        assert betas[-1] >= 1.25 * betas[0], kls
+    else:
+        assert betas[-1] == pytest.approx(0.1 * 0.98**16, rel=1e-9)
