@@ -155,13 +155,54 @@ def _os_reason(exc: OSError) -> str:
     return exc.strerror or str(exc)
 
 
+def _file_size_limit_reached(path: Path) -> int | None:
+    """The process's file-size limit in bytes if a file of the database at `path` is at it.
+
+    Why this is asked: SQLite reports a write the kernel refused with ENOSPC (a
+    full disk) as SQLITE_FULL, but a write refused with EFBIG (the file-size
+    limit, `ulimit -f` / RLIMIT_FSIZE, reached) as a plain SQLITE_IOERR_WRITE,
+    "disk I/O error": it retries the short write that stopped at the limit, and
+    the retry gets EFBIG. For the user both mean the same (the database cannot
+    grow; the write failed whole and nothing stored before it is lost), so a
+    disk I/O error with the database's main file, WAL or rollback journal at the
+    limit is named as the limit, not as a failing disk.
+
+    Returns None where there is no finite limit (or no `resource` module), or
+    no file of the database has reached it.
+    """
+    try:
+        import resource
+    except ImportError:  # not a POSIX system: no file-size limit to reach
+        return None
+    soft, _hard = resource.getrlimit(resource.RLIMIT_FSIZE)
+    if soft == resource.RLIM_INFINITY or soft < 0:
+        return None
+    for suffix in ("", "-wal", "-journal"):
+        try:
+            if os.path.getsize(f"{path}{suffix}") >= soft:
+                return soft
+        except OSError:
+            continue
+    return None
+
+
 def _explain(path: Path, exc: sqlite3.Error, timeout_s: float) -> str:
-    """One line saying what an SQLite failure means for the user."""
+    """One line saying what an SQLite failure means for the user.
+
+    A full disk and a reached file-size limit (see `_file_size_limit_reached`)
+    both say so, whatever SQLite's own code for them.
+    """
     text = str(exc).lower()
     if "locked" in text or "busy" in text:
         return (
             f"{path}: the database is locked by another writer for more than {timeout_s:g} s; "
             "try again, or give this run its own --db"
+        )
+    if "disk i/o" in text and (limit := _file_size_limit_reached(path)) is not None:
+        return (
+            f"{path}: the file size limit is reached ({exc}: a file of the database is at "
+            f"the process's {limit}-byte limit, `ulimit -f`); raise the limit or choose "
+            "another --db"
         )
     if "full" in text or "too large" in text:
         return f"{path}: the disk is full ({exc}); free space or choose another --db"

@@ -1,27 +1,34 @@
 """The session database under faults: refused up front with one clear line, never torn.
 
-Real SQLite files, real processes: an unwritable store directory, a full disk
-(a file-size limit in a child process, and a 1 MiB tmpfs where this machine
-lets us mount one), a database another process holds locked, and two processes
-writing one database at once.
+Real SQLite files, real processes: an unwritable store directory, a disk that
+fills (before the session and mid-write), a database another process holds
+locked, and two processes writing one database at once.
+
+A full disk is simulated the way any user can, with no mount: a child process
+runs under a file-size limit (`RLIMIT_FSIZE`, with SIGXFSZ ignored), so the
+kernel refuses the write that would grow a file past the limit, at the moment
+and in the place a full disk refuses it (mid-page of the WAL, in the middle of
+a commit). The kernel's errno is EFBIG instead of ENOSPC; the store gives it
+the same handling (the transaction rolled back, one `StoreError` line naming
+the cause, exit 3).
 """
 
 from __future__ import annotations
 
 import os
 import resource
-import shutil
+import signal
 import sqlite3
 import subprocess
 import sys
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
 
-from pepper_app.store import SessionStore, StoreError, TurnRecord
+from pepper_app.store import PROBE_BYTES, SessionStore, StoreError, TurnRecord
 
 CLI = [sys.executable, "-m", "pepper_app.cli.main"]
 RUN = [*CLI, "run", "--turns", "2", "--no-record", "--quiet", "--policy", "rules"]
@@ -114,68 +121,110 @@ def test_an_unwritable_store_directory_is_refused_before_the_session(
     assert "pepper:" not in proc.stdout  # refused before anyone was greeted
 
 
-def _limit_file_size() -> None:
-    resource.setrlimit(resource.RLIMIT_FSIZE, (64 * 1024, 64 * 1024))
+def _limit_file_size(limit: int) -> Callable[[], None]:
+    """A `preexec_fn`: no file of the child may grow past `limit` bytes.
+
+    SIGXFSZ (the kernel's signal for such a write, fatal by default) is ignored,
+    so the write fails with EFBIG and the code under test sees the error, as it
+    sees ENOSPC on a full disk; CPython ignores it too, this makes it explicit.
+    """
+
+    def apply() -> None:
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+
+    return apply
+
+
+PROBE_LIMIT = 512 * 1024
+"""Room for the database's schema, not for the 1 MiB preflight probe."""
 
 
 def test_a_full_disk_is_refused_before_the_session(tmp_path: Path) -> None:
-    """A 64 KiB file-size limit: the 1 MiB preflight probe cannot be written."""
+    """The disk takes the schema but not the preflight probe: refused before models load."""
+    assert PROBE_LIMIT < PROBE_BYTES
     proc = subprocess.run(
         [*RUN, "--db", str(tmp_path / "s.sqlite")],
         capture_output=True,
         text=True,
         timeout=180,
-        preexec_fn=_limit_file_size,
+        preexec_fn=_limit_file_size(PROBE_LIMIT),
         cwd=tmp_path,
     )
     assert proc.returncode == 3, proc.stderr
     line = _one_error_line(proc)
-    assert "file size limit" in line or "disk is full" in line, line
-    assert "pepper:" not in proc.stdout
+    assert "s.sqlite" in line and "cannot write beside the database" in line, line
+    assert "file size limit is reached" in line, line
+    assert "pepper:" not in proc.stdout  # refused before anyone was greeted
 
 
-@pytest.fixture
-def tiny_tmpfs(tmp_path: Path) -> Iterator[Path]:
-    mount = tmp_path / "small"
-    mount.mkdir()
-    done = subprocess.run(
-        ["mount", "-t", "tmpfs", "-o", "size=1m", "tmpfs", str(mount)],
-        capture_output=True,
-        timeout=20,
-    )
-    if done.returncode != 0:
-        pytest.skip("cannot mount a tmpfs here (needs CAP_SYS_ADMIN)")
-    try:
-        yield mount
-    finally:
-        subprocess.run(["umount", "-l", str(mount)], capture_output=True, timeout=20)
+FILL_LIMIT = 256 * 1024
+"""Room for the schema and some turns; the WAL reaches it mid-session."""
+
+FILLER = """
+import os, sys, time
+from pepper_app.store import SessionStore, StoreError, TurnRecord
+db, after = sys.argv[1], sys.argv[2]
+store = SessionStore(db)
+sid = store.start_session(robot_id="pepper", user_id="u", persona=None, tree="session",
+    condition="session", seed=0, config_json="{}", started_at=time.time())
+print("session", sid, flush=True)
+try:
+    for i in range(100_000):
+        store.add_turn(sid, TurnRecord(index=i, started_at=float(i), ended_at=i + 0.5,
+            topic="t", user_text="hello " * 20, user_affect=None, robot_text="hi " * 20,
+            response_source="rules", reward=0.1, listen_latency_s=0.1,
+            respond_latency_s=0.1, extras={}))
+        print("stored", i, flush=True)
+except StoreError as exc:
+    print("wal", os.path.getsize(db + "-wal"), flush=True)
+    print(exc, file=sys.stderr, flush=True)
+    if after == "die":
+        os._exit(exc.exit_code)
+    store.close()
+    sys.exit(exc.exit_code)
+print("never full", flush=True)
+"""
 
 
-def test_a_full_tmpfs_is_refused_and_a_disk_filling_mid_write_tears_nothing(
-    tiny_tmpfs: Path,
+@pytest.mark.parametrize("after", ["close", "die"])
+def test_a_disk_filling_mid_session_loses_no_stored_turn_and_tears_nothing(
+    tmp_path: Path, after: str
 ) -> None:
-    with pytest.raises(StoreError, match="disk is full"):
-        SessionStore(tiny_tmpfs / "s.sqlite").preflight()
-    db = tiny_tmpfs / "t.sqlite"
-    written = 0
-    with SessionStore(db) as store:
-        sid = _start(store)
-        with pytest.raises(StoreError, match="disk is full"):
-            for i in range(100_000):
-                store.add_turn(sid, _turn(i))
-                written += 1
-        (tiny_tmpfs / "filler").unlink(missing_ok=True)
-    assert written > 0
-    copy = tiny_tmpfs.parent / "copy.sqlite"
-    for suffix in ("", "-wal", "-shm"):
-        src = Path(str(db) + suffix)
-        if src.exists():
-            shutil.copy(src, str(copy) + suffix)
-    conn = sqlite3.connect(copy)
+    """Turns until the disk is full: the failing turn is refused whole, one clear line.
+
+    `close`: the store is closed after the failure, as the runtime does. `die`:
+    the process exits at once, so the next process finds the WAL as the full
+    disk left it, its last frame cut off mid-write.
+    """
+    db = tmp_path / "s.sqlite"
+    proc = subprocess.run(
+        [sys.executable, "-c", FILLER, str(db), after],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        preexec_fn=_limit_file_size(FILL_LIMIT),
+        cwd=tmp_path,
+    )
+    assert proc.returncode == StoreError.exit_code, proc.stderr
+    line = _one_error_line(proc)
+    assert str(db) in line and "file size limit is reached" in line, line
+    out = proc.stdout.split()
+    sid = int(out[out.index("session") + 1])
+    stored = [int(out[i + 1]) for i, word in enumerate(out) if word == "stored"]
+    assert len(stored) > 3 and stored == list(range(len(stored)))  # the disk filled mid-session
+    assert int(out[out.index("wal") + 1]) == FILL_LIMIT  # the WAL grew until the disk took no more
+
+    conn = sqlite3.connect(db)
     assert conn.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
-    (count,) = conn.execute("SELECT count(*) FROM turns").fetchone()
-    assert count == written  # every turn that returned is there, the failed one is not
+    rows = conn.execute("SELECT idx, user_text FROM turns ORDER BY idx").fetchall()
     conn.close()
+    # Every turn that returned is there, whole; the one that failed is not.
+    assert rows == [(i, "hello " * 20) for i in stored]
+    # With space back, the same session takes the next turn.
+    with SessionStore(db) as store:
+        store.add_turn(sid, _turn(len(stored)))
+        assert [t.index for t in store.turns(sid)] == [*stored, len(stored)]
 
 
 def test_a_database_locked_past_the_timeout_is_a_clear_error(tmp_path: Path) -> None:
