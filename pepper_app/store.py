@@ -35,6 +35,7 @@ import json
 import math
 import os
 import sqlite3
+import tempfile
 import threading
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
@@ -439,9 +440,19 @@ class SessionStore:
             self._commit(conn)
 
     def _probe_disk(self, probe_bytes: int) -> None:
-        probe = self.path.with_name(f".{self.path.name}.{os.getpid()}.probe")
+        """Write, fsync and remove `probe_bytes` beside the database.
+
+        The probe is a fresh file made with `tempfile.mkstemp` (O_CREAT | O_EXCL, so a
+        name planted in a shared directory, a symlink included, is never opened), and
+        only the file this call made is removed.
+        """
+        probe: Path | None = None
         try:
-            with open(probe, "wb") as fh:
+            fd, name = tempfile.mkstemp(
+                prefix=f".{self.path.name}.", suffix=".probe", dir=self.path.parent
+            )
+            probe = Path(name)
+            with os.fdopen(fd, "wb") as fh:
                 fh.write(b"\0" * probe_bytes)
                 fh.flush()
                 os.fsync(fh.fileno())
@@ -451,8 +462,9 @@ class SessionStore:
                 f"({_os_reason(exc)}); free space or choose another --db"
             ) from None
         finally:
-            with contextlib.suppress(OSError):
-                probe.unlink()
+            if probe is not None:
+                with contextlib.suppress(OSError):
+                    probe.unlink()
 
     @staticmethod
     def _migrate(conn: sqlite3.Connection) -> None:

@@ -227,6 +227,19 @@ def test_a_disk_filling_mid_session_loses_no_stored_turn_and_tears_nothing(
         assert [t.index for t in store.turns(sid)] == [*stored, len(stored)]
 
 
+def test_the_disk_probe_never_writes_through_a_planted_link(tmp_path: Path) -> None:
+    victim = tmp_path / "victim.txt"
+    victim.write_text("keep me", encoding="utf-8")
+    db = tmp_path / "s.sqlite"
+    # the name a predictable probe would take, planted before the store opens
+    (tmp_path / f".{db.name}.{os.getpid()}.probe").symlink_to(victim)
+    with SessionStore(db, preflight=True):
+        pass
+    assert victim.read_text(encoding="utf-8") == "keep me"
+    left = sorted(p.name for p in tmp_path.iterdir() if p.name.endswith(".probe"))
+    assert left == [f".{db.name}.{os.getpid()}.probe"]
+
+
 def test_a_database_locked_past_the_timeout_is_a_clear_error(tmp_path: Path) -> None:
     db = tmp_path / "s.sqlite"
     SessionStore(db).close()
