@@ -16,6 +16,7 @@ and what was expected.
 
 from __future__ import annotations
 
+import codecs
 import copy
 import inspect
 import tempfile
@@ -114,8 +115,9 @@ def load_tree(
         The built tree, not yet set up (its leaves have no services).
 
     Raises:
-        TreeError: the file is missing or malformed, names an unknown node, or its
-            ports or attributes do not fit; the message names file, node and line.
+        TreeError: the file is missing, malformed or in an encoding it cannot be
+            read in, names an unknown node, or its ports or attributes do not fit;
+            the message names file, node and line.
     """
     path = find_tree(name_or_path)
     documents = _read_with_includes(path)
@@ -171,8 +173,31 @@ def _write_normalised(documents: list[_Document], into: Path) -> Path:
     return copies[documents[0].path.resolve()]
 
 
+ENCODINGS_EXPECTED = (
+    "expected UTF-8 (or UTF-16, or a single-byte encoding such as ISO-8859-1 or windows-1252)"
+)
+"""What a tree file's encoding must be, as the loader's messages say it."""
+
+_UTF8_BOM = codecs.BOM_UTF8
+
+
+def _shown(text: str, limit: int = 40) -> str:
+    """`text` quoted for a one-line message, cut to `limit` characters."""
+    return repr(text if len(text) <= limit else text[:limit] + "...")
+
+
 def _read(path: Path) -> _Document:
-    """Parse with expat directly, to keep each element's line number."""
+    """Parse one tree file with expat directly, to keep each element's line number.
+
+    Raises:
+        TreeError: for any bytes that are not a well-formed tree document: an
+            unreadable file, an encoding that the XML declaration names but that
+            Python does not know, cannot decode here (a multi-byte codec other than
+            UTF-8/UTF-16) or that contradicts the file's byte-order mark, bytes not
+            valid in the encoding, malformed XML, a DTD, nesting deeper than
+            `MAX_DEPTH`, or a top level that is not `<root BTCPP_format="4">`.
+            Never another exception.
+    """
     try:
         data = path.read_bytes()
     except OSError as exc:
@@ -205,13 +230,54 @@ def _read(path: Path) -> _Document:
             line=parser.CurrentLineNumber,
         )
 
+    declared: list[str] = []
+
+    def xml_declaration(version: str, encoding: str | None, standalone: int) -> None:
+        # Called before expat looks the encoding up, so a failure can name it.
+        if encoding is None:
+            return
+        declared.append(encoding)
+        if data.startswith(_UTF8_BOM):
+            try:
+                name = codecs.lookup(encoding).name
+            except LookupError:
+                return  # expat's own lookup fails next, and is reported below
+            if name not in ("utf-8", "utf-8-sig"):
+                raise TreeError(
+                    path,
+                    f"the file starts with a UTF-8 byte-order mark, but its XML declaration "
+                    f"says encoding={_shown(encoding)}: expected the two to agree "
+                    '(encoding="UTF-8", or no byte-order mark)',
+                    line=parser.CurrentLineNumber,
+                )
+
     parser.StartElementHandler = start
     parser.EndElementHandler = end
     parser.CharacterDataHandler = builder.data
     parser.StartDoctypeDeclHandler = doctype
     parser.EntityDeclHandler = lambda name, *_: doctype(name)
+    parser.XmlDeclHandler = xml_declaration
     try:
         parser.Parse(data, True)
+    except LookupError as exc:
+        # The declared encoding is unknown to Python, or not a text encoding (rot13, hex).
+        named = f"encoding {_shown(declared[0])}" if declared else "the file's encoding"
+        raise TreeError(
+            path,
+            f"the XML declaration names {named}, which is not a known text encoding: "
+            + ENCODINGS_EXPECTED,
+            line=parser.CurrentLineNumber,
+        ) from exc
+    except ValueError as exc:
+        # UnicodeError included: a codec expat cannot use ("multi-byte encodings are
+        # not supported": shift_jis, utf-7, utf-32) or one that fails on any byte (idna).
+        named = f"encoding {_shown(declared[0])}" if declared else "the file's encoding"
+        raise TreeError(
+            path,
+            f"the XML declaration names {named}, which cannot be read here "
+            f"({_shown(str(exc), 80)}): " + ENCODINGS_EXPECTED,
+            line=parser.CurrentLineNumber,
+        ) from exc
     except expat.ExpatError as exc:
         raise TreeError(
             path,

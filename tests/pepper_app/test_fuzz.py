@@ -9,6 +9,7 @@ moderate so the whole file runs in well under a minute on a busy CI machine;
 
 from __future__ import annotations
 
+import codecs
 import contextlib
 import dataclasses
 import io
@@ -16,6 +17,8 @@ import json
 import math
 import random
 import shutil
+import subprocess
+import sys
 import tomllib
 import typing
 import xml.etree.ElementTree as ET
@@ -145,6 +148,241 @@ def test_tree_xml_random_bytes(tmp_path_factory: Any, data: bytes) -> None:
     path = tmp_path_factory.mktemp("t") / "t.xml"
     path.write_bytes(data)
     _load_or_tree_error(path)
+
+
+# The XML declaration and the byte encoding of a tree file, mutated: an encoding
+# name Python does not know, a codec expat cannot use, a declaration that
+# contradicts the bytes or the byte-order mark, a cut through a multi-byte
+# character. Each is a TreeError (or a tree), never a LookupError or ValueError.
+ENCODING_NAMES = st.one_of(
+    st.sampled_from(
+        [
+            "UTF-8",
+            "utf-8",
+            "utf8",
+            "UTF-16",
+            "utf-16-le",
+            "utf-16-be",
+            "UTF-32",
+            "latin-1",
+            "ISO-8859-1",
+            "us-ascii",
+            "windows-1252",
+            "cp1252",
+            "koi8-r",
+            "mac-roman",
+            "cp037",
+            "utf-8-sig",
+            "utf-7",
+            "shift_jis",
+            "euc-jp",
+            "gb18030",
+            "big5",
+            "idna",
+            "punycode",
+            "rot13",
+            "hex",
+            "base64",
+            "zlib",
+            "bz2",
+            "uu",
+            "undefined",
+            "unicode_escape",
+            "raw_unicode_escape",
+            "mbcs",
+            "oem",
+            "bogus-enc",
+            "x-unknown",
+            "",
+            "a" * 300,
+        ]
+    ),
+    st.from_regex(r"[A-Za-z][A-Za-z0-9._-]{0,15}", fullmatch=True),  # a well-formed EncName
+)
+BYTE_ENCODINGS = [
+    "utf-8",
+    "utf-8-sig",
+    "utf-16",
+    "utf-16-le",
+    "utf-16-be",
+    "utf-32",
+    "latin-1",
+    "cp1252",
+    "koi8-r",
+    "shift_jis",
+]
+
+
+@st.composite
+def xml_declaration(draw: Any) -> str:
+    """`<?xml ...?>` with a drawn encoding name (or none), mostly well-formed otherwise.
+
+    One part in three is flawed (no declaration, a bad or missing version, a bad
+    standalone, the parts out of order, text before it), so that most examples
+    reach the encoding lookup rather than stopping at a malformed declaration.
+    """
+    flaw = draw(st.sampled_from([None] * 8 + ["absent", "version", "standalone", "order", "lead"]))
+    if flaw == "absent":
+        return ""
+    quote = draw(st.sampled_from(['"', "'"]))
+    if flaw == "version":
+        version = draw(st.sampled_from([None, "", "x", "1"]))
+    else:
+        version = draw(st.sampled_from(["1.0", "1.0", "1.1", "2.0"]))
+    parts = [] if version is None else [f"version={quote}{version}{quote}"]
+    if draw(st.integers(0, 3)):
+        parts.append(f"encoding={quote}{draw(ENCODING_NAMES)}{quote}")
+    standalone = draw(
+        st.sampled_from(["maybe", "", "YES"] if flaw == "standalone" else [None, "yes", "no"])
+    )
+    if standalone is not None:
+        parts.append(f"standalone={quote}{standalone}{quote}")
+    if flaw == "order":
+        parts.reverse()
+    lead = draw(st.sampled_from([" ", "\n", "<!-- -->"])) if flaw == "lead" else ""
+    return f"{lead}<?xml {' '.join(parts)}?>\n"
+
+
+def _body(source: Path, seed: int, n: int) -> str:
+    """A shipped tree as text, mutated `n` times, with no XML declaration of its own."""
+    rng = random.Random(seed)
+    tree = ET.parse(source)
+    for _ in range(n):
+        _mutate(tree.getroot(), rng)
+    return ET.tostring(tree.getroot(), encoding="unicode")
+
+
+def _tree_bytes(body: str, declaration: str, encoding: str, bom: bool, cut: int) -> bytes:
+    data = (declaration + body).encode(encoding, errors="replace")
+    if bom and not data.startswith((codecs.BOM_UTF8, codecs.BOM_UTF16_LE, codecs.BOM_UTF16_BE)):
+        data = codecs.BOM_UTF8 + data
+    return data[: len(data) - cut] if 0 < cut < len(data) else data
+
+
+@given(
+    st.sampled_from(SHIPPED),
+    st.integers(0, 2**32 - 1),
+    st.integers(0, 2),
+    xml_declaration(),
+    st.sampled_from(BYTE_ENCODINGS),
+    st.booleans(),
+    st.integers(0, 3),
+    st.lists(st.tuples(st.integers(0, 10_000), st.sampled_from([0, 0x80, 0xC3, 0xFF])), max_size=1),
+)
+@example(SHIPPED[0], 0, 0, '<?xml version="1.0" encoding="bogus-enc"?>\n', "utf-8", False, 0, [])
+@example(SHIPPED[0], 0, 0, '<?xml version="1.0" encoding="shift_jis"?>\n', "utf-8", False, 0, [])
+@example(SHIPPED[0], 0, 0, '<?xml version="1.0" encoding="latin-1"?>\n', "utf-8", True, 0, [])
+@example(SHIPPED[0], 0, 0, '<?xml version="1.0" encoding="utf-16"?>\n', "utf-16", False, 1, [])
+def test_tree_xml_declaration_and_byte_encoding(
+    tmp_path_factory: Any,
+    source: Path,
+    seed: int,
+    n: int,
+    declaration: str,
+    encoding: str,
+    bom: bool,
+    cut: int,
+    flips: list[tuple[int, int]],
+) -> None:
+    work = tmp_path_factory.mktemp("trees")
+    for p in SHIPPED:
+        shutil.copy(p, work / p.name)
+    data = bytearray(_tree_bytes(_body(source, seed, n), declaration, encoding, bom, cut))
+    for pos, value in flips:
+        data[pos % len(data)] = value
+    target = work / source.name
+    target.write_bytes(bytes(data))
+    try:
+        load_tree(target)
+    except TreeError as exc:
+        assert "\n" not in str(exc), str(exc)
+        assert str(target) in str(exc)
+
+
+BODY = '<root BTCPP_format="4"><BehaviorTree ID="M"><Greet name="g"/></BehaviorTree></root>'
+
+
+@pytest.mark.parametrize(
+    ("data", "expected"),
+    [
+        (f'<?xml version="1.0" encoding="bogus-enc"?>{BODY}'.encode(), "'bogus-enc'.*not a known"),
+        (f'<?xml version="1.0" encoding="rot13"?>{BODY}'.encode(), "'rot13'.*not a known text"),
+        (f'<?xml version="1.0" encoding="{"a" * 500}"?>{BODY}'.encode(), r"'a{40}\.\.\.'"),
+        (f'<?xml version="1.0" encoding="shift_jis"?>{BODY}'.encode(), "'shift_jis'.*cannot be"),
+        (f'<?xml version="1.0" encoding="utf-32"?>{BODY}'.encode(), "'utf-32'.*cannot be read"),
+        (f'<?xml version="1.0" encoding="idna"?>{BODY}'.encode(), "'idna'.*cannot be read"),
+        (f'<?xml version="1.0" encoding="bogus"?>{BODY}'.encode("utf-16"), "'bogus'.*not a"),
+        (
+            codecs.BOM_UTF8 + f'<?xml version="1.0" encoding="latin-1"?>{BODY}'.encode(),
+            "byte-order mark.*'latin-1'",
+        ),
+        (f"<?xml version='1.0'?>\x00{BODY}".encode(), "malformed XML"),
+        (f'<?xml version="1.0" encoding="utf-8"?>{BODY}'.encode()[:-1] + b"\xc3", "malformed"),
+    ],
+    ids=[
+        "unknown",
+        "not-text",
+        "long-name",
+        "multi-byte",
+        "utf-32",
+        "idna",
+        "utf-16-unknown",
+        "bom-mismatch",
+        "nul",
+        "cut-multibyte",
+    ],
+)
+def test_tree_file_encoding_errors_are_tree_errors(
+    tmp_path: Path, data: bytes, expected: str
+) -> None:
+    path = tmp_path / "t.xml"
+    path.write_bytes(data)
+    with pytest.raises(TreeError, match=expected) as info:
+        load_tree(path)
+    assert info.value.line == 1
+    assert str(path) in str(info.value) and "\n" not in str(info.value)
+
+
+@pytest.mark.parametrize(
+    ("declared", "codec"),
+    [
+        ("UTF-8", "utf-8"),
+        ("UTF-8", "utf-8-sig"),  # with a byte-order mark that agrees
+        ("UTF-16", "utf-16"),
+        ("UTF-16LE", "utf-16-le"),  # expat's spelling; no byte-order mark
+        ("ISO-8859-1", "latin-1"),
+        ("windows-1252", "cp1252"),
+        ("koi8-r", "koi8-r"),
+    ],
+)
+def test_tree_file_in_a_supported_encoding_loads(tmp_path: Path, declared: str, codec: str) -> None:
+    """The refusals above leave every encoding the loader documents readable."""
+    name = "привет" if codec == "koi8-r" else "café"
+    text = f'<?xml version="1.0" encoding="{declared}"?>' + BODY.replace('"g"', f'"{name}"')
+    path = tmp_path / "t.xml"
+    path.write_bytes(text.encode(codec))
+    tree = load_tree(path)
+    assert [n.name for n in tree.root.iterate()] == [name]
+
+
+def test_cli_tree_show_unknown_encoding_exits_2_with_one_line(tmp_path: Path) -> None:
+    """`pepper-app tree show FILE`, its XML declaration naming an unknown encoding: one
+    line on stderr and exit 2, as for any malformed tree, not a LookupError traceback."""
+    path = tmp_path / "t.xml"
+    path.write_bytes(f'<?xml version="1.0" encoding="bogus-enc"?>{BODY}'.encode())
+    done = subprocess.run(
+        [sys.executable, "-m", "pepper_app.cli.main", "tree", "show", str(path)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
+    assert done.returncode == 2, done.stderr
+    assert "Traceback" not in done.stderr
+    lines = done.stderr.splitlines()
+    assert len(lines) == 1, done.stderr
+    assert lines[0].startswith(f"pepper-app tree: error: {path}:1: ")
+    assert "'bogus-enc'" in lines[0] and "expected UTF-8" in lines[0]
 
 
 BILLION_LAUGHS = """<?xml version="1.0"?>
@@ -305,6 +543,60 @@ def test_meld_csv_mutations(tmp_path_factory: Any, flips: list[tuple[int, int]],
     except DataError:
         return
     assert rows and all(r.text for r in rows)
+
+
+# -- WAV recordings (`pepper-app listen transcribe --wav`) ------------------------------
+
+
+def _wav(rate: int = 16000, frames: int = 64) -> bytes:
+    import wave
+
+    buf = io.BytesIO()
+    with wave.open(buf, "wb") as w:
+        w.setnchannels(1)
+        w.setsampwidth(2)
+        w.setframerate(rate)
+        w.writeframes(bytes(2 * frames))
+    return buf.getvalue()
+
+
+WAV_SAMPLE = _wav()
+
+
+RATE_2E9 = [(24, 0x0B), (25, 0x94), (26, 0x35), (27, 0x77), (28, 0x16), (29, 0x28), (30, 0x6B)]
+RATE_2E9 += [(31, 0xEE)]  # 2,000,000,011 Hz and a byte rate that agrees with it
+
+
+@given(
+    st.lists(st.tuples(st.integers(12, 48), st.integers(0, 255)), min_size=1, max_size=8),
+    st.integers(12, len(WAV_SAMPLE)),
+)
+@example([(16, 130)], len(WAV_SAMPLE))  # fmt chunk longer than the file: struct.error
+@example([(17, 130)], len(WAV_SAMPLE))  # the wave module seeks past the end: RuntimeError
+@example([(23, 176)], len(WAV_SAMPLE))  # 45,057 channels: ZeroDivisionError in scipy
+@example([(36, 221)], len(WAV_SAMPLE))  # no data chunk: UnboundLocalError in scipy
+@example([(24, 0), (25, 0), (28, 0), (29, 0)], len(WAV_SAMPLE))  # rate 0: ValueError
+@example(RATE_2E9, len(WAV_SAMPLE))  # a resampler filter of 298 GiB: MemoryError
+def test_wav_header_mutations(
+    tmp_path_factory: Any, flips: list[tuple[int, int]], cut: int
+) -> None:
+    """A damaged header (bytes 12..48: fmt chunk and data chunk header) or a cut file:
+    PCM at 16 kHz or a DataError, never struct.error, RuntimeError, ZeroDivisionError,
+    UnboundLocalError or a resampler filter billions of taps long."""
+    from pepper_app.speech.wav import read_speech_wav
+
+    data = bytearray(WAV_SAMPLE[:cut])
+    for pos, value in flips:
+        if pos < len(data):
+            data[pos] = value
+    path = tmp_path_factory.mktemp("w") / "w.wav"
+    path.write_bytes(bytes(data))
+    try:
+        pcm = read_speech_wav(path)
+    except DataError as exc:
+        assert str(path) in str(exc) and "\n" not in str(exc)
+        return
+    assert len(pcm) % 2 == 0
 
 
 # -- per-user preference model files ---------------------------------------------------
