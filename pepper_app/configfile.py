@@ -8,6 +8,7 @@ name the file/section, the field, the value and what was expected.
 from __future__ import annotations
 
 import dataclasses
+import sys
 import tomllib
 import types
 import typing
@@ -20,8 +21,32 @@ from pepper_app.errors import ConfigError
 T = TypeVar("T")
 
 
+def loads_toml(text: str) -> dict[str, Any]:
+    """`tomllib.loads`, failing on bad input only with `tomllib.TOMLDecodeError`.
+
+    tomllib lets two other errors escape on hostile text: `RecursionError` for
+    arrays or inline tables nested thousands deep, and `ValueError` for an
+    integer longer than Python's int-string digit limit (4300). Both become a
+    `TOMLDecodeError` saying what is expected, so every caller that handles bad
+    TOML handles these too.
+    """
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError:
+        raise
+    except RecursionError:
+        raise tomllib.TOMLDecodeError(
+            "arrays or inline tables nested too deep: expected a shallower document"
+        ) from None
+    except ValueError:  # tomllib's only other ValueError: int() past the digit limit
+        raise tomllib.TOMLDecodeError(
+            f"an integer of more than {sys.get_int_max_str_digits()} digits: "
+            "expected a shorter number"
+        ) from None
+
+
 def read_toml(path: Path) -> dict[str, Any]:
-    """Read a TOML file, turning I/O and syntax problems into `ConfigError`."""
+    """Read a TOML file, turning I/O, encoding and syntax problems into `ConfigError`."""
     try:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
@@ -31,9 +56,85 @@ def read_toml(path: Path) -> dict[str, Any]:
             str(path), "<encoding>", f"byte {exc.start}", "a UTF-8 TOML file"
         ) from None
     try:
-        return tomllib.loads(text)
+        return loads_toml(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(str(path), "<syntax>", str(exc), "valid TOML") from exc
+
+
+MAX_JSON5_NESTING = 64
+"""Deepest `[`/`{` nesting a JSON5 file handed to zenoh may have. zenoh's parser
+recurses once a level and, some tens of thousands deep, overflows the stack: the
+process dies with SIGSEGV, no exception to catch. Real configs nest under 10."""
+
+
+def json5_nesting(text: str) -> int:
+    """How deep `[` and `{` nest in JSON/JSON5 `text`, outside strings and comments.
+
+    An unbalanced or unterminated text still gets a number (the parser reports
+    its syntax); this only bounds the depth before the text reaches the parser.
+    """
+    depth = deepest = 0
+    i, n = 0, len(text)
+    while i < n:
+        c = text[i]
+        if c in "\"'":
+            i += 1
+            while i < n and text[i] != c:
+                i += 2 if text[i] == "\\" else 1
+        elif text.startswith("//", i):
+            end = text.find("\n", i)
+            i = n if end < 0 else end
+        elif text.startswith("/*", i):
+            end = text.find("*/", i + 2)
+            i = n if end < 0 else end + 1
+        elif c in "[{":
+            depth += 1
+            deepest = max(deepest, depth)
+        elif c in "]}":
+            depth = max(depth - 1, 0)
+        i += 1
+    return deepest
+
+
+def read_json5_text(path: Path, where: str, field: str) -> str:
+    """The text of a JSON5 file for zenoh, checked so that parsing it cannot crash.
+
+    Args:
+        path: the file.
+        where: the section or file a `ConfigError` names.
+        field: the field a `ConfigError` names.
+
+    Raises:
+        ConfigError: the file is unreadable (missing, a directory), not UTF-8, or
+            nests `[`/`{` deeper than `MAX_JSON5_NESTING`.
+    """
+    try:
+        data = Path(path).read_bytes()
+    except OSError as exc:
+        raise ConfigError(where, field, str(path), f"a readable JSON5 file ({exc})") from exc
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = data.count(b"\n", 0, exc.start) + 1
+        raise ConfigError(
+            where,
+            field,
+            str(path),
+            f"a UTF-8 JSON5 file (line {line}: byte {data[exc.start]:#04x} is not UTF-8)",
+        ) from None
+    if json5_nesting(text) > MAX_JSON5_NESTING:
+        raise ConfigError(
+            where,
+            field,
+            str(path),
+            f"a JSON5 file nesting [ and {{ at most {MAX_JSON5_NESTING} deep",
+        )
+    return text
+
+
+def one_line(message: object) -> str:
+    """`message` as one line (a parser's multi-line report, for a one-line error)."""
+    return " ".join(str(message).split())
 
 
 def read_sections(path: Path, sections: Sequence[str]) -> dict[str, Any]:

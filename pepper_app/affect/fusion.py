@@ -152,7 +152,8 @@ class DecisionFusion(Fusion):
             trust = {m: (float(w[0]), float(w[1]), float(w[2])) for m, w in body["trust"].items()}
             calibrated = [m for m in body.get("calibrated", []) if m in MODALITIES]
             hyper = dict(body.get("calibration_hyper", {}))
-        except (OSError, ValueError, KeyError, TypeError, IndexError) as exc:
+        except (OSError, ValueError, KeyError, TypeError, IndexError, RecursionError) as exc:
+            # ValueError: also bytes that are not UTF-8; RecursionError: JSON nested too deep.
             raise DataError(f"{path}: cannot read the decision-level trust ({exc})") from exc
         calibration: dict[str, FeatureFusionNet] = {}
         if calibrated:

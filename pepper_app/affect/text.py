@@ -243,8 +243,12 @@ class HeadConfig:
     def read(path: Path) -> HeadConfig:
         try:
             data = json.loads(path.read_text(encoding="utf-8"))
-        except (OSError, json.JSONDecodeError) as exc:
-            raise DataError(f"{path}: unreadable model config: {exc}") from None
+        except (OSError, ValueError, RecursionError) as exc:
+            # ValueError: not UTF-8 (UnicodeDecodeError), not JSON, or an int too long.
+            reason = "nested too deep" if isinstance(exc, RecursionError) else str(exc)
+            raise DataError(
+                f"{path}: unreadable model config: {reason}; expected a UTF-8 JSON object"
+            ) from None
         if not isinstance(data, dict) or data.get("format") != FORMAT:
             raise DataError(f"{path}: not a text affect model config (expected format {FORMAT!r})")
         known = set(HeadConfig.__dataclass_fields__)

@@ -16,10 +16,11 @@ Ctrl-D (end of input) ends the chat; `--json` then prints a one-line summary.
 from __future__ import annotations
 
 import argparse
+import io
 import sys
 from typing import Any
 
-from pepper_app.cli.policy_respond import add_policy_arguments
+from pepper_app.cli.policy_respond import add_policy_arguments, is_text
 from pepper_app.errors import UsageError
 
 
@@ -37,12 +38,25 @@ def add_parser(sub: Any) -> None:
     parser.set_defaults(handler=run)
 
 
+NOT_TEXT = "(that line is not UTF-8 text, so it was not sent; type it again)"
+
+
 def _read(prompt: str) -> str | None:
-    """One line typed by the person, None at end of input."""
-    try:
-        return input(prompt)
-    except EOFError:
-        return None
+    """One line typed by the person, None at end of input; never a line that is not text.
+
+    A line holding bytes that are not UTF-8 (a terminal or pipe in another
+    encoding) is refused with `NOT_TEXT` on stdout and the next line is read, so
+    the policy's tokenizers only ever see text.
+    """
+    while True:
+        try:
+            line = input(prompt)
+        except EOFError:
+            return None
+        if is_text(line):
+            return line
+        sys.stdout.write(NOT_TEXT + "\n")
+        sys.stdout.flush()
 
 
 def run(args: argparse.Namespace) -> int:
@@ -65,6 +79,10 @@ def run(args: argparse.Namespace) -> int:
 
     if args.topic is not None and args.topic not in TOPICS:
         raise UsageError(f"--topic {args.topic!r}: expected one of {', '.join(TOPICS)}")
+    if isinstance(sys.stdin, io.TextIOWrapper):
+        # Undecodable bytes become lone surrogates, which `_read` refuses, instead of
+        # a UnicodeDecodeError that would drop the rest of the buffered input.
+        sys.stdin.reconfigure(errors="surrogateescape")
     if sys.stdin.isatty():
         import readline  # noqa: F401 - line editing for input()
     sys.stdout.write("loading the policy...\n")

@@ -128,6 +128,36 @@ def parse_line(line: str, number: int) -> tuple[str | None, str]:
     return topic, text.strip()
 
 
+def utf8_lines(data: bytes, where: str) -> list[str]:
+    """`data` decoded as UTF-8 and split into lines.
+
+    Args:
+        data: the bytes of a file or of stdin.
+        where: what a `DataError` names (`stdin`, `--input FILE`).
+
+    Raises:
+        DataError: a byte that is not UTF-8, named with its line, so that no
+            undecodable text reaches the tokenizers (which reject surrogates).
+    """
+    try:
+        return data.decode("utf-8").splitlines()
+    except UnicodeDecodeError as exc:
+        line = data.count(b"\n", 0, exc.start) + 1
+        raise DataError(
+            f"{where}: line {line}: byte {data[exc.start]:#04x} is not UTF-8: "
+            "expected UTF-8 text, one utterance a line"
+        ) from None
+
+
+def is_text(line: str) -> bool:
+    """Whether `line` is text: it has no lone surrogate (a byte the decoder could not read)."""
+    try:
+        line.encode("utf-8")
+    except UnicodeEncodeError:
+        return False
+    return True
+
+
 def run(args: argparse.Namespace) -> int:
     """Print the policy's response to each context line of the input.
 
@@ -139,8 +169,8 @@ def run(args: argparse.Namespace) -> int:
 
     Raises:
         UsageError: `--model` or `--config` does not name what it should.
-        DataError: the input cannot be read, holds no utterance, or names an
-            unknown topic.
+        DataError: the input cannot be read, is not UTF-8 (the line named), holds
+            no utterance, or names an unknown topic.
         PepperAppError: from the libraries it drives; `main` prints it on one line
             and exits with its code.
     """
@@ -151,11 +181,20 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--input {args.input}: no such file (expected one utterance a line)")
     if args.input is not None:
         try:
-            raw = args.input.read_text(encoding="utf-8").splitlines()
-        except (OSError, UnicodeDecodeError) as exc:
-            raise DataError(f"--input {args.input}: cannot read it as UTF-8 text ({exc})") from exc
+            data = args.input.read_bytes()
+        except OSError as exc:
+            raise DataError(f"--input {args.input}: cannot read it ({exc})") from exc
+        raw = utf8_lines(data, f"--input {args.input}")
     else:
-        raw = sys.stdin.read().splitlines()
+        buffer = getattr(sys.stdin, "buffer", None)
+        # A text stream without bytes underneath: its lone surrogates (undecodable
+        # bytes kept by surrogateescape) come back as bytes that are not UTF-8.
+        data = (
+            buffer.read()
+            if buffer is not None
+            else sys.stdin.read().encode("utf-8", "surrogatepass")
+        )
+        raw = utf8_lines(data, "stdin")
     lines = [(parse_line(text, n), n) for n, text in enumerate(raw, 1) if text.strip()]
     if not lines:
         raise DataError("no utterances to answer: expected one utterance a line")

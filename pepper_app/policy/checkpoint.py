@@ -74,16 +74,28 @@ def save_checkpoint(trainer: PPOTrainer, path: Path, meta: dict[str, Any]) -> No
 
 
 def read_checkpoint(path: Path) -> Checkpoint:
-    """Read a checkpoint; DataError names the directory and what is missing or wrong."""
+    """Read a checkpoint; DataError names the directory and what is missing or wrong.
+
+    Raises:
+        DataError: no metadata, metadata that is not UTF-8 JSON (or nests too deep),
+            another version, no policy directory, a trainer state that does not
+            load (truncated, bit-flipped: any of torch's unpickling failures) or is
+            not a dictionary, or a state and metadata at different steps.
+    """
     path = Path(path)
     recover_dir(path / POLICY_DIR)
     meta_file = path / META_FILE
     if not meta_file.is_file():
         raise DataError(f"{path}: not a PPO checkpoint (no {META_FILE}); expected a --out DIR")
     try:
-        meta = json.loads(meta_file.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise DataError(f"{meta_file}: unreadable checkpoint metadata ({exc})") from exc
+        meta = json.loads(meta_file.read_text(encoding="utf-8"))
+    except (OSError, ValueError, RecursionError) as exc:
+        # ValueError: not UTF-8, not JSON, or an int past the digit limit.
+        reason = "nested too deep" if isinstance(exc, RecursionError) else str(exc)
+        raise DataError(
+            f"{meta_file}: unreadable checkpoint metadata ({reason}); expected the UTF-8 "
+            "JSON object `policy train` writes"
+        ) from exc
     version = meta.get("version") if isinstance(meta, dict) else None
     if version != CHECKPOINT_VERSION:
         raise DataError(
@@ -94,9 +106,17 @@ def read_checkpoint(path: Path) -> Checkpoint:
         raise DataError(f"{path}: checkpoint has no {POLICY_DIR}/ model directory")
     try:
         state = torch.load(path / STATE_FILE, weights_only=True)
-    except (OSError, RuntimeError) as exc:
-        raise DataError(f"{path / STATE_FILE}: unreadable trainer state ({exc})") from exc
-    if int(state.get("global_step", -1)) != meta.get("step"):
+    except Exception as exc:  # a damaged file fails in any of torch's and pickle's ways
+        raise DataError(
+            f"{path / STATE_FILE}: unreadable trainer state ({type(exc).__name__}: {exc})"
+        ) from exc
+    if not isinstance(state, dict):
+        raise DataError(
+            f"{path / STATE_FILE}: trainer state is a {type(state).__name__}: expected the "
+            "dictionary `policy train` saves"
+        )
+    step = state.get("global_step", -1)
+    if isinstance(step, bool) or not isinstance(step, int) or step != meta.get("step"):
         raise DataError(
             f"{path}: trainer state is at step {state.get('global_step')} but the metadata "
             f"says {meta.get('step')} (an interrupted save?); expected them to agree"

@@ -125,7 +125,10 @@ def _parse(record: Any, path: Path, line: int) -> Exchange:
     if split not in SPLITS:
         raise _bad(path, line, f"split {split!r} is not one of {', '.join(SPLITS)}")
     history: list[DialogueTurn] = []
-    for i, turn in enumerate(record.get("history", [])):
+    turns = record.get("history", [])
+    if not isinstance(turns, list):
+        raise _bad(path, line, 'history must be a list of ["user"|"robot", text] pairs')
+    for i, turn in enumerate(turns):
         ok = (
             isinstance(turn, list)
             and len(turn) == 2
@@ -150,16 +153,24 @@ def load_corpus(path: Path | None = None, *, split: str | None = None) -> list[E
     """Read a corpus JSONL file (the shipped one by default), optionally one split only.
 
     Raises:
-        DataError: an unknown split, an unreadable file, a malformed line (named by
-            its number), or no exchanges at all.
+        DataError: an unknown split, an unreadable file, a byte that is not UTF-8 or
+            a malformed line (each named by its line number), or no exchanges at all.
     """
     path = default_corpus_path() if path is None else Path(path)
     if split is not None and split not in SPLITS:
         raise DataError(f"corpus split {split!r}: expected one of {', '.join(SPLITS)}")
     try:
-        lines = path.read_text(encoding="utf-8").splitlines()
+        data = path.read_bytes()
     except OSError as exc:
         raise DataError(f"{path}: cannot read the dialogue corpus ({exc})") from exc
+    try:
+        lines = data.decode("utf-8").splitlines()
+    except UnicodeDecodeError as exc:
+        raise _bad(
+            path,
+            data.count(b"\n", 0, exc.start) + 1,
+            f"byte {data[exc.start]:#04x} is not UTF-8: expected UTF-8 JSON lines",
+        ) from None
     exchanges: list[Exchange] = []
     for number, raw in enumerate(lines, start=1):
         if not raw.strip():
@@ -168,6 +179,13 @@ def load_corpus(path: Path | None = None, *, split: str | None = None) -> list[E
             record = json.loads(raw)
         except json.JSONDecodeError as exc:
             raise _bad(path, number, f"not valid JSON ({exc.msg})") from exc
+        except (ValueError, RecursionError):  # an int past the digit limit; nesting too deep
+            raise _bad(
+                path,
+                number,
+                "not a JSON line this reader takes (a number too long or "
+                "arrays/objects nested too deep): expected one exchange object",
+            ) from None
         exchange = _parse(record, path, number)
         if split is None or exchange.split == split:
             exchanges.append(exchange)

@@ -145,8 +145,12 @@ def _check_directory(path: Path) -> None:
         )
     try:
         json.loads(config.read_text(encoding="utf-8"))
-    except (OSError, json.JSONDecodeError) as exc:
-        raise LMLoadError(f"LM directory {path}: config.json is not valid JSON ({exc})") from exc
+    except (OSError, ValueError, RecursionError) as exc:
+        # ValueError: not UTF-8 (UnicodeDecodeError), not JSON, or an int past the digit limit.
+        reason = "nested too deep" if isinstance(exc, RecursionError) else str(exc)
+        raise LMLoadError(
+            f"LM directory {path}: config.json is not valid JSON ({reason}); expected UTF-8 JSON"
+        ) from exc
     weights = list(path.glob("*.safetensors")) + list(path.glob("*.bin"))
     if not weights:
         raise LMLoadError(

@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 import torch
+from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 from torch import nn
 
@@ -245,7 +246,9 @@ class LMRewardModel:
         """The reward head saved in `path`, on `lm` (which must be the LM it was trained on).
 
         Raises:
-            DataError: `path` holds no head, or the head's hidden size is not `lm`'s.
+            DataError: `path` holds no head; its metadata is not a UTF-8 JSON object
+                (or nests too deep); its weights do not load (truncated, damaged,
+                another shape); or the head's hidden size is not `lm`'s.
         """
         path = Path(path)
         if not (path / HEAD_FILE).is_file() or not (path / META_FILE).is_file():
@@ -253,7 +256,22 @@ class LMRewardModel:
                 f"{path}: no LM reward head ({HEAD_FILE} and {META_FILE} expected); "
                 "train one with `pepper-app policy train --reward lm --meld DIR`"
             )
-        meta = json.loads((path / META_FILE).read_text())
+        try:
+            meta = json.loads((path / META_FILE).read_text(encoding="utf-8"))
+        except (OSError, ValueError, RecursionError) as exc:
+            # ValueError: not UTF-8, not JSON, or an int past the digit limit.
+            reason = "nested too deep" if isinstance(exc, RecursionError) else str(exc)
+            raise DataError(
+                f"{path / META_FILE}: unreadable reward-head metadata ({reason}); expected "
+                "the UTF-8 JSON object `policy train --reward lm` writes"
+            ) from exc
+        if not isinstance(meta, dict):
+            raise DataError(f"{path / META_FILE}: a JSON {type(meta).__name__}: expected an object")
+        max_tokens = meta.get("max_tokens", 64)
+        if isinstance(max_tokens, bool) or not isinstance(max_tokens, int) or max_tokens < 1:
+            raise DataError(
+                f"{path / META_FILE}: max_tokens = {max_tokens!r}: expected a whole number >= 1"
+            )
         hidden = cls._hidden_size(lm)
         if meta.get("hidden_size") != hidden:
             raise DataError(
@@ -261,5 +279,11 @@ class LMRewardModel:
                 f"{meta.get('hidden_size')} ({meta.get('lm')}); this LM has {hidden}"
             )
         head = RewardHead(hidden)
-        head.load_state_dict(load_file(str(path / HEAD_FILE)))
-        return cls(lm, tokenizer, head, max_tokens=int(meta.get("max_tokens", 64)))
+        try:
+            head.load_state_dict(load_file(str(path / HEAD_FILE)))
+        except (OSError, ValueError, RuntimeError, SafetensorError) as exc:
+            # RuntimeError: load_state_dict's missing/unexpected keys or wrong shapes.
+            raise DataError(
+                f"{path / HEAD_FILE}: cannot load the reward head ({type(exc).__name__}: {exc})"
+            ) from exc
+        return cls(lm, tokenizer, head, max_tokens=max_tokens)

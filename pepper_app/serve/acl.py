@@ -15,6 +15,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+from pepper_app.configfile import one_line, read_json5_text
 from pepper_app.errors import ConfigError
 
 ROBOT_INGRESS = ("put", "delete", "declare_subscriber", "liveliness_token")
@@ -22,21 +23,25 @@ CLIENT_MESSAGES = ("query", "declare_liveliness_subscriber", "liveliness_query")
 
 
 def read_acl(path: Path) -> dict[str, Any]:
-    """The `access_control` object of a JSON5 file (ConfigError if unreadable)."""
+    """The `access_control` object of a JSON5 file.
+
+    Raises:
+        ConfigError: the file is unreadable, not UTF-8, nested too deep for zenoh's
+            parser (see `read_json5_text`), or not a zenoh access_control object;
+            the message is one line.
+    """
     import zenoh
 
-    try:
-        text = Path(path).read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ConfigError(
-            "[serve]", "access_control", str(path), f"a readable file ({exc})"
-        ) from exc
+    text = read_json5_text(Path(path), "[serve]", "access_control")
     config = zenoh.Config()
     try:
         config.insert_json5("access_control", text)
     except zenoh.ZError as exc:
         raise ConfigError(
-            "[serve]", "access_control", str(path), f"a zenoh access_control object ({exc})"
+            "[serve]",
+            "access_control",
+            str(path),
+            f"a zenoh access_control object ({one_line(exc)})",
         ) from exc
     import json
 

@@ -21,6 +21,7 @@ from typing import Any
 
 import zenoh
 
+from pepper_app.configfile import one_line, read_json5_text
 from pepper_app.errors import ConfigError
 from pepper_app.remote.link import DEFAULT_PORT, TlsFiles, check_endpoints
 
@@ -35,16 +36,11 @@ def router_config(
         config = zenoh.Config()
         config.insert_json5("scouting/multicast/enabled", "false")
     else:
-        try:
-            text = Path(path).read_text(encoding="utf-8")
-        except OSError as exc:
-            raise ConfigError(
-                str(path), "<file>", str(path), f"a readable JSON5 file ({exc})"
-            ) from exc
+        text = read_json5_text(Path(path), str(path), "<file>")
         try:
             config = zenoh.Config.from_json5(text)
         except zenoh.ZError as exc:
-            raise ConfigError(str(path), "<syntax>", str(exc), "a zenoh JSON5 config") from exc
+            raise ConfigError(str(path), "<syntax>", one_line(exc), "a zenoh JSON5 config") from exc
         if '"multicast"' not in text and "multicast:" not in text and "multicast :" not in text:
             config.insert_json5("scouting/multicast/enabled", "false")
     config.insert_json5("mode", json.dumps("router"))

@@ -10,6 +10,7 @@ refused with a message, as are empty and truncated files.
 from __future__ import annotations
 
 import math
+import struct
 import wave
 from pathlib import Path
 
@@ -45,11 +46,19 @@ def to_pcm16(audio: np.ndarray, rate: int) -> bytes:
     return np.clip(np.round(floats * 32768.0), -32768, 32767).astype("<i2").tobytes()
 
 
+WAV_RATES = (1_000, 384_000)
+"""Sample rates (Hz, inclusive) a WAV file may declare: beyond them a damaged header,
+whose rate would make the resampler's filter billions of taps long."""
+
+
 def read_speech_wav(path: Path) -> bytes:
     """A WAV file as 16 kHz mono PCM.
 
     Raises:
-        DataError: missing, empty, not a WAV, 8-bit, truncated, or no samples.
+        DataError: missing, empty, not a WAV, 8-bit, truncated, no samples, a
+            sample rate outside `WAV_RATES`, or a header or chunk that the WAV
+            readers cannot parse (every way scipy's and the wave module's parsers
+            fail on damaged bytes is this error, never another exception).
     """
     if not path.is_file():
         raise DataError(f"{path}: no such file")
@@ -64,8 +73,17 @@ def read_speech_wav(path: Path) -> bytes:
 
     try:
         rate, data = wavfile.read(path)
-    except (OSError, ValueError) as exc:
-        raise DataError(f"{path}: cannot read as a PCM WAV ({exc})") from exc
+    except Exception as exc:
+        # Besides OSError and ValueError, scipy's reader fails on damaged headers
+        # with struct.error (a chunk size past the end), ZeroDivisionError (more
+        # channels than the block align has bytes) and UnboundLocalError (no fmt
+        # or no data chunk).
+        raise DataError(f"{path}: cannot read as a PCM WAV ({type(exc).__name__}: {exc})") from exc
+    if not WAV_RATES[0] <= int(rate) <= WAV_RATES[1]:
+        raise DataError(
+            f"{path}: sample rate {int(rate)} Hz: expected {WAV_RATES[0]}..{WAV_RATES[1]} Hz "
+            "(a damaged header?)"
+        )
     if data.dtype == np.uint8:
         raise DataError(
             f"{path}: 8-bit audio is too coarse for speech recognition; "
@@ -82,8 +100,11 @@ def _check_complete(path: Path) -> None:
         with wave.open(str(path), "rb") as w:
             declared = w.getnframes() * w.getnchannels() * w.getsampwidth()
             actual = len(w.readframes(w.getnframes()))
-    except (wave.Error, EOFError):
-        return  # not plain PCM (e.g. float): scipy decides
+    except (wave.Error, EOFError, RuntimeError, struct.error):
+        # Not plain PCM (e.g. float), or a damaged header: a chunk running past the
+        # end of the file (RuntimeError from its seek), a short fmt chunk
+        # (struct.error). scipy decides.
+        return
     if actual < declared:
         raise DataError(
             f"{path}: truncated WAV: the header promises {declared} bytes of audio, "

@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from pepper_app.atomic import atomic_path, write_text
+from pepper_app.configfile import loads_toml
 from pepper_app.errors import DataError, UsageError
 from pepper_app.study.questionnaires import Questionnaire, load_questionnaires
 
@@ -188,7 +189,7 @@ def load_study(root: Path) -> Study:
     if not path.is_file():
         raise UsageError(f"{root}: no {STUDY_FILE} (create one with `pepper-app study init`)")
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
+        data = loads_toml(path.read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
         raise DataError(f"{path}: cannot read ({exc})") from exc
     for table in ("study", "questionnaires", "tablet"):

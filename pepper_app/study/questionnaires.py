@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from pepper_app.configfile import loads_toml
 from pepper_app.errors import DataError
 
 PACKAGE_DIR = Path(__file__).with_name("questionnaires")
@@ -227,7 +228,7 @@ def load_file(path: Path) -> Questionnaire:
         DataError: unreadable file, bad TOML, or a bad definition.
     """
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
+        data = loads_toml(path.read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
         raise DataError(f"{path}: cannot read the questionnaire ({exc})") from exc
     return parse_questionnaire(data, path)

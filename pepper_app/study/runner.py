@@ -33,6 +33,7 @@ from urllib.parse import unquote
 import numpy as np
 
 from behaviours.tablet_forms import Form
+from pepper_app.configfile import loads_toml
 from pepper_app.errors import DataError, UsageError
 from pepper_app.study.db import StudyDB
 from pepper_app.study.design import STUDY_FILE, Study
@@ -52,7 +53,7 @@ def tablet_settings(study: Study) -> TabletSettings:
             is not a positive number of seconds.
     """
     try:
-        data = tomllib.loads((study.root / STUDY_FILE).read_text(encoding="utf-8"))
+        data = loads_toml((study.root / STUDY_FILE).read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
         raise DataError(f"{study.root / STUDY_FILE}: cannot read ({exc})") from exc
     table = data.get("tablet", {})
