@@ -22,11 +22,16 @@ class PersonPresent(PepperLeaf, register=False):
     `memory="false"` sequence stops the running turn (no prompting an empty
     room) and holds the tree. When someone is perceived again (the perception
     engages whoever arrives) the guard succeeds and the conversation resumes
-    with the same user, in a fresh turn. The unseen time counts from the later
-    of the tick the person was first missed and the last reconnection of the
-    robot link. Past the grace the conversation ends as "person left"; once it
-    has, no guard waits again. Each absence is noted (`PersonAbsence`: lost,
-    then back or gone) for the store and the recording.
+    with the same user, in a fresh turn. The unseen time counts from the latest
+    of the tick the person was first missed, the last reconnection of the robot
+    link and the last time the robot's people perception started reporting
+    (`PerceptionChanged`); while the backend says that perception is still
+    starting (a restarted robot), the guard holds without counting, so the
+    grace after a robot restart starts when the robot can see people again (the
+    backend bounds that wait). Past the grace the conversation ends as "person
+    left"; once it has, no guard waits again. A grace of 0 ends it the first
+    tick nobody is seen, start-up or not. Each absence is noted
+    (`PersonAbsence`: lost, then back or gone) for the store and the recording.
     """
 
     INPUT_PORTS = ports()
@@ -68,8 +73,12 @@ class PersonPresent(PepperLeaf, register=False):
             self._missed = perception.engaged or ""
             if grace > 0:
                 conversation.note(PersonAbsence(now, "lost", self._missed, 0.0))
-        connected_at = perception.connected_at
-        since = self._missed_at if connected_at is None else max(self._missed_at, connected_at)
+        who = self._missed or "the person"
+        if grace > 0 and not perception.perceiving:
+            self.feedback_message = f"{who} unseen; waiting for the robot's people perception"
+            return Status.RUNNING
+        starts = (perception.connected_at, perception.perceiving_at)
+        since = max([self._missed_at, *(t for t in starts if t is not None)])
         unseen = now - since
         if unseen >= grace:
             if grace > 0:
@@ -78,7 +87,6 @@ class PersonPresent(PepperLeaf, register=False):
             self._gone = True
             self.feedback_message = "the person left"
             return Status.FAILURE
-        who = self._missed or "the person"
         self.feedback_message = f"{who} unseen {unseen:.1f} s; waiting up to {grace:g} s"
         return Status.RUNNING
 

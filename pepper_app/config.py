@@ -77,8 +77,9 @@ class RuntimeConfig(LeafTiming):
     (robot_disconnected, exit 4). `person_lost_grace_s`: how long the engaged
     person may go unseen (looking away, occluded, re-detected after a robot
     restart) before they count as gone; the turn pauses meanwhile and, after a
-    reconnection, the grace starts afresh. 0 ends the conversation the first
-    tick nobody is seen.
+    reconnection, the grace starts afresh once the robot's people perception
+    runs again (`pepper_app.events.PerceptionChanged`; a restarted robot's starts
+    after its services). 0 ends the conversation the first tick nobody is seen.
     """
 
     tree: str = "session"

@@ -103,6 +103,25 @@ class ConnectionChanged:
     reason: str = ""
 
 
+@dataclass(frozen=True)
+class PerceptionChanged:
+    """The robot's people perception stopped or started reporting; `reason` says why.
+
+    A robot (re)started under a running session serves its services before its
+    people perception reports anyone: a backend that knows this sends
+    `running=False` when such a link comes up and `running=True` once the robot
+    reports people again, or once its own bound on the start-up has passed
+    (`hardware.naoqi.config.NaoqiConfig.perception_start_max_s`). Until then
+    someone unseen is not known to have left: the `PersonPresent` guard holds,
+    and its grace counts from the start. A backend that never sends this event
+    perceives whenever its link is up.
+    """
+
+    t: float
+    running: bool
+    reason: str = ""
+
+
 RobotEvent = (
     PersonArrived
     | PersonLeft
@@ -113,6 +132,7 @@ RobotEvent = (
     | SamRating
     | RobotAffect
     | ConnectionChanged
+    | PerceptionChanged
     | FaceObservation
     | BodyObservation
     | VoiceObservation
@@ -130,6 +150,7 @@ EVENT_TYPES: dict[str, type] = {
         SamRating,
         RobotAffect,
         ConnectionChanged,
+        PerceptionChanged,
         FaceObservation,
         BodyObservation,
         VoiceObservation,

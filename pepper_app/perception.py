@@ -12,7 +12,13 @@ from collections import deque
 from collections.abc import Iterable
 from typing import TypeVar
 
-from pepper_app.events import ConnectionChanged, PersonArrived, PersonLeft, RobotEvent
+from pepper_app.events import (
+    ConnectionChanged,
+    PerceptionChanged,
+    PersonArrived,
+    PersonLeft,
+    RobotEvent,
+)
 
 PERCEPTION_KEY = "/perception"
 
@@ -36,6 +42,14 @@ class Perception:
         self.connected_at: float | None = None
         """When the link last came up (event time): a person unseen since before
         it counts as unseen only from then (a restarted robot re-detects people)."""
+        self.perceiving = True
+        """Whether the robot's people perception reports: False from a
+        `PerceptionChanged(running=False)` (a robot whose perception is still
+        starting) to the next `PerceptionChanged(running=True)`. Nobody being
+        perceived means nobody is there only while this is True."""
+        self.perceiving_at: float | None = None
+        """When people perception last started reporting (event time): a person
+        unseen since before it counts as unseen only from then."""
         self.paused_by: dict[str, float] = {}
         """The links beside the robot's whose loss pauses the conversation (a
         required bus peer), each with the session time it was lost: the runtime
@@ -78,6 +92,10 @@ class Perception:
                     self.connected_at = event.t
                 else:
                     self.link_losses += 1
+            elif isinstance(event, PerceptionChanged):
+                self.perceiving = event.running
+                if event.running:
+                    self.perceiving_at = event.t
         return count
 
     def since(self, mark: int, kind: type[E]) -> list[E]:

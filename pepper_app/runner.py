@@ -56,6 +56,7 @@ from pepper_app.conversation import (
 from pepper_app.events import (
     ConnectionChanged,
     HeardPartial,
+    PerceptionChanged,
     PersonArrived,
     PersonLeft,
     RobotEvent,
@@ -462,7 +463,11 @@ class Runtime:
         self.viz.log_world(snapshot)
 
     def _announce_links(self, events: list[RobotEvent]) -> None:
-        """Say on the terminal why the conversation pauses (the first connect is not news)."""
+        """Say on the terminal why the conversation pauses (the first connect is not news).
+
+        The robot's people perception starting after a lost link is said too: the
+        person-lost grace waits for it.
+        """
         for event in events:
             if isinstance(event, ConnectionChanged):
                 wait = self.config.runtime.reconnect_wait_s
@@ -471,6 +476,9 @@ class Runtime:
                     if event.connected
                     else f"robot link lost ({event.reason}): waiting up to {wait:g} s"
                 )
+            elif isinstance(event, PerceptionChanged) and self.perception.link_losses:
+                state = "running" if event.running else "starting"
+                self.printer.text(f"robot's people perception {state} ({event.reason})")
 
     def _show_partials(self, events: list[RobotEvent]) -> None:
         """What the recogniser hears while the person still speaks, on the terminal and rerun."""
@@ -572,7 +580,7 @@ class Runtime:
                 self.viz.log_scalar("reward/turn", record.reward)
 
 
-_STORED_EVENTS = (PersonArrived, PersonLeft, ConnectionChanged)
+_STORED_EVENTS = (PersonArrived, PersonLeft, ConnectionChanged, PerceptionChanged)
 _event_time = attrgetter("t")
 
 

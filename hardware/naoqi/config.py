@@ -91,7 +91,11 @@ class NaoqiConfig(RobotConfig):
     but "silent" mixes its lines into the output. Every call waits at most
     `call_timeout_s`; subscribing remote audio (at `listen()` and again after each
     reconnection) is retried for up to `audio_subscribe_timeout_s`, as a busy
-    robot may miss one call's timeout.
+    robot may miss one call's timeout. A robot restarted under a session serves
+    its services before its people perception reports anyone: after a lost link
+    the backend reports that perception as starting (the runtime's person-lost
+    grace waits for it) until the robot reports someone, or for at most
+    `perception_start_max_s` after the new session came up (0: no wait).
     """
 
     url: str = "tcp://127.0.0.1:9559"
@@ -113,6 +117,7 @@ class NaoqiConfig(RobotConfig):
     min_confidence: float = 0.3
     autonomous_life: LifeState = "disabled"
     perception_hz: float = 2.0
+    perception_start_max_s: float = 10.0
     audio_listen_url: str | None = None
     audio_sample_rate: int = 16000
     audio_queue_frames: int = 64
@@ -135,6 +140,7 @@ class NaoqiConfig(RobotConfig):
         check_range(WHERE, "tts_volume", self.tts_volume, 0.0, 1.0)
         check_range(WHERE, "min_confidence", self.min_confidence, 0.0, 1.0)
         check_range(WHERE, "perception_hz", self.perception_hz, 0.0, 50.0)
+        check_range(WHERE, "perception_start_max_s", self.perception_start_max_s, 0.0, 600.0)
         check_range(WHERE, "audio_queue_frames", self.audio_queue_frames, 1, 100_000)
         check_range(WHERE, "audio_subscribe_timeout_s", self.audio_subscribe_timeout_s, 0.0, 600.0)
         if self.audio_sample_rate not in (16000, 48000):

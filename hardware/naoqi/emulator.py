@@ -93,9 +93,22 @@ class NaoqiEmulator(FaultInjection, PeopleScript, RemoteAudio):
         life_state: str = "solitary",
         backing: Backing | None = None,
         qi_log_level: QiLogLevel = "silent",
+        perception_startup_s: float = 0.0,
     ) -> None:
+        """A fake robot to `start` on `listen`.
+
+        `perception_startup_s`: after each start (a restart included), how long the
+        people perception reports nobody (emulated seconds, divided by `speed`, as
+        every emulated duration is): a real robot serves its services before its
+        people perception runs. 0: it reports from the start.
+
+        Raises:
+            ValueError: `speed` not > 0 or `perception_startup_s` not >= 0.
+        """
         if speed <= 0:
             raise ValueError(f"speed must be positive, got {speed}")
+        if not perception_startup_s >= 0:
+            raise ValueError(f"perception_startup_s must be >= 0, got {perception_startup_s}")
         self._qi = import_qi(qi_log_level)
         self._listen = listen
         self.omit = frozenset(omit)
@@ -146,6 +159,10 @@ class NaoqiEmulator(FaultInjection, PeopleScript, RemoteAudio):
         self.voice_subscribers: set[str] = set()
         self.people: dict[int, EmulatedPerson] = {}
         self.said: list[str] = []
+        self.perception_startup_s = perception_startup_s
+        self._perceiving = True
+        self._perception_generation = 0
+        self._perception_timer = None
 
     # -- lifecycle ---------------------------------------------------------
 
@@ -168,6 +185,7 @@ class NaoqiEmulator(FaultInjection, PeopleScript, RemoteAudio):
         listen = self._listen
         if self._url is not None:  # a restart: same host as asked, same port as found
             listen = f"{self._listen.rsplit(':', 1)[0]}:{self.port}"
+        generation = self.perception_stopped()
         session = self._qi.Session()
         try:
             session.listenStandalone(listen)
@@ -183,6 +201,7 @@ class NaoqiEmulator(FaultInjection, PeopleScript, RemoteAudio):
             endpoints = [e for e in session.endpoints() if e.startswith("tcp://")]
             loopback = [e for e in endpoints if e.startswith("tcp://127.")]
             self._url = (loopback or endpoints)[0]
+        self._start_perception(generation)
         if self._backing is not None:
             self._backing.attach(self)
         return self

@@ -1,7 +1,8 @@
 """Faults the emulated robot injects on command, as a real NAOqi fails.
 
 `FaultInjection` is mixed into `NaoqiEmulator`: `kill()` closes the session
-(clients see `disconnected`), `restart()` serves again on the same port, `hang()`
+(clients see `disconnected`), `restart()` serves again on the same port (its
+people perception starting `perception_startup_s` later, as at every start), `hang()`
 stops answering without closing anything (like a SIGSTOPped NAOqi), `unregister()`
 removes a service, `slow()` delays every call, `drop_every()` kills and restarts
 periodically from a thread of its own.
@@ -49,6 +50,8 @@ class _Host(Protocol):
 
     def _complete(self, item: Any) -> None: ...
 
+    def perception_stopped(self) -> int: ...
+
 
 class FaultInjection:
     """Kill, restart, hang, slow, unregister, periodic drops (mixed into `NaoqiEmulator`)."""
@@ -70,6 +73,7 @@ class FaultInjection:
             self._audio.clear()
             self.asr_subscribers.clear()
             self.voice_subscribers.clear()
+        self.perception_stopped()
         if session is not None:
             session.close()
             # Unregistering (after the close, so clients see an abrupt loss) makes libqi

@@ -4,6 +4,12 @@
 into the ALMemory keys and events NAOqi's people perception raises, with NAOqi's
 payload shapes (`hardware.naoqi.payloads` reads the same shapes back). Thread-safe:
 every method takes the emulator's lock around the state it changes.
+
+Like a real robot's, the people perception starts after the robot serves: for
+`perception_startup_s` (divided by `speed`) after each start, people who arrive
+or leave are kept but not reported (no JustArrived or JustLeft, an empty
+visible list, no ALMood person); when it starts, everyone in view is reported
+as arriving. NAOqi raises no event for the start itself, and neither does this.
 """
 
 from __future__ import annotations
@@ -33,6 +39,11 @@ class EmulatedPerson:
 
 class _Host(Protocol):
     _lock: threading.RLock
+    _session: Any
+    _perceiving: bool
+    _perception_generation: int
+    _perception_timer: threading.Timer | None
+    perception_startup_s: float
     people: dict[int, EmulatedPerson]
     voice_subscribers: set[str]
     words_per_s: float
@@ -51,24 +62,83 @@ class _Host(Protocol):
 
     def visible_people(self) -> list[int]: ...
 
+    def _report_arrival(self, person: EmulatedPerson) -> None: ...
+
+    def _perception_started(self, generation: int) -> None: ...
+
 
 class PeopleScript:
     """What the people do, as ALMemory sees it (mixed into `NaoqiEmulator`)."""
 
-    def person_arrives(self: _Host, person_id: int, distance: float = 1.0) -> None:
+    _perception_timer: threading.Timer | None
+
+    @property
+    def perceiving(self: _Host) -> bool:
+        """Whether the people perception reports (see the module docstring)."""
         with self._lock:
-            self.people[person_id] = EmulatedPerson(person_id, distance)
-        base = f"PeoplePerception/Person/{person_id}"
-        self.insert_data(f"{base}/Distance", float(distance))
-        self.insert_data(f"{base}/ExpressionProperties", list(self.people[person_id].expression))
+            return self._perceiving
+
+    def perception_stopped(self: _Host) -> int:
+        """The perception stops (the robot is killed or starting): reports nothing.
+
+        Returns the new perception generation, for `_start_perception`.
+        """
+        with self._lock:
+            self._perceiving = False
+            self._perception_generation += 1
+            timer, self._perception_timer = self._perception_timer, None
+            generation = self._perception_generation
+        if timer is not None:
+            timer.cancel()
+        return generation
+
+    def _start_perception(self: _Host, generation: int) -> None:
+        """Start the perception `perception_startup_s / speed` from now (at once for 0)."""
+        delay = self.perception_startup_s / self.speed
+        if delay <= 0:
+            self._perception_started(generation)
+            return
+        timer = threading.Timer(delay, self._perception_started, args=(generation,))
+        timer.daemon = True
+        with self._lock:
+            if generation != self._perception_generation:
+                return
+            self._perception_timer = timer
+        timer.start()
+
+    def _perception_started(self: _Host, generation: int) -> None:
+        """Report from now on, starting with everyone already in view."""
+        with self._lock:
+            if generation != self._perception_generation or self._session is None:
+                return
+            self._perceiving = True
+            self._perception_timer = None
+            people = [self.people[p] for p in sorted(self.people)]
+        for person in people:
+            self._report_arrival(person)
+
+    def person_arrives(self: _Host, person_id: int, distance: float = 1.0) -> None:
+        person = EmulatedPerson(person_id, distance)
+        with self._lock:
+            self.people[person_id] = person
+            perceiving = self._perceiving
+        if perceiving:
+            self._report_arrival(person)
+
+    def _report_arrival(self: _Host, person: EmulatedPerson) -> None:
+        base = f"PeoplePerception/Person/{person.person_id}"
+        self.insert_data(f"{base}/Distance", float(person.distance))
+        self.insert_data(f"{base}/ExpressionProperties", list(person.expression))
         self.insert_data("PeoplePerception/PeopleList", self.visible_people())
-        self.raise_event("PeoplePerception/JustArrived", person_id)
+        self.raise_event("PeoplePerception/JustArrived", person.person_id)
 
     def person_leaves(self: _Host, person_id: int) -> None:
         with self._lock:
             self.people.pop(person_id, None)
-        self.insert_data("PeoplePerception/PeopleList", self.visible_people())
-        self.raise_event("PeoplePerception/JustLeft", person_id)
+            perceiving = self._perceiving
+        if perceiving:
+            self.insert_data("PeoplePerception/PeopleList", self.visible_people())
+            self.raise_event("PeoplePerception/JustLeft", person_id)
 
     def person_says(
         self: _Host,
@@ -140,13 +210,15 @@ class PeopleScript:
             self.raise_event("ALVoiceEmotionAnalysis/EmotionRecognized", payload)
 
     def visible_people(self: _Host) -> list[int]:
+        """Who the people perception reports (nobody while it is not running)."""
         with self._lock:
-            return sorted(self.people)
+            return sorted(self.people) if self._perceiving else []
 
     def person_state(self: _Host) -> dict[str, Any]:
-        """ALMood.currentPersonState() for the person nearest the robot."""
+        """ALMood.currentPersonState() for the perceived person nearest the robot."""
         with self._lock:
-            person = min(self.people.values(), key=lambda p: p.distance, default=None)
+            seen = self.people.values() if self._perceiving else ()
+            person = min(seen, key=lambda p: p.distance, default=None)
         if person is None:
             zero = {"value": 0.0, "confidence": 0.0}
             return {"valence": zero, "attention": zero, "expressions": {}}

@@ -6,6 +6,14 @@ asked to analyse a face; ALMood summarises the person in front; and
 ALVoiceEmotionAnalysis raises `EmotionRecognized`. Payloads are converted by
 `hardware.naoqi.payloads`. Calls to the robot never run inside a libqi
 signal callback: callbacks only queue work for this tracker's thread.
+
+A robot restarted under a running session serves its services before its
+people perception reports anyone, and NAOqi raises no "perception ready"
+event. So after a lost link the tracker says the perception stopped
+(`PerceptionChanged(running=False)`), and says it runs again at the first sign
+of it on a new session: someone in `getVisiblePeopleList`, or a `JustArrived` /
+`JustLeft`; a robot that reports nobody for `start_max_s` after the session
+came up counts as running from then (nobody is in view).
 """
 
 from __future__ import annotations
@@ -14,6 +22,7 @@ import functools
 import logging
 import queue
 import threading
+import time
 from collections.abc import Callable
 from typing import Any
 
@@ -21,7 +30,13 @@ from hardware.errors import RobotError
 from hardware.naoqi import payloads as robot_affect
 from hardware.naoqi.connection import Connection
 from pepper_app.clock import Clock
-from pepper_app.events import PersonArrived, PersonLeft, RobotAffect, RobotEvent
+from pepper_app.events import (
+    PerceptionChanged,
+    PersonArrived,
+    PersonLeft,
+    RobotAffect,
+    RobotEvent,
+)
 
 log = logging.getLogger(__name__)
 
@@ -37,15 +52,30 @@ def person_key(person_id: int, leaf: str) -> str:
 
 
 class PerceptionTracker:
-    """Tracks who is present and polls their affect at `rate_hz`."""
+    """Tracks who is present and polls their affect at `rate_hz`.
+
+    After a lost link it reports the people perception stopped, then running
+    again (see the module docstring), at most `start_max_s` after the next
+    session came up (0: as soon as it came up).
+    """
 
     def __init__(
-        self, conn: Connection, clock: Clock, emit: Callable[[RobotEvent], None], rate_hz: float
+        self,
+        conn: Connection,
+        clock: Clock,
+        emit: Callable[[RobotEvent], None],
+        rate_hz: float,
+        start_max_s: float = 0.0,
     ) -> None:
         self._conn = conn
         self._clock = clock
         self._emit = emit
         self._period = 1.0 / rate_hz if rate_hz > 0 else None
+        self._start_max_s = start_max_s
+        self._starting = False
+        """True from a lost link until the new session's perception reports."""
+        self._start_deadline: float | None = None
+        """Monotonic time the start-up wait ends (set once a session is up)."""
         self._work: queue.Queue[tuple[str, Any]] = queue.Queue()
         self._present: dict[int, None] = {}
         self._lock = threading.Lock()
@@ -58,11 +88,38 @@ class PerceptionTracker:
         with self._lock:
             return [str(p) for p in self._present]
 
+    @property
+    def starting(self) -> bool:
+        """Whether the robot's people perception is not known to run since the last lost link."""
+        with self._lock:
+            return self._starting
+
     def subscribe(self) -> None:
         """Watch the perception keys (once: the connection keeps them across sessions)."""
         self._conn.subscribe(JUST_ARRIVED, self._just_arrived)
-        self._conn.subscribe(JUST_LEFT, lambda v: self._work.put(("left", v)))
+        self._conn.subscribe(JUST_LEFT, self._just_left)
         self._conn.subscribe(VOICE_EMOTION, lambda v: self._work.put(("voice", v)))
+
+    def link_lost(self) -> None:
+        """The link went down: the robot's people perception counts as stopped until it reports."""
+        with self._lock:
+            if self._starting:
+                self._start_deadline = None
+                return
+            self._starting, self._start_deadline = True, None
+        self._emit(PerceptionChanged(self._clock.now(), False, "robot link lost"))
+
+    def _reported(self, reason: str) -> None:
+        """The robot's perception reported something: it runs (queued before what it reported)."""
+        with self._lock:
+            if not self._starting:
+                return
+            self._starting, self._start_deadline = False, None
+        self._work.put(("running", (reason, self._clock.now())))
+
+    def _just_left(self, value: Any) -> None:
+        self._reported("the robot reports people again")
+        self._work.put(("left", value))
 
     def start(self) -> None:
         if self._thread is not None:
@@ -71,13 +128,14 @@ class PerceptionTracker:
         self._thread = threading.Thread(target=self._run, name="naoqi-perception", daemon=True)
         self._thread.start()
 
-    def _just_arrived(self, value: Any) -> None:
+    def _just_arrived(self, value: Any, reason: str = "the robot reports people again") -> None:
         """Mark the person present at once (a Heard right after names them); details later."""
         try:
             person_id = int(value)
         except (TypeError, ValueError, OverflowError):
             log.warning("malformed %s payload dropped: %r", JUST_ARRIVED, value)
             return
+        self._reported(reason)
         with self._lock:
             if person_id in self._present:
                 return
@@ -89,18 +147,31 @@ class PerceptionTracker:
 
         Arrivals raised before we subscribed are never repeated, so the visible
         people are queried; voice emotion analysis is subscribed again because its
-        subscription does not survive a reconnection.
+        subscription does not survive a reconnection. After a lost link, someone
+        visible shows that the people perception runs; else the start-up wait of
+        at most `start_max_s` begins (a robot without ALPeoplePerception runs at once).
         """
-        if self._conn.has("ALPeoplePerception"):
+        visible: set[int] = set()
+        has_perception = self._conn.has("ALPeoplePerception")
+        if has_perception:
             visible = {
                 int(p) for p in self._conn.call("ALPeoplePerception", "getVisiblePeopleList")
             }
             with self._lock:
                 gone = [p for p in self._present if p not in visible]
             for person_id in gone:
-                self._work.put(("left", person_id))
+                self._work.put(("gone", person_id))
             for person_id in sorted(visible):
-                self._just_arrived(person_id)
+                self._just_arrived(person_id, "people in view after the reconnection")
+        if not has_perception:
+            self._reported("this robot has no ALPeoplePerception")
+        elif self._start_max_s <= 0:
+            self._reported("no start-up wait")
+        else:
+            with self._lock:
+                if self._starting:
+                    self._start_deadline = time.monotonic() + self._start_max_s
+            self._work.put(("wake", None))  # the thread's wait now ends by the deadline
         if self._conn.has("ALVoiceEmotionAnalysis"):
             self._conn.call("ALVoiceEmotionAnalysis", "subscribe", SUBSCRIBER)
 
@@ -112,21 +183,54 @@ class PerceptionTracker:
         self._thread = None
 
     def _run(self) -> None:
+        next_poll = None if self._period is None else time.monotonic() + self._period
         while not self._stop.is_set():
-            try:
-                kind, value = self._work.get(timeout=self._period)
-            except queue.Empty:
+            now = time.monotonic()
+            if next_poll is not None and now >= next_poll:
                 self._poll()
+                next_poll = now + (self._period or 0.0)
+            self._check_start_up(now)
+            timeout = self._wait_s(now, next_poll)
+            try:
+                kind, value = self._work.get(timeout=timeout)
+            except queue.Empty:
                 continue
             try:
                 self._handle(kind, value)
             except RobotError as exc:
                 log.info("perception %s dropped: %s", kind, exc)
 
+    def _wait_s(self, now: float, next_poll: float | None) -> float | None:
+        """How long the thread may wait for work: until the next poll or the start-up deadline."""
+        with self._lock:
+            deadline = self._start_deadline
+        ends = [t for t in (next_poll, deadline) if t is not None]
+        return max(0.0, min(ends) - now) if ends else None
+
+    def _check_start_up(self, now: float) -> None:
+        """Past the start-up deadline on a live link, a robot that reported nobody perceives.
+
+        Past it on a session that never became ready, the wait is dropped: the
+        next session starts its own.
+        """
+        with self._lock:
+            deadline = self._start_deadline
+            due = self._starting and deadline is not None and now >= deadline
+            if due:
+                self._start_deadline = None
+                due = self._conn.is_connected
+                self._starting = not due
+        if due:
+            reason = f"no people report within {self._start_max_s:g} s"
+            self._emit(PerceptionChanged(self._clock.now(), True, reason))
+
     def _handle(self, kind: str, value: Any) -> None:
-        if kind == "arrived":
+        if kind == "running":
+            reason, t = value
+            self._emit(PerceptionChanged(t, True, reason))
+        elif kind == "arrived":
             self._arrived(*value)
-        elif kind == "left":
+        elif kind in ("left", "gone"):
             try:
                 person_id = int(value)
             except (TypeError, ValueError, OverflowError):

@@ -139,7 +139,9 @@ class NaoqiRobot(Robot):
                 self._speaker,
                 config.min_confidence,
             )
-        self._perception = PerceptionTracker(self._conn, clock, self._push, config.perception_hz)
+        self._perception = PerceptionTracker(
+            self._conn, clock, self._push, config.perception_hz, config.perception_start_max_s
+        )
         self._subscribed = False
         self._asr_subscribed = False
         self._sink_id: tuple[Any, int] | None = None
@@ -243,6 +245,8 @@ class NaoqiRobot(Robot):
             for utterance in cut:
                 self._finish(utterance, interrupted=True)
         self._push(ConnectionChanged(self.clock.now(), connected, reason))
+        if not connected:
+            self._perception.link_lost()
 
     def disconnect(self) -> None:
         """Leave the robot safe, then close: speech stopped, LEDs reset, life restored."""

@@ -8,6 +8,9 @@ a whole session on a laptop:
     pepper-app run --backend naoqi --url tcp://127.0.0.1:9559
 
 `--speed` runs the person (and the robot's speech) faster than real time.
+`--perception-startup` is how long after it starts (and after every restart)
+the robot's people perception reports nobody, as a real robot's does while
+it starts: emulated seconds, divided by `--speed` like every emulated time.
 """
 
 from __future__ import annotations
@@ -18,6 +21,10 @@ from typing import Any
 from urllib.parse import urlsplit
 
 from pepper_app.errors import PepperAppError, UsageError
+
+PERCEPTION_STARTUP_S = 4.0
+"""The emulated robot's default people-perception start-up: a few seconds, as a
+real robot's, so that a restart under a session reproduces that wait."""
 
 
 def add_parser(sub: Any) -> None:
@@ -32,6 +39,14 @@ def add_parser(sub: Any) -> None:
     parser.add_argument("--persona", default="enthusiast", help="simulated person's persona")
     parser.add_argument("--seed", type=int, default=0, help="simulation seed")
     parser.add_argument("--speed", type=float, default=1.0, help="times real time (> 0)")
+    parser.add_argument(
+        "--perception-startup",
+        type=float,
+        default=PERCEPTION_STARTUP_S,
+        metavar="SECONDS",
+        help="people perception reports nobody this long after a start "
+        f"(>= 0, divided by --speed; default {PERCEPTION_STARTUP_S:g})",
+    )
     parser.add_argument(
         "--no-sim", action="store_true", help="serve the services with nobody in the room"
     )
@@ -53,6 +68,10 @@ def _check(args: argparse.Namespace) -> None:
         )
     if not args.speed > 0:
         raise UsageError(f"--speed {args.speed}: expected a number > 0")
+    if not (args.perception_startup >= 0 and args.perception_startup < float("inf")):
+        raise UsageError(
+            f"--perception-startup {args.perception_startup}: expected a number of seconds >= 0"
+        )
     if args.duration is not None and not args.duration > 0:
         raise UsageError(f"--duration {args.duration}: expected a number of seconds > 0")
 
@@ -67,7 +86,8 @@ def run(args: argparse.Namespace) -> int:
         The process exit code: 0 on success.
 
     Raises:
-        UsageError: a malformed `--listen` address, `--speed` or `--duration` <= 0.
+        UsageError: a malformed `--listen` address, `--speed` or `--duration` <= 0,
+            `--perception-startup` < 0.
         PepperAppError: from the libraries it drives; `main` prints it on one line
             and exits with its code.
     """
@@ -78,15 +98,21 @@ def run(args: argparse.Namespace) -> int:
     from pepper_app.cli.output import emit_json
 
     backing = None if args.no_sim else SimBacking(args.persona, args.seed, args.speed)
-    emulator = NaoqiEmulator(args.listen, speed=args.speed, backing=backing)
+    emulator = NaoqiEmulator(
+        args.listen,
+        speed=args.speed,
+        backing=backing,
+        perception_startup_s=args.perception_startup,
+    )
     try:
         emulator.start()
     except OSError as exc:
         raise PepperAppError(f"{exc} (is another NAOqi or emulator using that port?)") from exc
     who = "nobody" if backing is None else f"persona {args.persona}, seed {args.seed}"
+    startup = f"people perception after {args.perception_startup:g} s"
     with Foreground() as foreground:
         foreground.serve(
-            f"NAOqi emulator serving on {emulator.url} ({who}, speed {args.speed:g}x)",
+            f"NAOqi emulator serving on {emulator.url} ({who}, speed {args.speed:g}x, {startup})",
             emulator.stop,
             args.duration,
         )

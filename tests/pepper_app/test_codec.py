@@ -15,6 +15,7 @@ from pepper_app.events import (
     ConnectionChanged,
     Heard,
     HeardPartial,
+    PerceptionChanged,
     PersonArrived,
     PersonLeft,
     RobotAffect,
@@ -36,6 +37,7 @@ SAMPLES = {
         8.0, "p1", Affect((0.1, 0.5, 0.1, 0.1, 0.1, 0.05, 0.05), 0.4, 0.3, 0.6, "pepper")
     ),
     "ConnectionChanged": ConnectionChanged(9.0, False, reason="socket closed"),
+    "PerceptionChanged": PerceptionChanged(9.5, True, reason="the robot reports people again"),
     "FaceObservation": FaceObservation(10.0, "p1", 0.12, 0.05, 0.41, 0.5, 0.28, 0.9),
     "BodyObservation": BodyObservation(11.0, "p1", 0.3, 0.7, -0.2),
     "VoiceObservation": VoiceObservation(12.0, "p1", 180.0, 25.0, -20.0, 4.5, 1.2, 0.8),
