@@ -26,6 +26,9 @@ class Policy(ABC):
         """Take the user's reaction (a score) to `response`; non-learning policies ignore it."""
         return LearnStats(updated=False, score=score)
 
+    def reseed(self, seed: int) -> None:  # noqa: B027 - optional hook
+        """Restart the policy's randomness from `seed` (no-op for policies without any)."""
+
     def save_user(self, user_id: str) -> None:  # noqa: B027 - optional hook
         """Persist what was learnt about `user_id` (no-op for non-learning policies)."""
 

@@ -14,9 +14,17 @@ the person's emotion, fluency under this LM. An LM whose tokenizer has a chat
 template is prompted in it (`pepper_app.policy.chat_format`), others in the
 corpus's plain format (`pepper_app.policy.prompting`).
 
+Decoding is `pepper_app.policy.sampling.sample_tokens`, the loop PPO's rollouts
+and the policy server's batches use too. The per-user API the server builds on:
+`for_user` (a copy with its own sampler and per-user state on the same loaded
+LM), `reseed` (a request's own seed), `samples_from` (whether replies come from
+a shared model, so requests can be batched), `draw_batch` (several requests'
+first candidates in one decode) and `respond(ctx, draw)`.
+
 Personalisation delegates to `pepper_app.policy.online.OnlineLearner`, whose
 model is the one sampled from; when the user changes it is reset to the base
-and restored from that user's directory under `users_dir`, if one was saved.
+and restored from that user's directory under `users_dir`, if one was saved. A
+`for_user` copy learns on its own copy of the base model, never the shared one.
 """
 
 from __future__ import annotations
@@ -29,6 +37,7 @@ import tempfile
 import threading
 import time
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -46,6 +55,7 @@ from pepper_app.policy.prompting import (
     prompt_for_context,
     truncate_response,
 )
+from pepper_app.policy.sampling import Decoding, sample_tokens
 
 if TYPE_CHECKING:
     from pepper_app.affect.text import TextAffectModel
@@ -121,6 +131,20 @@ class _SharedReading:
         return np.asarray([a.probs for a in self.read(texts)])
 
 
+@dataclass(frozen=True, eq=False)
+class Draw:
+    """The first candidates of one respond turn, drawn ahead of it (`GptPolicy.draw_batch`).
+
+    `generator_state` is the state of the turn's generator after the draw: a
+    retry after an all-empty draw continues from there, as it would unbatched.
+    """
+
+    prompt: str
+    ids: list[int]
+    texts: list[str]
+    generator_state: torch.Tensor
+
+
 def user_slug(user_id: str) -> str:
     """A file-safe, collision-free name for a user id."""
     digest = hashlib.sha1(user_id.encode("utf-8")).hexdigest()[:8]
@@ -186,6 +210,8 @@ class GptPolicy(Policy):
         self._users_dir = users_dir
         self._learner: Any = None
         self._user: str | None = None
+        # True for a `for_user` copy until it learns: base_model is the template's.
+        self._shared_base = False
         # Ranking by a user's taste needs candidates to choose from and an embedder.
         self.coherence = coherence if coherence is not None and coherence.active else None
         # Past this much of a turn, the coherence term skips its model passes (None: never).
@@ -286,7 +312,11 @@ class GptPolicy(Policy):
                 return prompt, ids
         return prompt, ids[-budget:]
 
-    @torch.no_grad()
+    @property
+    def decoding(self) -> Decoding:
+        """How responses are drawn: the full distribution, pad masked, ending at a stop token."""
+        return Decoding(pad_id=self._pad_id, stops=self._stops, max_new_tokens=self.max_new_tokens)
+
     def sample_ids(self, prompt_ids: Sequence[int], n: int) -> list[list[int]]:
         """`n` continuations of one prompt, sampled together (pad masked, no top-k/top-p).
 
@@ -294,35 +324,15 @@ class GptPolicy(Policy):
         prompt is run once and its cache copied to the `n` rows, so no row repeats its
         prefill.
         """
-        model = self.lm.model
-        device = self.lm.device
-        ids = torch.tensor([list(prompt_ids)], dtype=torch.long, device=device)
-        out = model(input_ids=ids, use_cache=True, logits_to_keep=1)
-        cache = out.cache
-        if n > 1:
-            cache.batch_repeat_interleave(n)
-        logits = out.logits[:, -1].float().cpu().expand(n, -1).clone()
-        tokens: list[torch.Tensor] = []
-        ended = torch.zeros(n, dtype=torch.bool)
-        for step in range(self.max_new_tokens):
-            logits[:, self._pad_id] = float("-inf")
-            token = torch.multinomial(torch.softmax(logits, dim=-1), 1, generator=self._generator)
-            tokens.append(token)
-            ended |= self._stops[token.squeeze(1)]
-            if bool(ended.all()) or step == self.max_new_tokens - 1:
-                break
-            out = model(input_ids=token.to(device), cache=cache, use_cache=True)
-            cache = out.cache
-            logits = out.logits[:, -1].float().cpu()
-        rows: list[list[int]] = []
-        for row in torch.cat(tokens, dim=1).tolist():
-            kept: list[int] = []
-            for token_id in row:
-                if self._stops[token_id]:
-                    break
-                kept.append(token_id)
-            rows.append(kept)
-        return rows
+        decoded = sample_tokens(
+            self.lm.model,
+            [prompt_ids],
+            self.decoding,
+            self._generator,
+            rows_per_prompt=n,
+            device=self.lm.device,
+        )
+        return decoded.rows()
 
     @torch.no_grad()
     def candidate_logprobs(self, prompt_ids: Sequence[int], texts: Sequence[str]) -> list[float]:
@@ -367,18 +377,105 @@ class GptPolicy(Policy):
 
     def sample(self, prompt_ids: Sequence[int], n: int) -> list[str]:
         """`n` responses to one prompt, each cut after its last complete sentence."""
+        return self.texts(self.sample_ids(prompt_ids, n))
+
+    def texts(self, rows: Sequence[Sequence[int]]) -> list[str]:
+        """Sampled token rows as responses, each cut after its last complete sentence."""
         return [
-            truncate_response(self.lm.tokenizer.decode(row, skip_special_tokens=True))
-            for row in self.sample_ids(prompt_ids, n)
+            truncate_response(self.lm.tokenizer.decode(list(row), skip_special_tokens=True))
+            for row in rows
         ]
 
-    def respond(self, ctx: PolicyContext) -> PolicyResponse:
+    def reseed(self, seed: int) -> None:
+        """Restart the sampler from `seed` (a served request's own seed)."""
+        self._generator.manual_seed(seed)
+
+    def samples_from(self, model: Any) -> bool:
+        """Whether this policy samples from `model` as it is (no learner of its own).
+
+        Policies that do can have their requests decoded together (`draw_batch`).
+        """
+        return self._learner is None and self.lm.model is model
+
+    @staticmethod
+    def draw_batch(requests: Sequence[tuple[GptPolicy, PolicyContext, int]]) -> list[Draw]:
+        """The first candidates of each (policy, context, seed) request, decoded in one batch.
+
+        Every policy must sample from the same model (`samples_from`) with the same
+        settings; each request's rows are drawn with a generator seeded from its
+        seed, until they all ended, so each `Draw` holds the candidates, and the
+        generator state, that `reseed(seed)` then `respond(ctx)` would have drawn
+        alone (up to float rounding between batch shapes). Pass a draw to
+        `respond(ctx, draw)` to finish the turn. A policy may appear more than once.
+
+        Raises:
+            ValueError: no requests, or policies that cannot share one decode.
+        """
+        if not requests:
+            raise ValueError("draw_batch: no requests; expected at least one")
+        policies = list({id(p): p for p, _, _ in requests}.values())
+        policies.sort(key=id)
+        for policy in policies:
+            policy._lock.acquire()
+        try:
+            for policy, ctx, _ in requests:
+                policy._prepare(ctx)
+            first = requests[0][0]
+            for policy in policies:
+                same = (
+                    policy.samples_from(first.lm.model)
+                    and policy.candidates == first.candidates
+                    and policy.max_new_tokens == first.max_new_tokens
+                    and policy._pad_id == first._pad_id
+                    and torch.equal(policy._stops, first._stops)
+                )
+                if not same:
+                    raise ValueError(
+                        "draw_batch: the policies do not sample from one model with the same "
+                        "settings; decode them apart (respond)"
+                    )
+            prompts = [policy.prompt_ids(ctx) for policy, ctx, _ in requests]
+            generators = [torch.Generator().manual_seed(seed) for _, _, seed in requests]
+            decoded = sample_tokens(
+                first.lm.model,
+                [ids for _, ids in prompts],
+                first.decoding,
+                generators,
+                rows_per_prompt=first.candidates,
+                device=first.lm.device,
+            )
+        finally:
+            for policy in reversed(policies):
+                policy._lock.release()
+        return [
+            Draw(prompt, list(ids), first.texts(rows), generator.get_state())
+            for (prompt, ids), rows, generator in zip(
+                prompts, decoded.groups(), generators, strict=True
+            )
+        ]
+
+    def _prepare(self, ctx: PolicyContext) -> None:
+        """On `ctx`'s user (personalised), under the lock."""
+        if self.personalise and ctx.user_id != self._user:
+            self._switch_user(ctx.user_id)
+
+    def respond(self, ctx: PolicyContext, draw: Draw | None = None) -> PolicyResponse:
+        """The best-ranked of `candidates` responses to `ctx`.
+
+        With `draw` (from `draw_batch`), its candidates are the turn's first draw
+        and the sampler continues from its generator state; the rest of the turn
+        (a retry after an all-empty draw, ranking) is the same.
+        """
         start = time.perf_counter()
         with self._lock:
-            if self.personalise and ctx.user_id != self._user:
-                self._switch_user(ctx.user_id)
-            prompt, ids = self.prompt_ids(ctx)
-            texts = [t for t in self.sample(ids, self.candidates) if t]
+            self._prepare(ctx)
+            if draw is None:
+                prompt, ids = self.prompt_ids(ctx)
+                texts = [t for t in self.sample(ids, self.candidates) if t]
+            else:
+                prompt, ids = draw.prompt, draw.ids
+                self._generator.set_state(draw.generator_state)
+                texts = [t for t in draw.texts if t]
             if not texts:
                 texts = [t for t in self.sample(ids, self.candidates) if t]
         if not texts:
@@ -444,8 +541,44 @@ class GptPolicy(Policy):
     def user_path(self, user_id: str) -> Path:
         return self.users_dir() / user_slug(user_id)
 
+    @property
+    def learner(self) -> Any:
+        """The online learner (`pepper_app.policy.online.OnlineLearner`), once there is one."""
+        return self._learner
+
+    def for_user(self, user_id: str) -> GptPolicy:
+        """A policy for one user on this one's loaded LM, reward model and ranking terms.
+
+        It has its own sampler (seeded with `seed`), lock, learner and preference
+        model, and samples from this policy's base model, shared, until it learns:
+        then it copies the base first. It saves under this policy's `users_dir()`
+        and, personalised, starts from what was saved for `user_id`, if anything.
+        """
+        users_dir = self.users_dir()  # one directory for every copy (a temporary one if unset)
+        policy = copy.copy(self)
+        policy.lm = replace(self.lm, model=self.base_model)
+        policy._generator = torch.Generator().manual_seed(self.seed)
+        policy._lock = threading.Lock()
+        policy._learner = None
+        policy._user = None
+        policy._users_dir = users_dir
+        policy._shared_base = True
+        if self.preference is not None:
+            policy.preference = self.preference.empty_like()
+        if policy.personalise:
+            policy.load_user(user_id)
+        return policy
+
+    def own_model(self) -> None:
+        """Copy the shared base model for this policy alone (a `for_user` copy that learns)."""
+        if self._shared_base and self._learner is None:
+            self.base_model = copy.deepcopy(self.base_model)
+            self.lm = replace(self.lm, model=self.base_model)
+            self._shared_base = False
+
     def _ensure_learner(self) -> Any:
         if self._learner is None:
+            self.own_model()
             from pepper_app.policy.online import OnlineLearner
             from pepper_app.policy.ppo import PPOConfig
 

@@ -59,6 +59,10 @@ class PreferenceModel:
         self._dim: int | None = None
         self.reset()
 
+    def empty_like(self) -> PreferenceModel:
+        """A new model with this one's embedder and settings, holding no reactions."""
+        return PreferenceModel(self._embed, ridge=self.ridge, min_samples=self.min_samples)
+
     def reset(self) -> None:
         """Forget everything (a user seen for the first time)."""
         self.n = 0

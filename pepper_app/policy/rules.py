@@ -157,6 +157,10 @@ class RulePolicy(Policy):
         self._memory = max(1, memory)
         self._recent: deque[str] = deque(maxlen=self._memory)
 
+    def reseed(self, seed: int) -> None:
+        """Restart the choices from `seed` (a served request's own seed)."""
+        self._rng.seed(seed)
+
     def respond(self, ctx: PolicyContext) -> PolicyResponse:
         start = time.perf_counter()
         kind = classify(ctx.user_text)

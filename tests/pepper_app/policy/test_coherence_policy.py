@@ -31,8 +31,9 @@ def test_candidate_logprobs_equal_a_full_pass_per_candidate(policy: GptPolicy) -
     texts = ["a lovely day.", "a cat and a dog, and a fish.", "yes"]
     fast = policy.candidate_logprobs(ids, texts)
     tokenizer, model = policy.lm.tokenizer, policy.lm.model
+    eos = tokenizer.eos_token_id
     for text, got in zip(texts, fast, strict=True):
-        row = tokenizer(" " + text, add_special_tokens=False)["input_ids"] + [policy._eos_id]
+        row = tokenizer(" " + text, add_special_tokens=False)["input_ids"] + [eos]
         with torch.no_grad():
             logits = model(input_ids=torch.tensor([ids + row])).logits[0]
         logp = torch.log_softmax(logits.float(), dim=-1)

@@ -334,3 +334,50 @@ def test_the_gpt_policy_ranks_by_preference_once_ready(tiny_dir: Path, tmp_path:
     assert not policy.preference.ready
     policy.load_user("ann")
     assert policy.preference.ready and policy.preference.n == 6
+
+
+def test_for_user_copies_share_the_base_model_until_they_learn(
+    tiny_dir: Path, tmp_path: Path
+) -> None:
+    pytest.importorskip("pepper_app.policy.online")
+    template = GptPolicy(load_lm(tiny_dir, device="cpu"), seed=0, users_dir=tmp_path / "users")
+    shared = template.base_model
+    before = {k: v.clone() for k, v in shared.state_dict().items()}
+    ann, bob = template.for_user("ann"), template.for_user("bob")
+    assert ann.samples_from(shared) and bob.samples_from(shared)
+    assert ann.users_dir() == bob.users_dir() == template.users_dir()
+    ctx = _ctx(user="ann")
+    for i in range(8):
+        ann.learn(ctx, ann.respond(ctx), score=1.0 if i % 2 else -1.0)
+    assert ann.learner is not None and not ann.samples_from(shared)
+    assert bob.samples_from(shared) and bob.learner is None
+    assert all(torch.equal(shared.state_dict()[k], v) for k, v in before.items())
+    ann.save_user("ann")
+    again = template.for_user("ann")  # what ann saved is restored, on a model of its own
+    assert again.learner is not None and not again.samples_from(shared)
+
+
+def test_a_batch_draw_then_respond_is_reseed_then_respond(tiny_dir: Path) -> None:
+    lm = load_lm(tiny_dir, device="cpu")
+    template = GptPolicy(
+        lm, seed=0, candidates=3, scorer=lambda t: [float(len(x)) for x in t], personalise=False
+    )
+    policies = [template.for_user(u) for u in ("ann", "bob", "cy")]
+    texts = ("My cat is sick.", "I love my dog!", "I have a rabbit.", "Fish are quiet.")
+    # The same policy twice in one batch: each request has its own seed.
+    requests = [(policies[i % 3], _ctx(t, user=f"u{i % 3}"), 40 + i) for i, t in enumerate(texts)]
+
+    def turn(policy: GptPolicy, response: str) -> tuple[str, list[str]]:
+        return response, policy.sample([1, 2, 3], 2)  # and where the sampler went on from
+
+    expected = []
+    for policy, ctx, seed in requests:
+        policy.reseed(seed)
+        expected.append(turn(policy, policy.respond(ctx).text))
+    draws = GptPolicy.draw_batch(requests)
+    got = [turn(p, p.respond(c, d).text) for (p, c, _), d in zip(requests, draws, strict=True)]
+    assert got == expected
+    assert len({text for text, _ in expected}) > 1
+    elsewhere = GptPolicy(load_lm(tiny_dir, device="cpu"), seed=0, personalise=False)
+    with pytest.raises(ValueError, match="one model"):
+        GptPolicy.draw_batch([*requests[:1], (elsewhere, _ctx(), 1)])

@@ -55,7 +55,7 @@ def test_smollm2_answers_in_its_chat_format_and_learns_with_lora(smol: LoadedLM)
     scores = [0.5, -0.5] * 4 + [0.5]
     updates = [policy.learn(ctx, response, score) for score in scores]
     assert [u.updated for u in updates] == [False] * 7 + [True, True]  # from the 8th on
-    assert policy._learner is not None and policy._learner.mode == "lora"
+    assert policy.learner is not None and policy.learner.mode == "lora"
     assert all(u.loss == u.loss for u in updates if u.updated)  # finite, not NaN
 
 
