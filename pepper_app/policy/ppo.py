@@ -6,7 +6,8 @@ token, and the score is added at that last real token rather than at the fixed
 last column.
 
 - sampling with top_k=0, top_p=1 (temperature only), the pad token never sampled,
-  so the KL estimate is honest;
+  so the KL estimate is honest (`pepper_app.policy.sampling`, the loop the live
+  policy decodes with too);
 - per-token reward -beta * (logp - ref_logp) (k1 on the sampled tokens) plus the
   score at the last token;
 - a zero-initialised scalar value head on the policy trunk (one forward pass);
@@ -41,6 +42,7 @@ from pepper_app.policy.kl import (
     upgrade_state,
 )
 from pepper_app.policy.lm import fuse_activations
+from pepper_app.policy.sampling import Decoding, Step, left_pad, process_logits, sample_tokens
 from pepper_app.policy.value_head import ValueHead
 
 if TYPE_CHECKING:
@@ -48,7 +50,6 @@ if TYPE_CHECKING:
     from pepper_app.policy.reward import RewardModel
 
 SENTENCE_ENDS: tuple[str, ...] = (".", "!", "?")
-_MASKED_LOGIT = -1e9
 
 
 @dataclass(frozen=True)
@@ -343,6 +344,14 @@ class Sampler:
             tokenizer.bos_token_id if tokenizer.bos_token_id is not None else self.pad_id
         )
         self._ends = self._end_table(vocab_size)
+        # A rollout's tokens after its end are masked, never pad: an ended row keeps drawing.
+        self.decoding = Decoding(
+            pad_id=self.pad_id,
+            stops=self._ends,
+            max_new_tokens=config.response_length,
+            temperature=config.temperature,
+            pad_ended=False,
+        )
 
     def _end_table(self, vocab_size: int) -> torch.Tensor:
         """Tokens that end a response: eos, a line break (the next turn), a sentence end.
@@ -365,17 +374,17 @@ class Sampler:
             table[eos] = True
         return table
 
-    def encode_queries(self, queries: Sequence[str], device: torch.device) -> torch.Tensor:
+    def query_rows(self, queries: Sequence[str]) -> list[list[int]]:
+        """Each query's last `query_length` token ids (bos for an empty one)."""
         rows = []
         for q in queries:
             ids = self.tokenizer(q)["input_ids"][-self.config.query_length :]
             rows.append(ids or [self.bos_id])
-        width = max(len(r) for r in rows)
-        out = torch.full((len(rows), width), self.pad_id, dtype=torch.long)
-        mask = torch.zeros((len(rows), width), dtype=torch.long)
-        for i, r in enumerate(rows):
-            out[i, width - len(r) :] = torch.tensor(r, dtype=torch.long)
-            mask[i, width - len(r) :] = 1
+        return rows
+
+    def encode_queries(self, queries: Sequence[str], device: torch.device) -> torch.Tensor:
+        """(ids, attention mask) of the queries, left-padded, stacked on `device`."""
+        out, mask = left_pad(self.query_rows(queries), self.pad_id)
         return torch.stack([out, mask]).to(device)
 
     def _response_mask(self, response_ids: torch.Tensor) -> torch.Tensor:
@@ -391,9 +400,8 @@ class Sampler:
         return texts
 
     def mask_logits(self, logits: torch.Tensor) -> torch.Tensor:
-        logits = logits.float() / self.config.temperature
-        logits[..., self.pad_id] = _MASKED_LOGIT
-        return logits
+        """The logits sampled from (temperature, pad masked), as the sampling loop has them."""
+        return process_logits(logits, self.decoding)
 
     @torch.no_grad()
     def generate(
@@ -410,46 +418,31 @@ class Sampler:
         the update one forward pass.
         """
         device = next(model.parameters()).device
-        query_ids, query_mask = self.encode_queries(queries, device)
-        position = (query_mask.cumsum(dim=1) - 1).clamp(min=0)
+        rows = self.query_rows(queries)
+        query_ids, query_mask = (t.to(device) for t in left_pad(rows, self.pad_id))
         keep = value_head is not None
-        out = model(
-            input_ids=query_ids,
-            attention_mask=query_mask,
-            position_ids=position,
-            use_cache=True,
-            logits_to_keep=1,
-            output_hidden_states=keep,
-        )
-        mask = query_mask
-        tokens: list[torch.Tensor] = []
         logprobs: list[torch.Tensor] = []
         entropies: list[torch.Tensor] = []
         values: list[torch.Tensor] = []
-        ended = torch.zeros(len(queries), dtype=torch.bool, device=device)
-        ends = self._ends.to(device)
-        for t in range(self.config.response_length):
-            logp = torch.log_softmax(self.mask_logits(out.logits[:, -1]), dim=-1)
-            token = torch.multinomial(logp.exp().cpu(), 1, generator=generator).to(device)
-            tokens.append(token)
-            if value_head is not None:
-                logprobs.append(torch.gather(logp, 1, token))
-                entropies.append(-(logp.exp() * logp).sum(dim=-1, keepdim=True))
-                values.append(value_head(out.hidden_states[-1][:, -1:]))
-            ended |= ends[token.squeeze(1)]
-            if bool(ended.all()) or t == self.config.response_length - 1:
-                break
-            mask = torch.cat([mask, torch.ones_like(token)], dim=1)
-            position = position[:, -1:] + 1
-            out = model(
-                input_ids=token,
-                attention_mask=mask,
-                position_ids=position,
-                cache=out.cache,
-                use_cache=True,
-                output_hidden_states=keep,
-            )
-        response_ids = torch.cat(tokens, dim=1)
+
+        def record(step: Step) -> None:
+            if value_head is None:
+                return
+            logp = torch.log_softmax(step.logits, dim=-1)
+            logprobs.append(torch.gather(logp, 1, step.token))
+            entropies.append(-(logp.exp() * logp).sum(dim=-1, keepdim=True))
+            values.append(value_head(step.output.hidden_states[-1][:, -1:]))
+
+        decoded = sample_tokens(
+            model,
+            rows,
+            self.decoding,
+            generator,
+            device=device,
+            on_step=record,
+            model_kwargs={"output_hidden_states": keep},
+        )
+        response_ids = decoded.tokens.to(device)
         response_mask = self._response_mask(response_ids)
         sampled = None
         if value_head is not None:
