@@ -21,16 +21,13 @@ same requests one by one.
 
 from __future__ import annotations
 
-import copy
 import logging
 import threading
 import zlib
 from collections import OrderedDict
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Any
-
-import torch
 
 from pepper_app.dialogue import PolicyContext, PolicyResponse
 from pepper_app.policy.base import Policy
@@ -119,40 +116,14 @@ def gpt_factory(config: PolicyConfig, seed: int) -> tuple[PolicyFactory, Any]:
     """Per-user GPT policies on one loaded base model; (factory, the shared base model).
 
     One policy is built with `GptPolicy.from_config` (the LM, its reward model and
-    ranking terms loaded once); each user gets a shallow copy of it with its own
-    per-user state: sampler, lock, learner, preference model, and model slot.
+    ranking terms loaded once); each user gets `GptPolicy.for_user` of it, with its
+    own sampler, lock, learner and preference model, sharing the base model until
+    it learns.
     """
     from pepper_app.policy.gpt import GptPolicy
-    from pepper_app.policy.preference import PreferenceModel
 
     template = GptPolicy.from_config(config, seed=seed)
-    shared = template.base_model
-    users_dir = template.users_dir()  # one directory for every user (a temporary one if unset)
-
-    def make(user_id: str) -> Policy:
-        policy = copy.copy(template)
-        policy.lm = replace(template.lm, model=shared)
-        policy._generator = torch.Generator().manual_seed(seed)
-        policy._lock = threading.Lock()
-        policy._learner = None
-        policy._user = None
-        policy._users_dir = users_dir
-        if template.preference is not None:
-            policy.preference = PreferenceModel(template.preference._embed)
-        if config.personalise:
-            if policy.user_path(user_id).exists():
-                own_model(policy, shared)
-            policy.load_user(user_id)
-        return policy
-
-    return make, shared
-
-
-def own_model(policy: Any, shared: Any) -> None:
-    """Give a GPT policy its own copy of the shared base model before it learns."""
-    if policy.base_model is shared and getattr(policy, "_learner", None) is None:
-        policy.base_model = copy.deepcopy(shared)
-        policy.lm = replace(policy.lm, model=policy.base_model)
+    return template.for_user, template.base_model
 
 
 class PolicyService:
@@ -184,7 +155,7 @@ class PolicyService:
         entry = self.users.get(ctx.user_id)
         with entry.lock:
             entry.requests += 1
-            reseed(entry.policy, request_seed(self.seed, ctx.user_id, ctx.turn_index))
+            entry.policy.reseed(request_seed(self.seed, ctx.user_id, ctx.turn_index))
             return entry.policy.respond(ctx)
 
     def handle_respond(self, body: dict[str, Any]) -> dict[str, Any]:
@@ -203,8 +174,7 @@ class PolicyService:
             raise RequestError(f"learn.score = {score}: expected a number in [-10, 10]")
         entry = self.users.get(ctx.user_id)
         with entry.lock:
-            if self.shared_model is not None and getattr(entry.policy, "personalise", False):
-                own_model(entry.policy, self.shared_model)
+            # A GPT policy copies the shared base model before its first update.
             stats = entry.policy.learn(ctx, response, score)
         return {"stats": wire.stats_to_wire(stats)}
 
@@ -241,10 +211,5 @@ class PolicyService:
 
 
 def reseed(policy: Policy, seed: int) -> None:
-    """Point the policy's sampler at the request's own seed (GPT and rule policies)."""
-    generator = getattr(policy, "_generator", None)
-    if generator is not None:
-        generator.manual_seed(seed)
-    rng = getattr(policy, "_rng", None)
-    if rng is not None:
-        rng.seed(seed)
+    """Point the policy's sampler at a request's own seed (`Policy.reseed`)."""
+    policy.reseed(seed)
