@@ -63,7 +63,7 @@ from pepper_app.events import (
 )
 from pepper_app.linkwatch import LinkWatch
 from pepper_app.perception import PERCEPTION_KEY, Perception
-from pepper_app.store import SessionStore, TurnRecord
+from pepper_app.store import SessionStore, StoreError, TurnRecord
 from pepper_app.transcript import TranscriptPrinter
 from pepper_app.treeloader import LoadedTree
 from pepper_app.viz import Viz
@@ -396,6 +396,10 @@ class Runtime:
         try:
             self._stop_tree()
             self.finish(status)
+        except StoreError as exc:
+            # the store's own error already says what and where (a full disk, say): one
+            # line, as the caller then prints the cause of the abort itself
+            log.error("could not close the record of session %s: %s", self.session_id, exc)
         except Exception:
             log.exception("could not close the record of session %s", self.session_id)
 

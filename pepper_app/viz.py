@@ -320,11 +320,24 @@ class Viz:
         session after session (`run --sessions`) never calls it, so the stream is
         dropped here and the sweep run, or each recording would leave its threads
         and buffers behind for the life of the process.
+
+        A recording whose file can no longer be written (a full disk, a file-size
+        limit) loses its tail: that is said on stderr in one line and `close` still
+        returns, because the session store, not the recording, is the record of the
+        session, and an error raised here would hide the store's own error about the
+        same disk.
         """
         if self._rec is None:
             return
         rec, self._rec = self._rec, None
-        rec.flush()
+        try:
+            rec.flush()
+        except RuntimeError as exc:  # the SDK's file writer died (its only error type)
+            print(
+                f"pepper-app: warning: the recording {self.path} could not be finished "
+                f"({exc}); it ends early, the session store is unaffected",
+                file=sys.stderr,
+            )
         rec.disconnect()
         del rec
         rerun_bindings.flush_and_cleanup_orphaned_recordings()

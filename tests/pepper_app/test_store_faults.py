@@ -158,6 +158,33 @@ def test_a_full_disk_is_refused_before_the_session(tmp_path: Path) -> None:
     assert "pepper:" not in proc.stdout  # refused before anyone was greeted
 
 
+def test_a_disk_filling_under_a_recorded_session_ends_it_with_the_cause_in_one_line(
+    tmp_path: Path,
+) -> None:
+    """Recording and store share the limit: the recording fills first, then the store.
+
+    No traceback (rerun's flush and the session close both fail on the same disk), the
+    store's error is the last line, exit 3, and the turns stored before it are whole.
+    """
+    db = tmp_path / "s.sqlite"
+    proc = subprocess.run(
+        [*CLI, "run", "--turns", "400", "--quiet", "--policy", "rules", "--db", str(db)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        preexec_fn=_limit_file_size(PROBE_BYTES + 64 * 1024),
+        cwd=tmp_path,
+    )
+    assert proc.returncode == 3, proc.stderr
+    assert "Traceback" not in proc.stderr, proc.stderr
+    lines = [line for line in proc.stderr.splitlines() if line.strip()]
+    assert lines[-1].startswith("pepper-app run: error: ") and "file size limit" in lines[-1]
+    assert any("could not be finished" in line for line in lines), proc.stderr
+    with sqlite3.connect(db) as conn:
+        assert conn.execute("PRAGMA integrity_check").fetchone() == ("ok",)
+        assert conn.execute("SELECT count(*) FROM turns").fetchone()[0] > 0
+
+
 FILL_LIMIT = 256 * 1024
 """Room for the schema and some turns; the WAL reaches it mid-session."""
 
