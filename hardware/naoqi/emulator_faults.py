@@ -120,6 +120,30 @@ class FaultInjection:
             session = self._session
         session.unregisterService(service_id)
 
+    def register(self: _Host, service: str) -> None:
+        """Serve one more service (one left out by `omit` or `unregister`) on the live session.
+
+        A restarted NAOqi loads its modules one after another, so a client may meet
+        a session whose directory lacks ALPeoplePerception for a while; this is how a
+        test makes that moment last.
+
+        Raises:
+            ValueError: `service` is not one the emulator has, or is already served,
+                or the emulator is not serving.
+        """
+        from hardware.naoqi.emulator_services import SERVICES
+
+        classes = [cls for cls in SERVICES if service == cls.NAME]
+        with self._lock:
+            session = self._session
+            if not classes or session is None or service in self._service_ids:
+                raise ValueError(f"cannot register {service!r}: unknown, served, or not running")
+        instance = classes[0](self)  # type: ignore[arg-type]  # the host is the EmulatorCore
+        service_id = session.registerService(service, instance)
+        with self._lock:
+            self._service_ids[service] = service_id
+            self._services.append(instance)
+
     def drop_every(self: _Host, period_s: float, down_s: float = 0.2) -> None:
         """Kill the session every `period_s` seconds and restart it `down_s` later."""
         self.stop_dropping()

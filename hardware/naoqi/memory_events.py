@@ -99,6 +99,22 @@ class PerceptionTracker:
         self._conn.subscribe(JUST_ARRIVED, self._just_arrived)
         self._conn.subscribe(JUST_LEFT, self._just_left)
         self._conn.subscribe(VOICE_EMOTION, lambda v: self._work.put(("voice", v)))
+        self._conn.on_services(self._services_changed)
+
+    def _services_changed(self, names: frozenset[str]) -> None:
+        """A service came or went mid-session (libqi's thread: only queue work)."""
+        if "ALPeoplePerception" in names and self.starting:
+            self._work.put(("catch_up", None))
+
+    def _catch_up(self) -> None:
+        """Who the robot sees now: people no longer visible left, visible ones arrived."""
+        visible = {int(p) for p in self._conn.call("ALPeoplePerception", "getVisiblePeopleList")}
+        with self._lock:
+            gone = [p for p in self._present if p not in visible]
+        for person_id in gone:
+            self._work.put(("gone", person_id))
+        for person_id in sorted(visible):
+            self._just_arrived(person_id, "people in view after the reconnection")
 
     def link_lost(self) -> None:
         """The link went down: the robot's people perception counts as stopped until it reports."""
@@ -149,23 +165,14 @@ class PerceptionTracker:
         people are queried; voice emotion analysis is subscribed again because its
         subscription does not survive a reconnection. After a lost link, someone
         visible shows that the people perception runs; else the start-up wait of
-        at most `start_max_s` begins (a robot without ALPeoplePerception runs at once).
+        at most `start_max_s` begins. A restarted robot serves its core services
+        first and may register ALPeoplePerception only later in the same session:
+        then the wait goes on and the visible people are queried when it appears
+        (`subscribe` watches the service list for that).
         """
-        visible: set[int] = set()
-        has_perception = self._conn.has("ALPeoplePerception")
-        if has_perception:
-            visible = {
-                int(p) for p in self._conn.call("ALPeoplePerception", "getVisiblePeopleList")
-            }
-            with self._lock:
-                gone = [p for p in self._present if p not in visible]
-            for person_id in gone:
-                self._work.put(("gone", person_id))
-            for person_id in sorted(visible):
-                self._just_arrived(person_id, "people in view after the reconnection")
-        if not has_perception:
-            self._reported("this robot has no ALPeoplePerception")
-        elif self._start_max_s <= 0:
+        if self._conn.has("ALPeoplePerception"):
+            self._catch_up()
+        if self._start_max_s <= 0:
             self._reported("no start-up wait")
         else:
             with self._lock:
@@ -225,7 +232,10 @@ class PerceptionTracker:
             self._emit(PerceptionChanged(self._clock.now(), True, reason))
 
     def _handle(self, kind: str, value: Any) -> None:
-        if kind == "running":
+        if kind == "catch_up":
+            if self.starting:
+                self._catch_up()
+        elif kind == "running":
             reason, t = value
             self._emit(PerceptionChanged(t, True, reason))
         elif kind == "arrived":

@@ -10,6 +10,7 @@ after that session came up.
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable, Iterator
 
 import pytest
@@ -111,6 +112,28 @@ def test_someone_in_view_at_the_reconnection_shows_the_perception_runs(
     (started,) = [e for e in log.of(PerceptionChanged) if e.running]
     assert started.reason == "people in view after the reconnection"
     assert started.t - back.t < STARTUP_S
+    assert not log.of(PersonLeft)
+
+
+def test_a_perception_service_registered_after_the_reconnection_is_waited_for(
+    robot_and_emulator: Callable[..., tuple[NaoqiRobot, NaoqiEmulator, EventLog]],
+) -> None:
+    """A restarted NAOqi serves ALMemory before it loads ALPeoplePerception."""
+    _robot, emulator, log = robot_and_emulator(perception_start_max_s=WAIT_S)
+    emulator.person_arrives(1)
+    log.wait_event(PersonArrived)
+    emulator.kill()
+    log.wait_for(lambda: [e.connected for e in log.of(ConnectionChanged)][-1] is False, "the loss")
+    emulator.omit = emulator.omit | {"ALPeoplePerception"}
+    emulator.perception_startup_s = 0.0
+    emulator.restart()
+    _reconnected(log)
+    time.sleep(STARTUP_S)  # the session is up without the service: still starting
+    assert not [e for e in log.of(PerceptionChanged) if e.running]
+    emulator.register("ALPeoplePerception")
+    log.wait_for(lambda: any(e.running for e in log.of(PerceptionChanged)), "the start")
+    (started,) = [e for e in log.of(PerceptionChanged) if e.running]
+    assert started.reason == "people in view after the reconnection"
     assert not log.of(PersonLeft)
 
 
