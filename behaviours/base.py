@@ -23,8 +23,8 @@ from py_trees.ports import BehaviourWithPorts, NoDataAvailable, PortInformation
 
 from behaviours.services import Services
 from hardware.errors import RobotError, RobotNotConnected
-from pepper_app.conversation import EndReason
-from pepper_app.perception import PERCEPTION_KEY, Perception
+from pepper_app.core.conversation import EndReason
+from pepper_app.core.perception import PERCEPTION_KEY, Perception
 
 
 class PepperLeaf(BehaviourWithPorts):

@@ -14,10 +14,10 @@ from py_trees.ports import PortInformation
 from behaviours.base import PepperLeaf, ports
 from pepper_app.affect.base import TurnObservations
 from pepper_app.affect.circumplex import affect_reward
-from pepper_app.affect_types import FusedAffect
-from pepper_app.conversation import AffectEstimated
-from pepper_app.events import RobotAffect
-from pepper_app.observations import BodyObservation, FaceObservation, VoiceObservation
+from pepper_app.core.affect_types import FusedAffect
+from pepper_app.core.conversation import AffectEstimated
+from pepper_app.core.events import RobotAffect
+from pepper_app.core.observations import BodyObservation, FaceObservation, VoiceObservation
 
 
 class EstimateAffect(PepperLeaf, register=False):

@@ -13,8 +13,8 @@ from py_trees.ports import PortInformation
 
 from behaviours.base import PepperLeaf, ports
 from pepper_app.affect.base import TurnObservations
-from pepper_app.affect_types import Affect
-from pepper_app.dialogue import PolicyResponse
+from pepper_app.core.affect_types import Affect
+from pepper_app.core.dialogue import PolicyResponse
 
 MODES = ("affect", "neutral")
 GESTURE_OF: dict[str, str] = {

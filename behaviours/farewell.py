@@ -6,7 +6,7 @@ from py_trees.common import Status
 
 from behaviours.base import ports
 from behaviours.speech import SpeakingLeaf
-from pepper_app.conversation import EndReason
+from pepper_app.core.conversation import EndReason
 
 
 class Farewell(SpeakingLeaf, register=False):

@@ -10,7 +10,7 @@ from typing import Any
 from py_trees.common import Status
 
 from behaviours.base import PepperLeaf, ports
-from pepper_app.conversation import EndReason, PersonAbsence
+from pepper_app.core.conversation import EndReason, PersonAbsence
 
 
 class PersonPresent(PepperLeaf, register=False):
@@ -164,7 +164,7 @@ class LinksUp(PepperLeaf, register=False):
     """SUCCESS while the links the conversation pauses for are up; RUNNING while one is away.
 
     The runtime watches the links a session needs beside the robot's
-    (`pepper_app.linkwatch`). While one whose loss pauses the conversation (a
+    (`pepper_app.session.linkwatch`). While one whose loss pauses the conversation (a
     required bus peer: `[bus] require_peers`) is away, the runtime lists it in
     `Perception.paused_by`, and this guard returns RUNNING, which in its
     `memory="false"` sequence stops the running turn and holds the tree, as

@@ -16,10 +16,10 @@ from py_trees.ports import PortInformation
 
 from behaviours.base import PepperLeaf, ports
 from behaviours.worker import wait_briefly
-from pepper_app.affect_types import FusedAffect
-from pepper_app.conversation import Learned
-from pepper_app.dialogue import LearnStats, PolicyContext, PolicyResponse
-from pepper_app.events import SamRating
+from pepper_app.core.affect_types import FusedAffect
+from pepper_app.core.conversation import Learned
+from pepper_app.core.dialogue import LearnStats, PolicyContext, PolicyResponse
+from pepper_app.core.events import SamRating
 from pepper_app.policy.reaction import reaction_value, score_reaction
 
 log = logging.getLogger(__name__)

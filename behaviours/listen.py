@@ -19,7 +19,7 @@ from py_trees.ports import PortInformation
 from behaviours.base import ports
 from behaviours.speech import SpeakingLeaf
 from hardware.errors import RobotError
-from pepper_app.events import Heard, HeardPartial
+from pepper_app.core.events import Heard, HeardPartial
 
 REPROMPT = "Sorry, I did not catch that."
 _SENTENCE_END = re.compile(r"(?<=[.!?])\s+")

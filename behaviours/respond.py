@@ -20,9 +20,9 @@ from py_trees.ports import PortInformation
 
 from behaviours.base import PepperLeaf, ports
 from behaviours.worker import wait_briefly
-from pepper_app.affect_types import FusedAffect
-from pepper_app.conversation import ResponseChosen
-from pepper_app.dialogue import PolicyContext, PolicyResponse
+from pepper_app.core.affect_types import FusedAffect
+from pepper_app.core.conversation import ResponseChosen
+from pepper_app.core.dialogue import PolicyContext, PolicyResponse
 from pepper_app.policy.base import Policy
 from pepper_app.policy.safety import choose_safe
 

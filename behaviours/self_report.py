@@ -21,8 +21,8 @@ from behaviours.speech import SpeakingLeaf
 from behaviours.tablet_forms import SAM_ITEMS, SAM_QUESTIONNAIRE
 from behaviours.tablet_page import TabletPage
 from hardware.errors import RobotError
-from pepper_app.conversation import SelfReported
-from pepper_app.events import SamRating
+from pepper_app.core.conversation import SelfReported
+from pepper_app.core.events import SamRating
 
 SAM_URL = "pepper-app://sam"
 

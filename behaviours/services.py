@@ -13,8 +13,8 @@ from behaviours.tablet_forms import TabletForms
 from behaviours.worker import PolicyWorker
 from hardware.robot import Robot
 from pepper_app.affect.base import AffectEstimator
-from pepper_app.clock import Clock
-from pepper_app.conversation import Conversation
+from pepper_app.core.clock import Clock
+from pepper_app.core.conversation import Conversation
 from pepper_app.policy.base import Policy
 from pepper_app.policy.config import PolicyConfig
 from pepper_app.policy.reaction import RewardConfig
@@ -26,7 +26,7 @@ from pepper_app.policy.safety import SafetyFilter
 class LeafTiming:
     """The `[runtime]` fields the leaves read, in seconds of the session clock.
 
-    The one place their defaults are written: `pepper_app.config.RuntimeConfig`
+    The one place their defaults are written: `pepper_app.session.app_config.RuntimeConfig`
     extends this class, and validates the values.
     """
 

@@ -7,7 +7,7 @@ from py_trees.ports import PortInformation
 
 from behaviours.base import ports
 from behaviours.speech import SpeakingLeaf
-from pepper_app.dialogue import PolicyResponse
+from pepper_app.core.dialogue import PolicyResponse
 
 BODY_LANGUAGE = ("contextual", "random", "disabled")
 

@@ -13,7 +13,7 @@ from py_trees.common import Status
 from behaviours.base import PepperLeaf
 from hardware.errors import RobotError
 from hardware.robot import BodyLanguage
-from pepper_app.events import SpeechDone
+from pepper_app.core.events import SpeechDone
 
 
 class SpeakingLeaf(PepperLeaf):

@@ -21,7 +21,7 @@ from typing import Literal
 from behaviours.services import Services
 from behaviours.tablet_forms import Form, FormFault, TabletForms
 from hardware.errors import TabletPageError
-from pepper_app.conversation import TabletOutage
+from pepper_app.core.conversation import TabletOutage
 
 
 class TabletPage:

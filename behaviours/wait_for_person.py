@@ -10,7 +10,7 @@ from py_trees.common import Status
 from py_trees.ports import PortInformation
 
 from behaviours.base import PepperLeaf, ports
-from pepper_app.conversation import ANONYMOUS, EndReason
+from pepper_app.core.conversation import ANONYMOUS, EndReason
 
 
 class WaitForPerson(PepperLeaf, register=False):

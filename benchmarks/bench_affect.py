@@ -142,7 +142,7 @@ def bench_fusion(repeats: int) -> dict[str, dict[str, float]]:
     from pepper_app.affect.base import TurnObservations
     from pepper_app.affect.config import AffectConfig
     from pepper_app.affect.factory import build_estimator
-    from pepper_app.observations import BodyObservation, FaceObservation, VoiceObservation
+    from pepper_app.core.observations import BodyObservation, FaceObservation, VoiceObservation
 
     obs = TurnObservations(
         text=None,

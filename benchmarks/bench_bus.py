@@ -1,4 +1,4 @@
-"""Bus round trip through `pepper_app.bus.Bus` + codec vs raw zenoh, side by side.
+"""Bus round trip through `pepper_app.transport.bus.Bus` + codec vs raw zenoh, side by side.
 
 A round trip is: the producer publishes one FaceObservation (the most frequent
 event) and the consumer thread holds it in its hands. Raw zenoh puts the very
@@ -31,10 +31,10 @@ from collections.abc import Callable
 
 import zenoh
 
-from pepper_app.bus import Bus, BusConfig, event_key
-from pepper_app.codec import decode, encode
-from pepper_app.events import RobotEvent
-from pepper_app.observations import FaceObservation
+from pepper_app.core.events import RobotEvent
+from pepper_app.core.observations import FaceObservation
+from pepper_app.transport.bus import Bus, BusConfig, event_key
+from pepper_app.transport.codec import decode, encode
 
 TARGET_RATIO = 1.3
 ROBOT_ID = "bench"

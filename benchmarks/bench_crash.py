@@ -148,7 +148,7 @@ def check_adapter(users: Path) -> str:
     import torch
     from safetensors.torch import load_file
 
-    from pepper_app.atomic import recover_dir
+    from pepper_app.core.atomic import recover_dir
     from pepper_app.policy.gpt import user_slug
     from pepper_app.policy.online import META_FILE, STATE_FILE, WEIGHTS_FILE
 

@@ -44,8 +44,8 @@ import numpy as np
 import torch
 
 from pepper_app.affect.text import TextAffectModel
-from pepper_app.affect_types import EMOTIONS, FusedAffect
-from pepper_app.dialogue import PolicyContext
+from pepper_app.core.affect_types import EMOTIONS, FusedAffect
+from pepper_app.core.dialogue import PolicyContext
 from pepper_app.policy import quality, smollm2
 from pepper_app.policy.base import Policy
 from pepper_app.policy.coherence import embed
@@ -94,7 +94,7 @@ def with_affect(item: Item, mode: str, text_model: TextAffectModel) -> PolicyCon
     if mode == "label":
         probs = tuple(1.0 if e == item.emotion else 0.0 for e in EMOTIONS)
         from pepper_app.affect.circumplex import CIRCUMPLEX
-        from pepper_app.affect_types import Affect
+        from pepper_app.core.affect_types import Affect
 
         valence, arousal = CIRCUMPLEX[item.emotion]
         return replace(

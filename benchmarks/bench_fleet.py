@@ -86,7 +86,7 @@ class Server:
 
 
 def _context(user: str, turn: int) -> Any:
-    from pepper_app.dialogue import PolicyContext
+    from pepper_app.core.dialogue import PolicyContext
 
     return PolicyContext(
         user_id=user, topic="travel", user_text=TEXTS[turn % len(TEXTS)], turn_index=turn

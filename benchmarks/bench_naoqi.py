@@ -23,11 +23,11 @@ import time
 from tqdm import tqdm  # type: ignore[import-untyped]
 
 from hardware.naoqi.config import NaoqiConfig
-from hardware.naoqi.emulator import NaoqiEmulator
 from hardware.naoqi.robot import NaoqiRobot
-from pepper_app.bus import Bus, BusConfig
-from pepper_app.clock import WallClock
-from pepper_app.events import TabletInput
+from hardware.naoqi_emulator.emulator import NaoqiEmulator
+from pepper_app.core.clock import WallClock
+from pepper_app.core.events import TabletInput
+from pepper_app.transport.bus import Bus, BusConfig
 
 
 def _ms(values: list[float]) -> float:

@@ -4,7 +4,7 @@
     python benchmarks/bench_personalisation.py --combine seed-*.txt  # runs made apart
 
 For each seed, two whole sessions run through the public runtime
-(`pepper_app.launch.run_session`, the session tree, the sim backend, the embedded
+(`pepper_app.session.assembly.run_session`, the session tree, the sim backend, the embedded
 model) with the same persona and seed: one with `[policy] personalise = true`
 (the Learn leaf's online PPO steps on the user's reactions), one with it off.
 The outcome is the simulated person's mean valence over turns 31-40 (the sim's
@@ -65,9 +65,9 @@ from typing import Any
 from scipy import stats as scipy_stats
 
 from pepper_app.affect.config import AffectConfig
-from pepper_app.config import RewardConfig
-from pepper_app.dialogue import PolicyContext, PolicyResponse
+from pepper_app.core.dialogue import PolicyContext, PolicyResponse
 from pepper_app.policy.config import PolicyConfig
+from pepper_app.session.app_config import RewardConfig
 from sim.human import SimHuman
 
 DEADLINE_MS = 60_000.0
@@ -84,9 +84,9 @@ def run_one(
     fusion: str = "decision",
     reaction: str = "change",
 ) -> dict:
-    from pepper_app.config import AppConfig
-    from pepper_app.launch import NO_RECORD, LaunchOptions, run_session
-    from pepper_app.runner import Runtime
+    from pepper_app.session.app_config import AppConfig
+    from pepper_app.session.assembly import NO_RECORD, LaunchOptions, run_session
+    from pepper_app.session.runtime import Runtime
 
     base = AppConfig()
     tag = "on" if personalise else "off"
@@ -146,7 +146,7 @@ def run_one(
         policy.respond = recording_respond  # type: ignore[method-assign]
 
     summary = run_session(config, options, out=None, prepare=prepare)
-    from pepper_app.store import SessionStore
+    from pepper_app.record.store import SessionStore
 
     with SessionStore(options.db) as store:  # type: ignore[arg-type]
         records = store.turns(summary.session_id)

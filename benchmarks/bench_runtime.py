@@ -45,11 +45,11 @@ from tqdm import tqdm  # type: ignore[import-untyped]
 
 from pepper_app.affect.config import AffectConfig
 from pepper_app.affect.factory import TextModel, build_estimator, load_text_model
-from pepper_app.config import AppConfig, RuntimeConfig
-from pepper_app.launch import NO_RECORD, LaunchOptions, open_session
-from pepper_app.perception import PERCEPTION_KEY, Perception
+from pepper_app.core.perception import PERCEPTION_KEY, Perception
 from pepper_app.policy.config import PolicyConfig
-from pepper_app.runner import Runtime
+from pepper_app.session.app_config import AppConfig, RuntimeConfig
+from pepper_app.session.assembly import NO_RECORD, LaunchOptions, open_session
+from pepper_app.session.runtime import Runtime
 
 TARGET_TICK_RATIO = 1.2
 TARGET_RTF = 200.0

@@ -39,11 +39,11 @@ from typing import Any
 
 import numpy as np
 
-from pepper_app.cli.listen import domain_texts
+from pepper_app.session.listening import domain_texts
 from pepper_app.speech import synth
 from pepper_app.speech.config import ListenConfig
 from pepper_app.speech.factory import build_recogniser
-from pepper_app.speech.lm import build_lm
+from pepper_app.speech.ngram_lm import build_lm
 from pepper_app.speech.stream import Final, StreamListener
 from pepper_app.speech.types import Recogniser
 from pepper_app.speech.wer import normalise, word_error_rate

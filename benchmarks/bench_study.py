@@ -32,9 +32,9 @@ import numpy as np
 
 
 def _simulate(per_group: int, turns: int, jobs: int, policy: str, root: Path) -> dict[str, Any]:
-    from pepper_app.study.design import write_study
     from pepper_app.study.report import write_report
-    from pepper_app.study.simulate import simulate_study
+    from pepper_app.study.scaffold import write_study
+    from pepper_app.study.simulated_study import simulate_study
 
     study = write_study(
         root / "study", participants=2 * per_group, seed=11, turns=turns, policy=policy
@@ -69,8 +69,9 @@ def _page_loads(n: int, root: Path) -> dict[str, Any] | None:
     from selenium.webdriver.support.ui import WebDriverWait
 
     from pepper_app.study.db import StudyDB
-    from pepper_app.study.design import load_study, write_study
-    from pepper_app.study.server import TabletServer
+    from pepper_app.study.design import load_study
+    from pepper_app.study.scaffold import write_study
+    from pepper_app.study.tablet_server import TabletServer
 
     study = load_study(write_study(root / "pages", participants=2, seed=0).root)
     profile = tempfile.mkdtemp(prefix="bench-chromium-")

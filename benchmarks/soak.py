@@ -11,7 +11,7 @@ its user id, so adapters grow across visits) and one random fault per session:
   - deadline_miss: the policy deadline is 1 ms for the session (fallbacks)
   - bad_tablet: malformed tablet answers arrive during the session
 Between sessions the finished session's objects are collected and the C heap's
-freed pages handed back, as the lobby does (`pepper_app.heap`); `--keep-heap`
+freed pages handed back, as the lobby does (`pepper_app.session.heap`); `--keep-heap`
 skips both, to see what glibc and the garbage collector keep.
 `--record` gives every session its rerun recording, as `run --sessions` does.
 Reports sessions, turns, faults by kind, end reasons, exceptions escaped, turns
@@ -104,8 +104,8 @@ def plot_rss(rss: list[float], warmup: int, path: Path, title: str) -> None:
 
 def _prepare(fault: str, rng: random.Random) -> Any:
     """An on-tick hook injecting `fault` at a random moment (None for faults set up front)."""
-    from pepper_app.events import TabletInput
-    from pepper_app.runner import Runtime
+    from pepper_app.core.events import TabletInput
+    from pepper_app.session.runtime import Runtime
 
     at = rng.uniform(12.0, 30.0)
     state = {"done": False}
@@ -138,10 +138,10 @@ def soak(
     record: bool = False,
 ) -> tuple[dict[str, Any], list[float]]:
     from pepper_app.affect.factory import build_estimator, load_text_model
-    from pepper_app.config import load_config
-    from pepper_app.heap import release_session_memory
-    from pepper_app.launch import NO_RECORD, LaunchOptions, _text_model, run_session
     from pepper_app.policy.factory import build_policy
+    from pepper_app.session.app_config import load_config
+    from pepper_app.session.assembly import NO_RECORD, LaunchOptions, _text_model, run_session
+    from pepper_app.session.heap import release_session_memory
     from sim.personas import PERSONAS
 
     rng = random.Random(seed)

@@ -21,9 +21,9 @@ from py_trees.ports import PortInformation
 
 from behaviours.base import ports
 from behaviours.speech import SpeakingLeaf
-from pepper_app.config import AppConfig, RuntimeConfig
-from pepper_app.launch import NO_RECORD, LaunchOptions, run_session
 from pepper_app.policy.config import PolicyConfig
+from pepper_app.session.app_config import AppConfig, RuntimeConfig
+from pepper_app.session.assembly import NO_RECORD, LaunchOptions, run_session
 
 TREE = """<root BTCPP_format="4" main_tree_to_execute="Main">
   <BehaviorTree ID="Main">

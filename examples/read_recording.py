@@ -21,9 +21,9 @@ import rerun.chunk as rc
 
 def record_a_session(path: Path) -> None:
     """A 2-turn rule-based session on the simulator, recorded to `path`."""
-    from pepper_app.config import AppConfig, RuntimeConfig
-    from pepper_app.launch import LaunchOptions, run_session
     from pepper_app.policy.config import PolicyConfig
+    from pepper_app.session.app_config import AppConfig, RuntimeConfig
+    from pepper_app.session.assembly import LaunchOptions, run_session
 
     config = AppConfig(runtime=RuntimeConfig(turns=2, seed=5), policy=PolicyConfig(kind="rules"))
     options = LaunchOptions(backend="sim", record=path, db=path.with_suffix(".sqlite"))

@@ -14,11 +14,11 @@ import argparse
 import tempfile
 from pathlib import Path
 
-from pepper_app.config import AppConfig, RuntimeConfig
-from pepper_app.launch import NO_RECORD, LaunchOptions, run_session
 from pepper_app.policy.config import PolicyConfig
-from pepper_app.runner import Runtime
-from pepper_app.store import SessionStore
+from pepper_app.record.store import SessionStore
+from pepper_app.session.app_config import AppConfig, RuntimeConfig
+from pepper_app.session.assembly import NO_RECORD, LaunchOptions, run_session
+from pepper_app.session.runtime import Runtime
 
 
 def main() -> int:

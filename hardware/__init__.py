@@ -12,7 +12,7 @@ from hardware.errors import (
     RobotTimeout,
 )
 from hardware.robot import Robot, RobotConfig
-from pepper_app.events import RobotEvent
+from pepper_app.core.events import RobotEvent
 
 __all__ = [
     "BackendUnavailable",

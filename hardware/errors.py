@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from pepper_app.errors import PepperAppError
+from pepper_app.core.errors import PepperAppError
 
 
 class RobotError(PepperAppError):

@@ -12,8 +12,8 @@ from typing import Any
 
 from hardware.errors import BackendUnavailable
 from hardware.robot import Robot, RobotConfig
-from pepper_app.clock import Clock
-from pepper_app.configfile import from_table
+from pepper_app.core.clock import Clock
+from pepper_app.core.tables import from_table
 
 
 @dataclass(frozen=True)

@@ -17,8 +17,8 @@ from typing import ClassVar, Literal, ParamSpec, TypeVar
 from hardware.capabilities import Capabilities
 from hardware.errors import RobotNotConnected
 from hardware.world_snapshot import WorldSnapshot
-from pepper_app.clock import Clock
-from pepper_app.events import RobotEvent
+from pepper_app.core.clock import Clock
+from pepper_app.core.events import RobotEvent
 
 BodyLanguage = Literal["contextual", "random", "disabled"]
 Gesture = Literal["hey", "explain", "yes", "no", "enthusiastic", "calm", "think", "bow"]

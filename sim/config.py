@@ -5,8 +5,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from hardware.robot import RobotConfig
-from pepper_app.configfile import check_range
-from pepper_app.errors import ConfigError
+from pepper_app.core.errors import ConfigError
+from pepper_app.core.tables import check_range
 from sim.personas import PERSONAS
 
 WHERE = "[robot.sim]"

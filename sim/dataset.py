@@ -25,9 +25,9 @@ import numpy as np
 
 from pepper_app.affect.base import TurnObservations
 from pepper_app.affect.circumplex import CIRCUMPLEX
-from pepper_app.affect_types import EMOTIONS, Affect
-from pepper_app.errors import UsageError
-from pepper_app.observations import BodyObservation, FaceObservation, VoiceObservation
+from pepper_app.core.affect_types import EMOTIONS, Affect
+from pepper_app.core.errors import UsageError
+from pepper_app.core.observations import BodyObservation, FaceObservation, VoiceObservation
 from pepper_app.policy.vocabulary import TOPICS
 from sim.expression import nearest_emotion
 from sim.human import SimHuman

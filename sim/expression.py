@@ -16,7 +16,7 @@ any one of them (what `sim.dataset` is for):
 
 Every individual has a neutral baseline of their own (persona baseline plus a
 personal offset), so estimators must normalise per user. Features stay inside
-the ranges documented in `pepper_app.observations`.
+the ranges documented in `pepper_app.core.observations`.
 """
 
 from __future__ import annotations
@@ -27,8 +27,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from pepper_app.affect.circumplex import CIRCUMPLEX
-from pepper_app.affect_types import EMOTIONS, Affect
-from pepper_app.observations import (
+from pepper_app.core.affect_types import EMOTIONS, Affect
+from pepper_app.core.observations import (
     FACE_FEATURES,
     BodyObservation,
     FaceObservation,

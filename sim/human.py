@@ -14,8 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pepper_app.events import RobotAffect, SamRating
-from pepper_app.observations import BodyObservation, FaceObservation, VoiceObservation
+from pepper_app.core.events import RobotAffect, SamRating
+from pepper_app.core.observations import BodyObservation, FaceObservation, VoiceObservation
 from pepper_app.policy.vocabulary import TOPICS
 from sim import expression
 from sim.appraisal import Relate, UtteranceFeatures, appraise_features, features

@@ -39,8 +39,8 @@ from hardware.robot import (
     requires_connection,
 )
 from hardware.world_snapshot import WorldSnapshot
-from pepper_app.clock import Clock
-from pepper_app.events import (
+from pepper_app.core.clock import Clock
+from pepper_app.core.events import (
     ConnectionChanged,
     Heard,
     PersonArrived,

@@ -1,9 +1,8 @@
 """The import-linter contracts in pyproject.toml hold, and they catch a back edge.
 
-The layers (README, Architecture) are enforced by `lint-imports`; this test runs
-it on the project as it is (kept) and on a copy with one deliberate back edge, a
-policy module importing a leaf (broken), so a contract that silently stopped
-checking anything would fail here.
+The layers (docs/architecture.md) are enforced by `lint-imports`; this test runs
+it on the project as it is (kept) and on copies with one deliberate bad edge each
+(broken), so a contract that silently stopped checking anything fails here.
 """
 
 from __future__ import annotations
@@ -14,13 +13,9 @@ import subprocess
 import sys
 from pathlib import Path
 
-import pytest
-
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("pepper_app", "behaviours", "hardware", "sim", "trees")
 LINT = Path(sys.executable).with_name("lint-imports")
-
-pytestmark = pytest.mark.skipif(not LINT.exists(), reason="import-linter is not installed")
 
 
 def _lint(root: Path) -> subprocess.CompletedProcess[str]:
@@ -60,3 +55,41 @@ def test_the_simulator_importing_the_naoqi_backend_is_refused(tmp_path: Path) ->
     result = _lint(root)
     assert result.returncode != 0
     assert "sim.world -> hardware.naoqi.robot" in result.stdout
+
+
+def _add(root: Path, module: Path, line: str) -> subprocess.CompletedProcess[str]:
+    with (root / module).open("a", encoding="utf-8") as f:
+        f.write(f"\n{line}  # noqa: E402,F401\n")
+    return _lint(root)
+
+
+def test_the_session_reaching_up_into_the_command_line_is_refused(tmp_path: Path) -> None:
+    result = _add(
+        _copy(tmp_path),
+        Path("pepper_app/session/assembly.py"),
+        "from pepper_app.cli.listen import run",
+    )
+    assert result.returncode != 0
+    assert "Only the command line imports the command line BROKEN" in result.stdout
+    assert "pepper_app.session.assembly -> pepper_app.cli.listen" in result.stdout
+
+
+def test_a_cycle_between_two_study_modules_is_refused(tmp_path: Path) -> None:
+    result = _add(
+        _copy(tmp_path),
+        Path("pepper_app/study/design.py"),
+        "from pepper_app.study.codebook import write_codebook",
+    )
+    assert result.returncode != 0
+    assert "No cycles between the modules of a package BROKEN" in result.stdout
+    assert ".design -> .codebook" in result.stdout
+
+
+def test_the_backend_importing_its_emulator_is_refused(tmp_path: Path) -> None:
+    result = _add(
+        _copy(tmp_path),
+        Path("hardware/naoqi/robot.py"),
+        "import hardware.naoqi_emulator.emulator",
+    )
+    assert result.returncode != 0
+    assert "The NAOqi backend never imports the simulator or the emulator BROKEN" in result.stdout

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from pepper_app.errors import UsageError
+from pepper_app.core.errors import UsageError
 
 TREES_DIR = Path(__file__).resolve().parent
 

@@ -11,8 +11,8 @@ from typing import Literal
 from urllib.parse import urlsplit
 
 from hardware.robot import BodyLanguage, RobotConfig
-from pepper_app.configfile import check_range
-from pepper_app.errors import ConfigError
+from pepper_app.core.errors import ConfigError
+from pepper_app.core.tables import check_range
 from pepper_app.policy.vocabulary import TOPICS
 
 QiLogLevel = Literal["silent", "fatal", "error", "warning", "info", "verbose", "debug"]

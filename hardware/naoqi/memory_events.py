@@ -29,8 +29,8 @@ from typing import Any
 from hardware.errors import RobotError
 from hardware.naoqi import payloads as robot_affect
 from hardware.naoqi.connection import Connection
-from pepper_app.clock import Clock
-from pepper_app.events import (
+from pepper_app.core.clock import Clock
+from pepper_app.core.events import (
     PerceptionChanged,
     PersonArrived,
     PersonLeft,

@@ -30,8 +30,8 @@ import numpy as np
 
 from pepper_app.affect.circumplex import expected_va
 from pepper_app.affect.modality import make_affect
-from pepper_app.affect_types import EMOTIONS, Affect
-from pepper_app.errors import DataError
+from pepper_app.core.affect_types import EMOTIONS, Affect
+from pepper_app.core.errors import DataError
 
 SOURCE = "pepper"
 EXPRESSION_PROPERTIES = ("neutral", "happy", "surprised", "angry", "sad")

@@ -26,8 +26,8 @@ from hardware.naoqi.connection import Connection
 from hardware.naoqi.memory_events import SUBSCRIBER, PerceptionTracker
 from hardware.naoqi.stt import Hearing, SelfHearingGate, SpeechStream, build_stream
 from hardware.robot import GESTURES, LED_GROUPS, BodyLanguage, Robot, requires_connection
-from pepper_app.clock import Clock
-from pepper_app.events import (
+from pepper_app.core.clock import Clock
+from pepper_app.core.events import (
     ConnectionChanged,
     Heard,
     RobotEvent,

@@ -27,8 +27,8 @@ import numpy as np
 
 from hardware.naoqi.audio import GAP, FrameQueue
 from pepper_app.affect.voice import prosody
-from pepper_app.clock import Clock
-from pepper_app.events import Heard, HeardPartial, RobotEvent
+from pepper_app.core.clock import Clock
+from pepper_app.core.events import Heard, HeardPartial, RobotEvent
 from pepper_app.speech.config import ListenConfig
 from pepper_app.speech.stream import Event, Final, Partial, StreamListener
 from pepper_app.speech.types import SAMPLE_RATE

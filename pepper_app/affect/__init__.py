@@ -3,6 +3,6 @@
 Knows nothing of trees, robots or the simulator.
 """
 
-from pepper_app.affect_types import EMOTIONS, MODALITIES, Affect, FusedAffect
+from pepper_app.core.affect_types import EMOTIONS, MODALITIES, Affect, FusedAffect
 
 __all__ = ["EMOTIONS", "MODALITIES", "Affect", "FusedAffect"]

@@ -10,8 +10,8 @@ from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
-from pepper_app.affect_types import Affect, FusedAffect
-from pepper_app.observations import BodyObservation, FaceObservation, VoiceObservation
+from pepper_app.core.affect_types import Affect, FusedAffect
+from pepper_app.core.observations import BodyObservation, FaceObservation, VoiceObservation
 
 
 @dataclass(frozen=True)

@@ -27,7 +27,7 @@ from pepper_app.affect.modality import (
     probs_from_va,
     turn_confidence,
 )
-from pepper_app.observations import BODY_FEATURES, BodyObservation
+from pepper_app.core.observations import BODY_FEATURES, BodyObservation
 
 NOSE = 0
 SHOULDERS = (11, 12)

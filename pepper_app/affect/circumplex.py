@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
-from pepper_app.affect_types import EMOTIONS, Affect
+from pepper_app.core.affect_types import EMOTIONS, Affect
 
 CIRCUMPLEX: dict[str, tuple[float, float]] = {
     "neutral": (0.0, 0.0),

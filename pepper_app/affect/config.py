@@ -6,9 +6,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
-from pepper_app.affect_types import MODALITIES
-from pepper_app.configfile import check_range
-from pepper_app.errors import ConfigError
+from pepper_app.core.affect_types import MODALITIES
+from pepper_app.core.errors import ConfigError
+from pepper_app.core.tables import check_range
 
 
 @dataclass(frozen=True)

@@ -31,8 +31,8 @@ from pepper_app.affect.modality import (
     softmax,
     turn_confidence,
 )
-from pepper_app.affect_types import EMOTIONS, Affect
-from pepper_app.observations import FACE_FEATURES, FaceObservation
+from pepper_app.core.affect_types import EMOTIONS, Affect
+from pepper_app.core.observations import FACE_FEATURES, FaceObservation
 
 # mediapipe face-mesh indices (subject's right = image left).
 MOUTH_CORNERS = (61, 291)

@@ -22,8 +22,8 @@ from pepper_app.affect.face import FaceAffectEstimator
 from pepper_app.affect.fusion import DecisionFusion, Fusion, build_fusion, usable
 from pepper_app.affect.modality import ModalityEstimator, ModalityReading, make_affect
 from pepper_app.affect.voice import VoiceAffectEstimator
-from pepper_app.affect_types import Affect, FusedAffect
-from pepper_app.errors import PepperAppError
+from pepper_app.core.affect_types import Affect, FusedAffect
+from pepper_app.core.errors import PepperAppError
 
 log = logging.getLogger(__name__)
 

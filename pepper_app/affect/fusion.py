@@ -43,9 +43,9 @@ from safetensors.torch import load_file, save_file
 from torch import nn
 
 from pepper_app.affect.modality import AFFECT_DIM, ModalityReading, affect_vector, make_affect
-from pepper_app.affect_types import EMOTIONS, MODALITIES, Affect
-from pepper_app.atomic import atomic_path, write_text
-from pepper_app.errors import DataError
+from pepper_app.core.affect_types import EMOTIONS, MODALITIES, Affect
+from pepper_app.core.atomic import atomic_path, write_text
+from pepper_app.core.errors import DataError
 
 log = logging.getLogger(__name__)
 

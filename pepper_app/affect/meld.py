@@ -18,8 +18,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from pepper_app.affect_types import EMOTIONS
-from pepper_app.errors import DataError
+from pepper_app.core.affect_types import EMOTIONS
+from pepper_app.core.errors import DataError
 
 COLUMNS: tuple[str, ...] = (
     "Sr No.",

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pepper_app.affect_types import EMOTIONS
+from pepper_app.core.affect_types import EMOTIONS
 
 
 @dataclass(frozen=True)

@@ -17,8 +17,8 @@ from typing import Any, Protocol
 import numpy as np
 
 from pepper_app.affect.circumplex import CIRCUMPLEX
-from pepper_app.affect_types import EMOTIONS, Affect
-from pepper_app.errors import PepperAppError
+from pepper_app.core.affect_types import EMOTIONS, Affect
+from pepper_app.core.errors import PepperAppError
 
 log = logging.getLogger(__name__)
 

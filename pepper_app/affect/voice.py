@@ -34,8 +34,8 @@ from pepper_app.affect.modality import (
     probs_from_va,
     turn_confidence,
 )
-from pepper_app.errors import DataError
-from pepper_app.observations import VOICE_FEATURES, VoiceObservation
+from pepper_app.core.errors import DataError
+from pepper_app.core.observations import VOICE_FEATURES, VoiceObservation
 
 FRAME_S = 0.040
 HOP_S = 0.010

@@ -14,7 +14,7 @@ import shlex
 from pathlib import Path
 from typing import Any
 
-from pepper_app.errors import DataError, UsageError
+from pepper_app.core.errors import DataError, UsageError
 
 SPLITS = ("train", "dev", "test")
 
@@ -252,7 +252,7 @@ def run_train(args: argparse.Namespace) -> int:
 
 
 def _model_card(config: Any, report: Any) -> str:
-    from pepper_app.affect_types import EMOTIONS
+    from pepper_app.core.affect_types import EMOTIONS
 
     t = config.training
     tuned = (
@@ -346,8 +346,8 @@ def run_eval(args: argparse.Namespace) -> int:
     """
     from pepper_app.affect.meld import load_meld, split_path
     from pepper_app.affect.metrics import plot_confusion
-    from pepper_app.affect_types import EMOTIONS
     from pepper_app.cli.output import emit_json
+    from pepper_app.core.affect_types import EMOTIONS
 
     confusion = args.confusion or Path(f"meld_{args.split}_confusion.png")
     if confusion.suffix.lower() != ".png":
@@ -385,8 +385,8 @@ def run_text(args: argparse.Namespace) -> int:
         UsageError: the text is empty.
     """
     from pepper_app.affect.circumplex import affect_reward
-    from pepper_app.affect_types import EMOTIONS
     from pepper_app.cli.output import emit_json
+    from pepper_app.core.affect_types import EMOTIONS
 
     text = args.text.strip()
     if not text:

@@ -29,7 +29,7 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from pepper_app.errors import UsageError
+from pepper_app.core.errors import UsageError
 
 if TYPE_CHECKING:
     from pepper_app.serve.certs import Usage

@@ -21,7 +21,7 @@ import sys
 from typing import Any
 
 from pepper_app.cli.policy_respond import add_policy_arguments, is_text
-from pepper_app.errors import UsageError
+from pepper_app.core.errors import UsageError
 
 
 def add_parser(sub: Any) -> None:

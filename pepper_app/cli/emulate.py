@@ -20,7 +20,7 @@ import sys
 from typing import Any
 from urllib.parse import urlsplit
 
-from pepper_app.errors import PepperAppError, UsageError
+from pepper_app.core.errors import PepperAppError, UsageError
 
 PERCEPTION_STARTUP_S = 4.0
 """The emulated robot's default people-perception start-up: a few seconds, as a
@@ -92,8 +92,8 @@ def run(args: argparse.Namespace) -> int:
             and exits with its code.
     """
     _check(args)
-    from hardware.naoqi.emulator import NaoqiEmulator
-    from hardware.naoqi.emulator_sim import SimBacking
+    from hardware.naoqi_emulator.emulator import NaoqiEmulator
+    from hardware.naoqi_emulator.sim_backing import SimBacking
     from pepper_app.cli.foreground import Foreground
     from pepper_app.cli.output import emit_json
 

@@ -12,23 +12,24 @@ heard; with `--json` the last line is {"text", "engine", "seconds", ...}.
 ships (the dialogue corpus, the robot's phrase banks, the simulator's utterance
 bank) into DIR; pocketsphinx uses it when `[listen] lm_dir` points there (the
 default is runs/lm, built there on first use when missing: it lowers the word
-error rate, see the README).
+error rate: docs/results.md, Speech-to-text).
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from dataclasses import replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, TextIO
+from typing import TYPE_CHECKING, Any
+
+from pepper_app.session.listening import domain_texts, ensure_domain_lm
 
 ENGINE_CHOICES = ("pocketsphinx", "whisper", "vosk")
 
 if TYPE_CHECKING:
-    from pepper_app.speech.config import ListenConfig
+    pass
 
 
 def add_parser(sub: Any) -> None:
@@ -69,48 +70,6 @@ def add_parser(sub: Any) -> None:
     build.set_defaults(handler=run)
 
 
-def domain_texts() -> list[str]:
-    """The conversation text the project ships, each sentence once."""
-    from pepper_app.policy.corpus import DATA_DIR, default_corpus_path
-    from sim.utterances import DEFAULT_BANK
-
-    texts: list[str] = []
-    for line in default_corpus_path().read_text(encoding="utf-8").splitlines():
-        if line.strip():
-            row = json.loads(line)
-            texts += [row["user"], row["robot"], *(text for _, text in row["history"])]
-    templates = json.loads((DATA_DIR / "templates.json").read_text(encoding="utf-8"))
-    texts += [t for t in _strings(templates) if "{" not in t]
-    for line in DEFAULT_BANK.read_text(encoding="utf-8").splitlines():
-        if line.strip():
-            texts.append(json.loads(line)["text"])
-    return list(dict.fromkeys(t for t in texts if t.strip()))
-
-
-def ensure_domain_lm(listen: ListenConfig, out: TextIO | None = None) -> None:
-    """Build the domain LM into `listen.lm_dir` when pocketsphinx wants it and it is missing."""
-    from pepper_app.speech.lm import build_lm, lm_file
-
-    if listen.engine != "pocketsphinx" or not listen.domain_lm or lm_file(listen.lm_dir):
-        return
-    summary = build_lm(domain_texts(), listen.lm_dir)
-    if out is not None:
-        out.write(
-            f"built the domain language model in {listen.lm_dir} "
-            f"({summary.vocabulary} words; `pepper-app listen build-lm` rebuilds it)\n"
-        )
-
-
-def _strings(value: Any) -> list[str]:
-    if isinstance(value, str):
-        return [value]
-    if isinstance(value, dict):
-        return [s for k, v in value.items() if not str(k).startswith("_") for s in _strings(v)]
-    if isinstance(value, list):
-        return [s for v in value for s in _strings(v)]
-    return []
-
-
 def run(args: argparse.Namespace) -> int:
     """Transcribe audio files or build a speech language model, by sub-verb.
 
@@ -132,8 +91,8 @@ def run(args: argparse.Namespace) -> int:
 
 def _build(args: argparse.Namespace) -> int:
     from pepper_app.cli.output import emit_json
-    from pepper_app.errors import UsageError
-    from pepper_app.speech.lm import build_lm
+    from pepper_app.core.errors import UsageError
+    from pepper_app.speech.ngram_lm import build_lm
 
     if args.general_words < 0:
         raise UsageError(f"--general-words {args.general_words}: expected a count >= 0")
@@ -162,7 +121,7 @@ def _build(args: argparse.Namespace) -> int:
 
 def _transcribe(args: argparse.Namespace) -> int:
     from pepper_app.cli.output import emit_json
-    from pepper_app.config import load_config
+    from pepper_app.session.app_config import load_config
     from pepper_app.speech.factory import build_recogniser, domain_lm
     from pepper_app.speech.types import BYTES_PER_SAMPLE, SAMPLE_RATE
     from pepper_app.speech.wav import read_speech_wav

@@ -13,7 +13,7 @@ import importlib
 import sys
 from collections.abc import Sequence
 
-from pepper_app.errors import PepperAppError
+from pepper_app.core.errors import PepperAppError
 
 VERBS: tuple[str, ...] = (
     "run",

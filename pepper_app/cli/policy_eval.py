@@ -21,7 +21,7 @@ import math
 from pathlib import Path
 from typing import Any
 
-from pepper_app.errors import UsageError
+from pepper_app.core.errors import UsageError
 
 
 def add_parser(sub: Any) -> None:

@@ -58,7 +58,7 @@ def run(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
     from pepper_app.cli.output import emit_json
-    from pepper_app.errors import UsageError
+    from pepper_app.core.errors import UsageError
     from pepper_app.policy.corpus import default_corpus_path
     from pepper_app.training.pretrain import PretrainConfig, pretrain
 

@@ -24,7 +24,7 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from pepper_app.errors import DataError, UsageError
+from pepper_app.core.errors import DataError, UsageError
 
 if TYPE_CHECKING:
     from pepper_app.policy.responder import Responder
@@ -80,10 +80,10 @@ def build_responder(args: argparse.Namespace, *, keep_history: bool) -> Responde
     from dataclasses import replace
 
     from pepper_app.affect.text import TextAffectModel
-    from pepper_app.config import load_config
     from pepper_app.policy.coherence import embed
     from pepper_app.policy.factory import build_policy
     from pepper_app.policy.responder import Responder, text_affect_reader, topic_guesser
+    from pepper_app.session.app_config import load_config
 
     if args.config is not None and not args.config.is_file():
         raise UsageError(f"--config {args.config}: no such file (expected a TOML file)")

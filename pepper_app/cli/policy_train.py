@@ -54,7 +54,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from pepper_app.errors import UsageError
+from pepper_app.core.errors import UsageError
 from pepper_app.policy.kl import DEFAULT_HORIZON_UPDATES, MIN_HORIZON_UPDATES
 
 if TYPE_CHECKING:
@@ -201,7 +201,7 @@ def parse_contexts(spec: str) -> tuple[str, Path | None]:
 
 def load_contexts(spec: str, *, held_out: bool) -> list[str]:
     """Prompts in the corpus format: the training split, or the held-out one for eval."""
-    from pepper_app.dialogue import DialogueTurn
+    from pepper_app.core.dialogue import DialogueTurn
     from pepper_app.policy.prompting import format_prompt
 
     kind, directory = parse_contexts(spec)
@@ -407,14 +407,14 @@ def run(args: argparse.Namespace) -> int:
     parse_contexts(args.contexts)
     import torch
 
-    from pepper_app.atomic import write_text
     from pepper_app.cli.output import emit_json
+    from pepper_app.core.atomic import write_text
     from pepper_app.policy.checkpoint import read_checkpoint, restore, save_checkpoint
     from pepper_app.policy.coherence_reward import CoherenceRewardConfig
     from pepper_app.policy.lm import default_lm_dir, load_lm
     from pepper_app.policy.ppo import PPOConfig, PPOTrainer
     from pepper_app.policy.pretrain_mix import PretrainMixConfig
-    from pepper_app.viz import Viz
+    from pepper_app.record.recording import Viz
 
     out: Path = args.out
     history: list[dict[str, float]] = []

@@ -32,7 +32,7 @@ from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
-from pepper_app.errors import UsageError
+from pepper_app.core.errors import UsageError
 
 BACKENDS = ("sim", "naoqi")
 
@@ -166,8 +166,8 @@ def run(args: argparse.Namespace) -> int:
 
     from hardware.factory import config_class
     from pepper_app.cli.output import emit_json
-    from pepper_app.config import load_config
-    from pepper_app.launch import NO_RECORD, LaunchOptions, run_session
+    from pepper_app.session.app_config import load_config
+    from pepper_app.session.assembly import NO_RECORD, LaunchOptions, run_session
 
     if args.config is not None and not args.config.is_file():
         raise UsageError(f"--config {args.config}: no such file (expected a TOML file)")
@@ -247,7 +247,7 @@ def run(args: argparse.Namespace) -> int:
 def _run_many(config: Any, options: Any, args: argparse.Namespace, out: Any) -> int:
     """`--sessions N`: the lobby loop, one summary line per session and a total."""
     from pepper_app.cli.output import emit_json
-    from pepper_app.lobby import run_sessions
+    from pepper_app.session.lobby import run_sessions
 
     def line(s: Any) -> None:
         sys.stdout.write(

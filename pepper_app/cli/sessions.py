@@ -27,7 +27,7 @@ _TURN_HEADER = ["turn", "topic", "emotion", "valence", "reward", "source", "user
 
 def add_parser(sub: Any) -> None:
     """Register `pepper-app sessions list|show|export` and its options on the sub-parsers `sub`."""
-    from pepper_app.store import DEFAULT_DB_PATH
+    from pepper_app.record.store import DEFAULT_DB_PATH
 
     parser = sub.add_parser(
         "sessions",
@@ -99,7 +99,7 @@ def run(args: argparse.Namespace) -> int:
             and exits with its code.
     """
     from pepper_app.cli.output import emit_json
-    from pepper_app.store import SessionStore
+    from pepper_app.record.store import SessionStore
 
     with SessionStore(args.db, readonly=True) as store:
         if args.sessions_verb == "list":

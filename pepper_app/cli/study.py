@@ -82,7 +82,7 @@ def add_parser(sub: Any) -> None:
 
 def _init(args: argparse.Namespace) -> int:
     from pepper_app.cli.output import emit_json
-    from pepper_app.study.design import write_study
+    from pepper_app.study.scaffold import write_study
 
     study = write_study(
         args.study_dir,
@@ -109,10 +109,10 @@ def _init(args: argparse.Namespace) -> int:
 
 def _run(args: argparse.Namespace) -> int:
     from pepper_app.cli.output import emit_json
-    from pepper_app.config import load_config
-    from pepper_app.errors import UsageError
+    from pepper_app.core.errors import UsageError
+    from pepper_app.session.app_config import load_config
     from pepper_app.study.design import load_study
-    from pepper_app.study.runner import run_participant
+    from pepper_app.study.participant_run import run_participant
 
     if args.config is not None and not args.config.is_file():
         raise UsageError(f"--config {args.config}: no such file (expected a TOML file)")
@@ -143,7 +143,7 @@ def _run(args: argparse.Namespace) -> int:
 def _simulate(args: argparse.Namespace) -> int:
     from pepper_app.cli.output import emit_json
     from pepper_app.study.design import load_study
-    from pepper_app.study.simulate import ParticipantResult, simulate_study
+    from pepper_app.study.simulated_study import ParticipantResult, simulate_study
 
     study = load_study(args.study_dir)
 

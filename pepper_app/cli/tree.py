@@ -86,8 +86,8 @@ def run(args: argparse.Namespace) -> int:
 
     import py_trees
 
-    from pepper_app.errors import UsageError
-    from pepper_app.treeloader import leaf_attributes, load_tree, port_keys
+    from pepper_app.bt.loader import leaf_attributes, load_tree, port_keys
+    from pepper_app.core.errors import UsageError
 
     if args.tree_verb == "models":
         return _models(args)
@@ -138,10 +138,10 @@ def run(args: argparse.Namespace) -> int:
 
 def _models(args: argparse.Namespace) -> int:
     from behaviours.registry import REGISTRY
-    from pepper_app.btcpp import nodes_model
+    from pepper_app.bt.btcpp import nodes_model
+    from pepper_app.bt.loader import leaf_parameters, type_name
     from pepper_app.cli.output import emit_json
-    from pepper_app.errors import UsageError
-    from pepper_app.treeloader import leaf_parameters, type_name
+    from pepper_app.core.errors import UsageError
 
     params = {tag: leaf_parameters(cls) for tag, cls in REGISTRY.items()}
     text = nodes_model(REGISTRY, params, type_name)

@@ -3,7 +3,7 @@
 Knows nothing of trees, robots or the simulator.
 """
 
-from pepper_app.dialogue import DialogueTurn, PolicyContext, PolicyResponse
+from pepper_app.core.dialogue import DialogueTurn, PolicyContext, PolicyResponse
 from pepper_app.policy.base import Policy
 
 __all__ = ["DialogueTurn", "Policy", "PolicyContext", "PolicyResponse"]

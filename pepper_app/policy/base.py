@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 
-from pepper_app.dialogue import LearnStats, PolicyContext, PolicyResponse
+from pepper_app.core.dialogue import LearnStats, PolicyContext, PolicyResponse
 
 
 class Policy(ABC):

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from pepper_app.dialogue import PolicyContext
+from pepper_app.core.dialogue import PolicyContext
 from pepper_app.policy.prompting import MAX_TURNS, emotion_tag
 
 PERSONA = (

@@ -22,8 +22,8 @@ from typing import Any
 
 import torch
 
-from pepper_app.atomic import atomic_dir, atomic_path, recover_dir, write_text
-from pepper_app.errors import DataError
+from pepper_app.core.atomic import atomic_dir, atomic_path, recover_dir, write_text
+from pepper_app.core.errors import DataError
 from pepper_app.policy.ppo import PPOTrainer
 
 CHECKPOINT_VERSION = 1
@@ -52,7 +52,7 @@ class Checkpoint:
 def save_checkpoint(trainer: PPOTrainer, path: Path, meta: dict[str, Any]) -> None:
     """Write `trainer`'s full state into `path`, leaving the directory's other files alone.
 
-    Each part is replaced whole (`pepper_app.atomic`): the policy directory,
+    Each part is replaced whole (`pepper_app.core.atomic`): the policy directory,
     then the trainer state, then the metadata last; a kill between two parts
     leaves a state and metadata whose steps disagree, which `read_checkpoint`
     refuses as an interrupted save instead of loading a mix.

@@ -35,7 +35,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from pepper_app.affect_types import EMOTIONS
+from pepper_app.core.affect_types import EMOTIONS
 from pepper_app.policy.quality import congruent, stance
 
 if TYPE_CHECKING:

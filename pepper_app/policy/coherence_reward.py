@@ -37,8 +37,8 @@ from typing import Any
 
 import numpy as np
 
-from pepper_app.affect_types import EMOTIONS
-from pepper_app.errors import ConfigError
+from pepper_app.core.affect_types import EMOTIONS
+from pepper_app.core.errors import ConfigError
 from pepper_app.policy.prompting import USER
 from pepper_app.policy.quality import congruent, stance
 

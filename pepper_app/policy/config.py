@@ -6,7 +6,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
-from pepper_app.configfile import check_range
+from pepper_app.core.tables import check_range
 
 
 @dataclass(frozen=True)

@@ -25,9 +25,9 @@ from pathlib import Path
 from typing import Any
 
 from pepper_app.affect.circumplex import CIRCUMPLEX
-from pepper_app.affect_types import EMOTIONS, Affect, FusedAffect
-from pepper_app.dialogue import DialogueTurn, PolicyContext
-from pepper_app.errors import DataError
+from pepper_app.core.affect_types import EMOTIONS, Affect, FusedAffect
+from pepper_app.core.dialogue import DialogueTurn, PolicyContext
+from pepper_app.core.errors import DataError
 from pepper_app.policy.prompting import format_prompt
 from pepper_app.policy.vocabulary import STYLES, TOPICS
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-from pepper_app.errors import PepperAppError
+from pepper_app.core.errors import PepperAppError
 from pepper_app.policy.base import Policy
 from pepper_app.policy.config import PolicyConfig
 from pepper_app.policy.rules import RulePolicy

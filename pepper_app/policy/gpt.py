@@ -43,8 +43,8 @@ from typing import TYPE_CHECKING, Any
 
 import torch
 
-from pepper_app.atomic import atomic_dir, recover_dir
-from pepper_app.dialogue import LearnStats, PolicyContext, PolicyResponse
+from pepper_app.core.atomic import atomic_dir, recover_dir
+from pepper_app.core.dialogue import LearnStats, PolicyContext, PolicyResponse
 from pepper_app.policy.base import Policy
 from pepper_app.policy.chat_format import chat_prompt, uses_chat_template
 from pepper_app.policy.config import PolicyConfig

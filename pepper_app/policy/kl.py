@@ -23,7 +23,7 @@ from __future__ import annotations
 import math
 from typing import Protocol
 
-from pepper_app.errors import ConfigError, DataError
+from pepper_app.core.errors import ConfigError, DataError
 
 DEFAULT_HORIZON_UPDATES = 10.0
 """The adaptive controller's default horizon, in PPO updates."""

@@ -31,9 +31,9 @@ import torch
 from safetensors.torch import load_file, save_file
 from torch import nn
 
-from pepper_app.atomic import atomic_path, write_text
-from pepper_app.dialogue import LearnStats
-from pepper_app.errors import ConfigError, DataError
+from pepper_app.core.atomic import atomic_path, write_text
+from pepper_app.core.dialogue import LearnStats
+from pepper_app.core.errors import ConfigError, DataError
 from pepper_app.policy.lm import parameter_count
 from pepper_app.policy.ppo import PPOConfig, PPOTrainer, Rollout
 
@@ -198,7 +198,7 @@ class OnlineLearner:
     def save(self, path: Path) -> None:
         """Write this user's adapter to directory `path`, each file replaced whole.
 
-        Files are written with `pepper_app.atomic`; callers that need the three
+        Files are written with `pepper_app.core.atomic`; callers that need the three
         files to change as one write into an `atomic_dir`.
         """
         path = Path(path)

@@ -31,8 +31,8 @@ import torch
 from torch import nn
 from tqdm import tqdm
 
-from pepper_app.configfile import check_range
-from pepper_app.errors import ConfigError, DataError
+from pepper_app.core.errors import ConfigError, DataError
+from pepper_app.core.tables import check_range
 from pepper_app.policy.kl import (
     DEFAULT_HORIZON_UPDATES,
     AdaptiveKLController,

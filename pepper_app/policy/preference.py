@@ -32,8 +32,8 @@ import numpy as np
 from safetensors import SafetensorError
 from safetensors.numpy import load_file, save_file
 
-from pepper_app.atomic import atomic_path
-from pepper_app.errors import ConfigError, DataError
+from pepper_app.core.atomic import atomic_path
+from pepper_app.core.errors import ConfigError, DataError
 
 Embedder = Callable[[Sequence[str]], np.ndarray]
 PREFERENCE_FILE = "preference.safetensors"

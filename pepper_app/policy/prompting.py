@@ -17,8 +17,8 @@ from __future__ import annotations
 import re
 from collections.abc import Sequence
 
-from pepper_app.affect_types import EMOTIONS, FusedAffect
-from pepper_app.dialogue import DialogueTurn, PolicyContext
+from pepper_app.core.affect_types import EMOTIONS, FusedAffect
+from pepper_app.core.dialogue import DialogueTurn, PolicyContext
 
 ROBOT = "Robot:"
 USER = "User:"

@@ -34,7 +34,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from pepper_app.affect_types import EMOTIONS
+from pepper_app.core.affect_types import EMOTIONS
 
 Stance = Literal["sympathy", "cheer", "mixed", "neutral"]
 STANCE_THRESHOLD = 0.6

@@ -24,10 +24,10 @@ from dataclasses import dataclass
 from typing import Literal, get_args
 
 from pepper_app.affect.circumplex import affect_reward
-from pepper_app.affect_types import FusedAffect
-from pepper_app.configfile import check_range
-from pepper_app.errors import ConfigError
-from pepper_app.events import SamRating
+from pepper_app.core.affect_types import FusedAffect
+from pepper_app.core.errors import ConfigError
+from pepper_app.core.events import SamRating
+from pepper_app.core.tables import check_range
 
 Reaction = Literal["change", "level", "valence-change"]
 REACTIONS: tuple[str, ...] = get_args(Reaction)

@@ -19,8 +19,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from pepper_app.affect_types import FusedAffect
-from pepper_app.dialogue import DialogueTurn, PolicyContext
+from pepper_app.core.affect_types import FusedAffect
+from pepper_app.core.dialogue import DialogueTurn, PolicyContext
 from pepper_app.policy.base import Policy
 from pepper_app.policy.prompting import emotion_tag
 from pepper_app.policy.rules import RulePolicy

@@ -25,9 +25,9 @@ from safetensors.torch import load_file, save_file
 from torch import nn
 
 from pepper_app.affect.circumplex import expected_reward, va
-from pepper_app.affect_types import EMOTIONS
-from pepper_app.atomic import atomic_path, write_text
-from pepper_app.errors import DataError
+from pepper_app.core.affect_types import EMOTIONS
+from pepper_app.core.atomic import atomic_path, write_text
+from pepper_app.core.errors import DataError
 
 if TYPE_CHECKING:
     from pepper_app.affect.meld import MeldUtterance

@@ -13,7 +13,7 @@ import re
 import time
 from collections import deque
 
-from pepper_app.dialogue import PolicyContext, PolicyResponse
+from pepper_app.core.dialogue import PolicyContext, PolicyResponse
 from pepper_app.policy.base import Policy
 from pepper_app.policy.vocabulary import TOPICS
 

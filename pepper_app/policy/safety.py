@@ -15,7 +15,7 @@ from collections import deque
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, replace
 
-from pepper_app.dialogue import PolicyResponse
+from pepper_app.core.dialogue import PolicyResponse
 
 BLOCKLIST: tuple[str, ...] = (
     "kill yourself",

@@ -25,7 +25,7 @@ from typing import Any, Protocol
 
 import torch
 
-from pepper_app.configfile import check_range
+from pepper_app.core.tables import check_range
 
 # The logit a masked token gets: finite, so log-probabilities and entropies stay finite.
 MASKED_LOGIT = -1e9

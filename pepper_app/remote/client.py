@@ -36,9 +36,9 @@ import zenoh
 
 from pepper_app.affect.fusion import Fusion
 from pepper_app.affect.modality import ModalityReading
-from pepper_app.affect_types import Affect
-from pepper_app.dialogue import LearnStats, PolicyContext, PolicyResponse
-from pepper_app.errors import PepperAppError
+from pepper_app.core.affect_types import Affect
+from pepper_app.core.dialogue import LearnStats, PolicyContext, PolicyResponse
+from pepper_app.core.errors import PepperAppError
 from pepper_app.policy.base import Policy
 from pepper_app.remote import wire
 from pepper_app.remote.config import RemoteConfig

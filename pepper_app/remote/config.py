@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from pepper_app.configfile import check_range
+from pepper_app.core.tables import check_range
 from pepper_app.remote.link import TlsFiles
 
 

@@ -21,7 +21,7 @@ from typing import Any, Literal
 
 import zenoh
 
-from pepper_app.errors import ConfigError
+from pepper_app.core.errors import ConfigError
 
 PROTOCOLS: tuple[str, ...] = ("tcp", "udp", "tls", "quic", "unixsock-stream", "ws")
 SECURE_PROTOCOLS: tuple[str, ...] = ("tls", "quic", "unixsock-stream")

@@ -1,7 +1,7 @@
 """The versioned wire format of model-server requests and replies.
 
 Layout: b"PQ" | version u8 | UTF-8 JSON object. The robot events of the bus use
-the binary `pepper_app.codec`; a policy request carries nested, variable data
+the binary `pepper_app.transport.codec`; a policy request carries nested, variable data
 (history, per-modality affect, extras, alternatives) that the event codec does
 not carry, and its cost is dwarfed by the model call it asks for.
 
@@ -17,9 +17,9 @@ import json
 import math
 from typing import Any
 
-from pepper_app.affect_types import EMOTIONS, Affect, FusedAffect
-from pepper_app.codec import CodecError
-from pepper_app.dialogue import DialogueTurn, LearnStats, PolicyContext, PolicyResponse
+from pepper_app.core.affect_types import EMOTIONS, Affect, FusedAffect
+from pepper_app.core.dialogue import DialogueTurn, LearnStats, PolicyContext, PolicyResponse
+from pepper_app.transport.codec import CodecError
 
 WIRE_VERSION: int = 1
 MAGIC = b"PQ"

@@ -23,7 +23,7 @@ def load_access_control(config: ServeConfig) -> dict[str, Any] | None:
 
 def start_policy_server(config: ServeConfig, *, seed: int = 0) -> tuple[ModelServer, Any]:
     """The policy server of `config`, serving; (server, its PolicyService)."""
-    from pepper_app.errors import ConfigError
+    from pepper_app.core.errors import ConfigError
     from pepper_app.serve.batch import Batcher
     from pepper_app.serve.policy import PolicyService, UserTable, gpt_factory, rules_factory
 
@@ -55,7 +55,7 @@ def start_policy_server(config: ServeConfig, *, seed: int = 0) -> tuple[ModelSer
 def start_affect_server(config: ServeConfig, *, model: Any = None) -> tuple[ModelServer, Any]:
     """The affect server of `config` (its text model, or `model`); (server, AffectService)."""
     from pepper_app.affect.factory import load_text_model
-    from pepper_app.errors import DataError
+    from pepper_app.core.errors import DataError
     from pepper_app.serve.affect import AffectService
 
     config.check_exposure()

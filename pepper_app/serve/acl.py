@@ -15,8 +15,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from pepper_app.configfile import one_line, read_json5_text
-from pepper_app.errors import ConfigError
+from pepper_app.core.errors import ConfigError
+from pepper_app.core.tables import one_line, read_json5_text
 
 ROBOT_INGRESS = ("put", "delete", "declare_subscriber", "liveliness_token")
 CLIENT_MESSAGES = ("query", "declare_liveliness_subscriber", "liveliness_query")

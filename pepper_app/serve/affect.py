@@ -16,7 +16,7 @@ from typing import Any
 
 from pepper_app.affect.factory import TextModel
 from pepper_app.affect.fusion import Fusion
-from pepper_app.affect_types import MODALITIES
+from pepper_app.core.affect_types import MODALITIES
 from pepper_app.remote import wire
 from pepper_app.serve.server import RequestError
 

@@ -30,7 +30,7 @@ from concurrent.futures import Future
 from functools import partial
 from typing import Any, TypeGuard
 
-from pepper_app.dialogue import PolicyContext, PolicyResponse
+from pepper_app.core.dialogue import PolicyContext, PolicyResponse
 from pepper_app.policy.base import Policy
 from pepper_app.policy.gpt import GptPolicy
 from pepper_app.serve.policy import PolicyService, UserEntry, request_seed

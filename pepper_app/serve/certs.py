@@ -33,7 +33,7 @@ from cryptography.hazmat.primitives import hashes, serialization
 from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
-from pepper_app.errors import ConfigError, DataError
+from pepper_app.core.errors import ConfigError, DataError
 
 CA_CERT = "ca.pem"
 CA_KEY = "ca.key"

@@ -14,8 +14,8 @@ from pathlib import Path
 from typing import Any
 
 from pepper_app.affect.config import AffectConfig
-from pepper_app.configfile import check_range, from_table, read_sections
-from pepper_app.errors import ConfigError
+from pepper_app.core.errors import ConfigError
+from pepper_app.core.tables import check_range, from_table, read_sections
 from pepper_app.policy.config import PolicyConfig
 from pepper_app.remote import wire
 from pepper_app.remote.link import DEFAULT_PORT, TlsFiles, check_endpoints

@@ -29,7 +29,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from pepper_app.dialogue import PolicyContext, PolicyResponse
+from pepper_app.core.dialogue import PolicyContext, PolicyResponse
 from pepper_app.policy.base import Policy
 from pepper_app.policy.config import PolicyConfig
 from pepper_app.policy.rules import RulePolicy

@@ -21,8 +21,8 @@ from typing import Any
 
 import zenoh
 
-from pepper_app.configfile import one_line, read_json5_text
-from pepper_app.errors import ConfigError
+from pepper_app.core.errors import ConfigError
+from pepper_app.core.tables import one_line, read_json5_text
 from pepper_app.remote.link import DEFAULT_PORT, TlsFiles, check_endpoints
 
 DEFAULT_LISTEN = (f"tcp/127.0.0.1:{DEFAULT_PORT}",)

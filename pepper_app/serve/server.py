@@ -26,7 +26,7 @@ from typing import Any
 
 import zenoh
 
-from pepper_app.errors import PepperAppError
+from pepper_app.core.errors import PepperAppError
 from pepper_app.remote import wire
 from pepper_app.remote.client import server_token_key
 from pepper_app.remote.link import session_config

@@ -24,8 +24,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
-from pepper_app.configfile import check_range
-from pepper_app.errors import ConfigError
+from pepper_app.core.errors import ConfigError
+from pepper_app.core.tables import check_range
 
 Engine = Literal["pocketsphinx", "whisper", "vosk", "wordspot"]
 ENGINES: tuple[str, ...] = ("pocketsphinx", "whisper", "vosk", "wordspot")

@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from pepper_app.speech.config import ListenConfig
-from pepper_app.speech.lm import DICT_NAME, lm_file
+from pepper_app.speech.ngram_lm import DICT_NAME, lm_file
 from pepper_app.speech.types import Recogniser
 
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from pepper_app.errors import ConfigError
+from pepper_app.core.errors import ConfigError
 from pepper_app.speech.types import SAMPLE_RATE, Recogniser, Transcript
 
 WHERE = "[listen]"

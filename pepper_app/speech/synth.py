@@ -16,7 +16,7 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
-from pepper_app.errors import PepperAppError
+from pepper_app.core.errors import PepperAppError
 from pepper_app.speech.wav import to_pcm16
 
 ESPEAK = "espeak-ng"

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pepper_app.errors import DataError
+from pepper_app.core.errors import DataError
 from pepper_app.speech.types import SAMPLE_RATE
 
 

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from pepper_app.errors import ConfigError
+from pepper_app.core.errors import ConfigError
 from pepper_app.speech.types import SAMPLE_RATE, Recogniser, Transcript
 
 WHERE = "[listen]"

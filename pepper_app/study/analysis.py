@@ -23,8 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
-from pepper_app.errors import DataError
-from pepper_app.store import SessionStore
+from pepper_app.core.errors import DataError
+from pepper_app.record.store import SessionStore
 from pepper_app.study.db import Answer, StudyDB
 from pepper_app.study.design import CONTROL, TEST, Study
 from pepper_app.study.questionnaires import cronbach_alpha

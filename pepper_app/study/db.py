@@ -1,7 +1,7 @@
 """The study's answers, tokens and progress, in the study folder's session database.
 
 The tables (participants, answers, tokens, steps) are part of the session
-database's schema (`pepper_app.store`, version 2): opening a study database
+database's schema (`pepper_app.record.store`, version 2): opening a study database
 first opens it as a `SessionStore`, which creates it, migrates an older one and
 refuses a foreign or newer file untouched. Sessions themselves are written by
 the runtime into the same file, so an answer can name its `sessions.id`.
@@ -29,7 +29,7 @@ from pathlib import Path
 from types import TracebackType
 from typing import Any, TypeVar
 
-from pepper_app.store import SessionStore, StoreError
+from pepper_app.record.store import SessionStore, StoreError
 
 _T = TypeVar("_T")
 

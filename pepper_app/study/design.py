@@ -20,9 +20,8 @@ from typing import Any
 
 import numpy as np
 
-from pepper_app.atomic import atomic_path, write_text
-from pepper_app.configfile import loads_toml
-from pepper_app.errors import DataError, UsageError
+from pepper_app.core.errors import DataError, UsageError
+from pepper_app.core.tables import loads_toml
 from pepper_app.study.questionnaires import Questionnaire, load_questionnaires
 
 STUDY_FILE = "study.toml"
@@ -107,68 +106,6 @@ def block_randomise(
         for offset, pid in enumerate(participants[start : start + size]):
             out.append(Assignment(pid, block[int(order[offset])], start // size + 1))
     return out
-
-
-def _toml_list(values: tuple[str, ...] | list[str]) -> str:
-    return "[" + ", ".join(f'"{v}"' for v in values) + "]"
-
-
-def write_study(
-    root: Path,
-    *,
-    participants: int,
-    seed: int,
-    turns: int = 8,
-    sessions: int = 1,
-    policy: str = "gpt",
-    name: str | None = None,
-    force: bool = False,
-) -> Study:
-    """Create a study folder: study.toml, assignment.csv, codebook.csv/.md.
-
-    Raises:
-        UsageError: the folder already holds a study (unless `force`), or bad counts.
-    """
-    from pepper_app.study.codebook import write_codebook
-
-    if participants < 2:
-        raise UsageError(f"--participants {participants}: a two-group study needs at least 2")
-    if (root / STUDY_FILE).exists() and not force:
-        raise UsageError(f"{root / STUDY_FILE} already exists: pick another folder")
-    if (root / DB_FILE).exists():
-        raise UsageError(f"{root / DB_FILE} already holds answers: pick another folder")
-    root.mkdir(parents=True, exist_ok=True)
-    ids = participant_ids(participants)
-    assignment = block_randomise(ids, [c for c, _ in DEFAULT_CONDITIONS], seed)
-    conditions = "\n".join(
-        f'[[conditions]]\nname = "{c}"\ntree = "{t}"\n' for c, t in DEFAULT_CONDITIONS
-    )
-    text = (
-        "# A pepper-app study (pepper-app study init). Edit before the first participant.\n"
-        "[study]\n"
-        f'name = "{name or root.name}"\n'
-        f"seed = {seed}\n"
-        f"turns = {turns}            # turns per session\n"
-        f"sessions = {sessions}         # sessions per participant\n"
-        f'policy = "{policy}"        # the test condition\'s policy (gpt or rules)\n\n'
-        "[questionnaires]\n"
-        f"pre = {_toml_list(['nars'])}          # before the first session\n"
-        f"per_session = {_toml_list(['sam'])}   # after every session\n"
-        f"post = {_toml_list(['ues_sf'])}       # after the last session\n\n"
-        f"{conditions}"
-    )
-    write_text(root / STUDY_FILE, text)
-    with (
-        atomic_path(root / ASSIGNMENT_FILE) as tmp,
-        tmp.open("w", newline="", encoding="utf-8") as fh,
-    ):
-        writer = csv.writer(fh)
-        writer.writerow(["participant", "condition", "block"])
-        for a in assignment:
-            writer.writerow([a.participant, a.condition, a.block])
-    study = load_study(root)
-    write_codebook(study)
-    return study
 
 
 def _strings(table: dict[str, Any], key: str, where: str) -> tuple[str, ...]:

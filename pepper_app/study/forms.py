@@ -36,8 +36,8 @@ from types import TracebackType
 from typing import Any
 
 from behaviours.tablet_forms import Form, FormFault
-from pepper_app.errors import DataError
-from pepper_app.study.server import TabletServer
+from pepper_app.core.errors import DataError
+from pepper_app.study.tablet_server import TabletServer
 
 log = logging.getLogger(__name__)
 

@@ -22,8 +22,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from pepper_app.configfile import loads_toml
-from pepper_app.errors import DataError
+from pepper_app.core.errors import DataError
+from pepper_app.core.tables import loads_toml
 
 PACKAGE_DIR = Path(__file__).with_name("questionnaires")
 """The packaged questionnaire files (NARS, UES-SF, SAM)."""

@@ -43,8 +43,8 @@ from pepper_app.affect.fusion import (
     encode,
 )
 from pepper_app.affect.modality import ModalityReading
-from pepper_app.affect_types import EMOTIONS, Affect
-from pepper_app.atomic import write_text
+from pepper_app.core.affect_types import EMOTIONS, Affect
+from pepper_app.core.atomic import write_text
 
 log = logging.getLogger(__name__)
 
@@ -381,7 +381,7 @@ def record(
     results: Mapping[str, Mapping[str, float]],
 ) -> None:
     """Training curves (one tick per epoch) and the held-out scores as a rerun recording."""
-    from pepper_app.viz import Viz
+    from pepper_app.record.recording import Viz
 
     with Viz(path, recording_id="fusion-train", application_id="pepper-app-fusion") as viz:
         for kind, history in histories.items():

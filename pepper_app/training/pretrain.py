@@ -23,8 +23,8 @@ from tokenizers import Tokenizer, decoders, models, pre_tokenizers, processors, 
 from tqdm import tqdm
 from transformers import GPT2Config, GPT2LMHeadModel, PreTrainedTokenizerFast
 
-from pepper_app.atomic import atomic_dir, write_text
-from pepper_app.errors import DataError, UsageError
+from pepper_app.core.atomic import atomic_dir, write_text
+from pepper_app.core.errors import DataError, UsageError
 from pepper_app.policy.corpus import load_corpus
 from pepper_app.policy.pretrain_mix import encode_examples, example_texts, lm_batch
 

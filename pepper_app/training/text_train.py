@@ -34,9 +34,9 @@ from pepper_app.affect.text import (
     mean_pool,
     resolve_encoder,
 )
-from pepper_app.affect_types import EMOTIONS
-from pepper_app.atomic import atomic_path
-from pepper_app.errors import ConfigError
+from pepper_app.core.affect_types import EMOTIONS
+from pepper_app.core.atomic import atomic_path
+from pepper_app.core.errors import ConfigError
 
 
 @dataclass(frozen=True)

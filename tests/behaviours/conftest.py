@@ -21,10 +21,11 @@ from hardware.robot import BodyLanguage, Robot, RobotConfig, requires_connection
 from pepper_app.affect.base import AffectEstimator
 from pepper_app.affect.config import AffectConfig
 from pepper_app.affect.factory import build_estimator
-from pepper_app.affect_types import Affect
-from pepper_app.clock import VirtualClock
-from pepper_app.conversation import Conversation, Note
-from pepper_app.events import (
+from pepper_app.bt.loader import load_tree
+from pepper_app.core.affect_types import Affect
+from pepper_app.core.clock import VirtualClock
+from pepper_app.core.conversation import Conversation, Note
+from pepper_app.core.events import (
     ConnectionChanged,
     Heard,
     PersonArrived,
@@ -34,10 +35,9 @@ from pepper_app.events import (
     SamRating,
     SpeechDone,
 )
-from pepper_app.perception import PERCEPTION_KEY, Perception
+from pepper_app.core.perception import PERCEPTION_KEY, Perception
 from pepper_app.policy.base import Policy
 from pepper_app.policy.rules import RulePolicy
-from pepper_app.treeloader import load_tree
 
 
 class ScriptedRobot(Robot):

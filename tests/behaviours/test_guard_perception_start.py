@@ -5,8 +5,8 @@ from __future__ import annotations
 from py_trees.common import Status
 
 from behaviours.services import LeafSettings
-from pepper_app.conversation import PersonAbsence
-from pepper_app.events import ConnectionChanged, PerceptionChanged
+from pepper_app.core.conversation import PersonAbsence
+from pepper_app.core.events import ConnectionChanged, PerceptionChanged
 
 from .conftest import Harness, ScriptedRobot
 

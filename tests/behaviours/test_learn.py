@@ -8,8 +8,8 @@ from py_trees.ports import NoDataAvailable
 
 from behaviours.services import LeafSettings
 from pepper_app.affect.circumplex import affect_reward
-from pepper_app.affect_types import Affect
-from pepper_app.dialogue import LearnStats, PolicyContext, PolicyResponse
+from pepper_app.core.affect_types import Affect
+from pepper_app.core.dialogue import LearnStats, PolicyContext, PolicyResponse
 from pepper_app.policy.base import Policy
 from pepper_app.policy.reaction import RewardConfig
 

@@ -6,8 +6,8 @@ from py_trees.common import Status
 
 from behaviours.express import colour_of
 from behaviours.services import LeafSettings
-from pepper_app.affect_types import Affect
-from pepper_app.conversation import ANONYMOUS, PersonAbsence
+from pepper_app.core.affect_types import Affect
+from pepper_app.core.conversation import ANONYMOUS, PersonAbsence
 from pepper_app.policy.topic_choice import mentioned_topics
 
 from .conftest import ScriptedRobot

@@ -1,6 +1,6 @@
 """LinksUp: the guard that holds the tree while a link the runtime watches is away.
 
-The runtime (`pepper_app.linkwatch`) writes `Perception.paused_by` and
+The runtime (`pepper_app.session.linkwatch`) writes `Perception.paused_by` and
 `Perception.link_gone`; here the harness writes them, as the runtime does
 between two ticks, and the guard runs above a real Greet on a scripted robot.
 """

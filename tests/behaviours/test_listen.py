@@ -8,7 +8,7 @@ from py_trees.common import Status
 
 from behaviours.listen import REPROMPT
 from behaviours.services import LeafSettings
-from pepper_app.conversation import Said
+from pepper_app.core.conversation import Said
 
 from .conftest import Harness, ScriptedRobot
 

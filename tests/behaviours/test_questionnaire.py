@@ -8,7 +8,7 @@ import pytest
 from py_trees.common import Status
 
 from behaviours.tablet_forms import Form
-from pepper_app.treeloader import TreeError
+from pepper_app.bt.loader import TreeError
 
 from .conftest import ScriptedRobot
 

@@ -9,7 +9,7 @@ from collections.abc import Callable
 from py_trees.common import Status
 
 from behaviours.services import LeafSettings
-from pepper_app.dialogue import PolicyContext, PolicyResponse
+from pepper_app.core.dialogue import PolicyContext, PolicyResponse
 from pepper_app.policy.base import Policy
 
 from .conftest import Harness, ScriptedRobot

@@ -24,9 +24,9 @@ import torch
 from safetensors.torch import save_file
 from torch import nn
 
-from pepper_app.config import load_config
-from pepper_app.errors import ConfigError, DataError
+from pepper_app.core.errors import ConfigError, DataError
 from pepper_app.policy.lm import LMLoadError
+from pepper_app.session.app_config import load_config
 
 NOT_UTF8 = b'{"text": "caf\xe9"}\n'  # latin-1 bytes
 DEEP_JSON = b"[" * 100_000
@@ -60,8 +60,8 @@ def test_config_toml_nested_or_too_long_is_a_config_error(
 
 def test_questionnaire_and_study_toml_nested_too_deep_are_data_errors(tmp_path: Path) -> None:
     from pepper_app.study.design import STUDY_FILE, load_study
+    from pepper_app.study.participant_run import tablet_settings
     from pepper_app.study.questionnaires import load_file
-    from pepper_app.study.runner import tablet_settings
 
     deep = b"a = " + b"[" * 100_000
     with pytest.raises(DataError, match="nested too deep"):
@@ -238,7 +238,7 @@ def test_json5_file_nested_too_deep_is_a_config_error_not_a_crash(tmp_path: Path
     path = _write(tmp_path / "f.json5", b"{a: " + b"[" * 100_000)
     code = (
         "import sys\nfrom pathlib import Path\n"
-        "from pepper_app.errors import ConfigError\n"
+        "from pepper_app.core.errors import ConfigError\n"
         "from pepper_app.serve.acl import read_acl\n"
         "from pepper_app.serve.router import router_config\n"
         "for reader in (read_acl, router_config):\n"
@@ -257,7 +257,7 @@ def test_json5_file_nested_too_deep_is_a_config_error_not_a_crash(tmp_path: Path
 
 
 def test_json5_nesting_ignores_brackets_in_strings_and_comments() -> None:
-    from pepper_app.configfile import json5_nesting
+    from pepper_app.core.tables import json5_nesting
 
     text = "{ // [[[[\n a: \"[[{{\", b: '{{', /* [[[[ */ c: [[1], {d: 2}] }"
     assert json5_nesting(text) == 3

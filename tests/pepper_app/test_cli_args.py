@@ -7,8 +7,8 @@ from pathlib import Path
 import pytest
 
 from pepper_app.cli.main import main
-from pepper_app.config import load_config
-from pepper_app.errors import ConfigError
+from pepper_app.core.errors import ConfigError
+from pepper_app.session.app_config import load_config
 
 
 @pytest.mark.parametrize(

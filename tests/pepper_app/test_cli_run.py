@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from pepper_app.cli.main import main
-from pepper_app.store import SessionStore
+from pepper_app.record.store import SessionStore
 
 
 def exit_code(argv: list[str]) -> int:

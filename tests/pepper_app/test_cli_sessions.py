@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from pepper_app.cli import main as cli_main
-from pepper_app.store import SessionStore, TurnRecord
+from pepper_app.record.store import SessionStore, TurnRecord
 
 
 @pytest.fixture(autouse=True)

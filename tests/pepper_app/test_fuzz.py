@@ -31,11 +31,10 @@ from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 
 from hardware.naoqi import payloads
-from pepper_app import codec
 from pepper_app.affect.meld import load_meld
-from pepper_app.config import SECTIONS, AppConfig, load_config
-from pepper_app.errors import ConfigError, DataError
-from pepper_app.events import (
+from pepper_app.bt.loader import TreeError, load_tree
+from pepper_app.core.errors import ConfigError, DataError
+from pepper_app.core.events import (
     ConnectionChanged,
     Heard,
     PersonArrived,
@@ -45,7 +44,8 @@ from pepper_app.events import (
 )
 from pepper_app.policy.online import META_FILE, MIN_SAMPLES, STATE_FILE, WEIGHTS_FILE, OnlineLearner
 from pepper_app.policy.preference import PREFERENCE_FILE, PreferenceModel
-from pepper_app.treeloader import TreeError, load_tree
+from pepper_app.session.app_config import SECTIONS, AppConfig, load_config
+from pepper_app.transport import codec
 from trees import TREES_DIR
 
 # -- the bus codec ------------------------------------------------------------------
@@ -812,7 +812,7 @@ def test_naoqi_memory_event_handlers(naoqi_robot: Any, value: Any) -> None:
 def naoqi_robot() -> Any:
     from hardware.naoqi.config import NaoqiConfig
     from hardware.naoqi.robot import NaoqiRobot
-    from pepper_app.clock import WallClock
+    from pepper_app.core.clock import WallClock
 
     return NaoqiRobot(NaoqiConfig(url="tcp://127.0.0.1:1"), WallClock())
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 import pytest
 
 from hardware.factory import make_config
-from pepper_app.clock import VirtualClock
-from pepper_app.errors import ConfigError
+from pepper_app.core.clock import VirtualClock
+from pepper_app.core.errors import ConfigError
 from sim.config import SimRobotConfig
 from sim.personas import PERSONAS
 from sim.robot import SimRobot

@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pepper_app.affect_types import EMOTIONS
-from pepper_app.errors import UsageError
+from pepper_app.core.affect_types import EMOTIONS
+from pepper_app.core.errors import UsageError
 from sim.dataset import MultimodalSample, generate_samples
 from sim.expression import nearest_emotion
 from sim.personas import PERSONAS

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from pepper_app.affect.circumplex import CIRCUMPLEX
-from pepper_app.observations import BODY_FEATURES, FACE_FEATURES, VOICE_FEATURES
+from pepper_app.core.observations import BODY_FEATURES, FACE_FEATURES, VOICE_FEATURES
 from pepper_app.policy.vocabulary import TOPICS
 from sim.expression import FACE_RANGES, VOICE_RANGES, nearest_emotion
 from sim.human import SimHuman

@@ -9,8 +9,8 @@ import pytest
 
 from hardware.errors import RobotNotConnected
 from hardware.factory import make_robot
-from pepper_app.clock import VirtualClock
-from pepper_app.events import (
+from pepper_app.core.clock import VirtualClock
+from pepper_app.core.events import (
     ConnectionChanged,
     Heard,
     PersonArrived,
@@ -20,7 +20,7 @@ from pepper_app.events import (
     SamRating,
     SpeechDone,
 )
-from pepper_app.observations import BodyObservation, FaceObservation, VoiceObservation
+from pepper_app.core.observations import BodyObservation, FaceObservation, VoiceObservation
 from sim.config import SimRobotConfig
 from sim.robot import SimRobot
 

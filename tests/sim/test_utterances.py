@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pepper_app.affect_types import EMOTIONS
-from pepper_app.errors import DataError
+from pepper_app.core.affect_types import EMOTIONS
+from pepper_app.core.errors import DataError
 from pepper_app.policy.vocabulary import TOPICS
 from sim.utterances import UtteranceBank
 

@@ -9,10 +9,10 @@ from dataclasses import replace
 import pytest
 
 from hardware.naoqi.config import NaoqiConfig
-from hardware.naoqi.emulator import NaoqiEmulator
 from hardware.naoqi.robot import NaoqiRobot
-from pepper_app.clock import WallClock
-from pepper_app.events import RobotEvent
+from hardware.naoqi_emulator.emulator import NaoqiEmulator
+from pepper_app.core.clock import WallClock
+from pepper_app.core.events import RobotEvent
 
 # Generous upper bounds for waiting on real sockets and threads; never asserted as speed.
 WAIT_S = 10.0

@@ -7,11 +7,11 @@ from typing import Any
 import numpy as np
 
 from hardware.naoqi.audio import GAP, FrameQueue, RemoteAudioSink
-from hardware.naoqi.emulator import NaoqiEmulator
 from hardware.naoqi.robot import NaoqiRobot
 from hardware.naoqi.stt import build_stream
-from pepper_app.clock import WallClock
-from pepper_app.events import Heard, HeardPartial
+from hardware.naoqi_emulator.emulator import NaoqiEmulator
+from pepper_app.core.clock import WallClock
+from pepper_app.core.events import Heard, HeardPartial
 from pepper_app.speech.config import ListenConfig
 from pepper_app.speech.stream import Event, Final, Partial
 from pepper_app.speech.types import Transcript

@@ -11,10 +11,10 @@ from hardware.errors import RobotNotConnected
 from hardware.factory import make_config, make_robot
 from hardware.naoqi.auth import UserTokenAuthenticatorFactory
 from hardware.naoqi.config import NaoqiConfig
-from hardware.naoqi.emulator import NaoqiEmulator
 from hardware.naoqi.robot import NaoqiRobot
-from pepper_app.clock import WallClock
-from pepper_app.errors import ConfigError
+from hardware.naoqi_emulator.emulator import NaoqiEmulator
+from pepper_app.core.clock import WallClock
+from pepper_app.core.errors import ConfigError
 
 
 def test_the_factory_builds_a_naoqi_robot_from_a_table() -> None:

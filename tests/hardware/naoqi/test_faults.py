@@ -7,9 +7,9 @@ from typing import Any
 import pytest
 
 from hardware.errors import RobotNotConnected
-from hardware.naoqi.emulator import NaoqiEmulator
 from hardware.naoqi.robot import NaoqiRobot
-from pepper_app.events import ConnectionChanged, Heard, SpeechDone
+from hardware.naoqi_emulator.emulator import NaoqiEmulator
+from pepper_app.core.events import ConnectionChanged, Heard, SpeechDone
 
 
 def _changes(log: Any) -> list[bool]:

@@ -10,18 +10,18 @@ from typing import Any
 
 import pytest
 
-from hardware.naoqi.emulator import NaoqiEmulator
-from hardware.naoqi.emulator_sim import SimBacking
 from hardware.naoqi.robot import NaoqiRobot
-from pepper_app.clock import WallClock
-from pepper_app.config import load_config
-from pepper_app.events import Heard, HeardPartial
-from pepper_app.launch import NO_RECORD, LaunchOptions, run_session
-from pepper_app.observations import VoiceObservation
+from hardware.naoqi_emulator.emulator import NaoqiEmulator
+from hardware.naoqi_emulator.sim_backing import SimBacking
+from pepper_app.core.clock import WallClock
+from pepper_app.core.events import Heard, HeardPartial
+from pepper_app.core.observations import VoiceObservation
+from pepper_app.record.store import SessionStore
+from pepper_app.session.app_config import load_config
+from pepper_app.session.assembly import NO_RECORD, LaunchOptions, run_session
 from pepper_app.speech import synth
 from pepper_app.speech.config import ListenConfig
 from pepper_app.speech.wer import word_error_rate
-from pepper_app.store import SessionStore
 
 pytestmark = pytest.mark.skipif(
     not synth.available(), reason="espeak-ng is not installed (apt-get install espeak-ng)"
@@ -39,8 +39,8 @@ SPEED = 3.0
 
 @pytest.fixture(scope="module")
 def lm_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    from pepper_app.cli.listen import domain_texts
-    from pepper_app.speech.lm import build_lm
+    from pepper_app.session.listening import domain_texts
+    from pepper_app.speech.ngram_lm import build_lm
 
     out = tmp_path_factory.mktemp("lm")
     build_lm(domain_texts(), out)

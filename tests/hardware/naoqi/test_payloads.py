@@ -13,7 +13,7 @@ from hardware.naoqi.payloads import (
     from_person_state,
     from_voice_emotion,
 )
-from pepper_app.errors import DataError
+from pepper_app.core.errors import DataError
 
 
 def test_expression_properties_happy_face_is_joy() -> None:

@@ -16,12 +16,12 @@ from collections.abc import Callable, Iterator
 import pytest
 
 from hardware.naoqi.config import NaoqiConfig
-from hardware.naoqi.emulator import NaoqiEmulator
 from hardware.naoqi.robot import NaoqiRobot
+from hardware.naoqi_emulator.emulator import NaoqiEmulator
 from pepper_app.cli.main import main
-from pepper_app.clock import WallClock
-from pepper_app.errors import ConfigError
-from pepper_app.events import ConnectionChanged, PerceptionChanged, PersonArrived, PersonLeft
+from pepper_app.core.clock import WallClock
+from pepper_app.core.errors import ConfigError
+from pepper_app.core.events import ConnectionChanged, PerceptionChanged, PersonArrived, PersonLeft
 
 from .conftest import WAIT_S, EventLog, fast_config
 

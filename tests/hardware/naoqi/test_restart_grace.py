@@ -29,11 +29,11 @@ from pepper_app.affect.base import AffectEstimator
 from pepper_app.affect.config import AffectConfig
 from pepper_app.affect.factory import build_estimator
 from pepper_app.affect.text import TextAffectModel
-from pepper_app.config import load_config
-from pepper_app.launch import NO_RECORD, LaunchOptions, run_session
-from pepper_app.runner import Runtime, SessionSummary
+from pepper_app.record.store import SessionStore
+from pepper_app.session.app_config import load_config
+from pepper_app.session.assembly import NO_RECORD, LaunchOptions, run_session
+from pepper_app.session.runtime import Runtime, SessionSummary
 from pepper_app.speech.config import ListenConfig
-from pepper_app.store import SessionStore
 
 CLI = [sys.executable, "-m", "pepper_app.cli.main", "emulate"]
 SPEED = 20.0

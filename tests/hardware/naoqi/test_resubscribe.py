@@ -17,12 +17,12 @@ import pytest
 from hardware.errors import RobotError, RobotNotConnected
 from hardware.naoqi.audio import SERVICE_NAME
 from hardware.naoqi.config import NaoqiConfig
-from hardware.naoqi.emulator import NaoqiEmulator
-from hardware.naoqi.emulator_sim import SimBacking
 from hardware.naoqi.robot import NaoqiRobot
-from pepper_app.clock import WallClock
-from pepper_app.errors import ConfigError
-from pepper_app.events import ConnectionChanged, Heard
+from hardware.naoqi_emulator.emulator import NaoqiEmulator
+from hardware.naoqi_emulator.sim_backing import SimBacking
+from pepper_app.core.clock import WallClock
+from pepper_app.core.errors import ConfigError
+from pepper_app.core.events import ConnectionChanged, Heard
 from pepper_app.speech.stream import Event, Final
 from pepper_app.speech.types import Transcript
 

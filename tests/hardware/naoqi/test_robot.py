@@ -9,10 +9,10 @@ from typing import Any
 import pytest
 
 from hardware.errors import RobotNotConnected, RobotServiceMissing
-from hardware.naoqi.emulator import NaoqiEmulator
 from hardware.naoqi.robot import NaoqiRobot
-from pepper_app.clock import WallClock
-from pepper_app.events import (
+from hardware.naoqi_emulator.emulator import NaoqiEmulator
+from pepper_app.core.clock import WallClock
+from pepper_app.core.events import (
     ConnectionChanged,
     Heard,
     PersonArrived,

@@ -7,12 +7,12 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from hardware.naoqi.emulator import NaoqiEmulator
-from hardware.naoqi.emulator_sim import SimBacking
-from pepper_app.config import load_config
-from pepper_app.launch import NO_RECORD, LaunchOptions, run_session
+from hardware.naoqi_emulator.emulator import NaoqiEmulator
+from hardware.naoqi_emulator.sim_backing import SimBacking
+from pepper_app.record.store import SessionStore
+from pepper_app.session.app_config import load_config
+from pepper_app.session.assembly import NO_RECORD, LaunchOptions, run_session
 from pepper_app.speech.config import ListenConfig
-from pepper_app.store import SessionStore
 
 FAST = {
     "heartbeat_s": 0.1,

@@ -16,12 +16,12 @@ from typing import Any
 
 import pytest
 
-from hardware.naoqi.emulator import NaoqiEmulator
-from hardware.naoqi.emulator_sim import SimBacking
-from pepper_app.config import load_config
-from pepper_app.launch import NO_RECORD, LaunchOptions, run_session
-from pepper_app.runner import Runtime
-from pepper_app.store import SessionStore
+from hardware.naoqi_emulator.emulator import NaoqiEmulator
+from hardware.naoqi_emulator.sim_backing import SimBacking
+from pepper_app.record.store import SessionStore
+from pepper_app.session.app_config import load_config
+from pepper_app.session.assembly import NO_RECORD, LaunchOptions, run_session
+from pepper_app.session.runtime import Runtime
 
 FAST = {
     "heartbeat_s": 0.1,

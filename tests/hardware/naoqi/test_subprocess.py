@@ -14,8 +14,8 @@ from typing import Any
 import pytest
 
 from hardware.naoqi.robot import NaoqiRobot
-from pepper_app.clock import WallClock
-from pepper_app.events import ConnectionChanged, PersonArrived, SpeechDone
+from pepper_app.core.clock import WallClock
+from pepper_app.core.events import ConnectionChanged, PersonArrived, SpeechDone
 
 CLI = [sys.executable, "-m", "pepper_app.cli.main", "emulate"]
 

@@ -14,7 +14,7 @@ from pepper_app.affect.body import (
     body_observation,
     engagement,
 )
-from pepper_app.observations import BodyObservation
+from pepper_app.core.observations import BodyObservation
 
 DT = 0.2
 

@@ -14,7 +14,7 @@ from pepper_app.affect.circumplex import (
     reward,
     va,
 )
-from pepper_app.affect_types import EMOTIONS, Affect
+from pepper_app.core.affect_types import EMOTIONS, Affect
 
 
 def one_hot(emotion: str) -> tuple[float, ...]:

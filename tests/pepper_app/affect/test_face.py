@@ -16,7 +16,7 @@ from pepper_app.affect.face import (
     face_features,
     face_observation,
 )
-from pepper_app.observations import FACE_FEATURES, FaceObservation
+from pepper_app.core.observations import FACE_FEATURES, FaceObservation
 
 
 def synthetic_face(

@@ -15,10 +15,10 @@ from pepper_app.affect.base import AffectEstimator, TurnObservations
 from pepper_app.affect.circumplex import expected_va
 from pepper_app.affect.config import AffectConfig
 from pepper_app.affect.factory import build_estimator
-from pepper_app.affect_types import EMOTIONS, Affect
-from pepper_app.configfile import from_table
-from pepper_app.errors import ConfigError
-from pepper_app.observations import BodyObservation, FaceObservation, VoiceObservation
+from pepper_app.core.affect_types import EMOTIONS, Affect
+from pepper_app.core.errors import ConfigError
+from pepper_app.core.observations import BodyObservation, FaceObservation, VoiceObservation
+from pepper_app.core.tables import from_table
 
 
 class LexiconTextModel:

@@ -21,8 +21,8 @@ from pepper_app.affect.fusion import (
     encode,
 )
 from pepper_app.affect.modality import ModalityReading, make_affect
-from pepper_app.affect_types import EMOTIONS, Affect
-from pepper_app.errors import DataError
+from pepper_app.core.affect_types import EMOTIONS, Affect
+from pepper_app.core.errors import DataError
 from pepper_app.training.fusion_train import Targets, fit_decision, fit_trust, scores, train_fusion
 
 

@@ -15,7 +15,7 @@ from pepper_app.affect.meld import (
     load_meld,
     split_path,
 )
-from pepper_app.errors import DataError
+from pepper_app.core.errors import DataError
 
 MELD_DIR = Path(__file__).resolve().parents[3].parent / "shared" / "data" / "meld"
 

@@ -17,8 +17,8 @@ from pepper_app.affect.text import (
     default_model_dir,
     packaged_encoder_dir,
 )
-from pepper_app.affect_types import EMOTIONS
-from pepper_app.errors import ConfigError, DataError
+from pepper_app.core.affect_types import EMOTIONS
+from pepper_app.core.errors import ConfigError, DataError
 from pepper_app.training.text_train import TrainConfig, class_weights, train_text_model
 
 SENTENCES = {

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from pepper_app.affect.voice import VoiceAffectEstimator, prosody, read_wav
-from pepper_app.errors import DataError
-from pepper_app.observations import VoiceObservation
+from pepper_app.core.errors import DataError
+from pepper_app.core.observations import VoiceObservation
 
 SR = 16000
 

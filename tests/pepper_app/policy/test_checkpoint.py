@@ -11,7 +11,7 @@ import pytest
 import torch
 from transformers import GPT2LMHeadModel
 
-from pepper_app.errors import DataError
+from pepper_app.core.errors import DataError
 from pepper_app.policy.checkpoint import read_checkpoint, restore, save_checkpoint
 from pepper_app.policy.ppo import PPOConfig, PPOTrainer
 

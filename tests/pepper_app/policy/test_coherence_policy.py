@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 import torch
 
-from pepper_app.affect_types import EMOTIONS, Affect, FusedAffect
-from pepper_app.dialogue import PolicyContext
+from pepper_app.core.affect_types import EMOTIONS, Affect, FusedAffect
+from pepper_app.core.dialogue import PolicyContext
 from pepper_app.policy.coherence import CoherenceTerm
 from pepper_app.policy.config import PolicyConfig
 from pepper_app.policy.gpt import GptPolicy, _coherence_term

@@ -11,8 +11,8 @@ import pytest
 import torch
 
 from pepper_app.cli.main import main
-from pepper_app.dialogue import DialogueTurn
-from pepper_app.errors import ConfigError
+from pepper_app.core.dialogue import DialogueTurn
+from pepper_app.core.errors import ConfigError
 from pepper_app.policy.coherence_reward import (
     RELEVANCE_CAP,
     CoherenceReward,

@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from pepper_app.dialogue import DialogueTurn
-from pepper_app.errors import DataError
+from pepper_app.core.dialogue import DialogueTurn
+from pepper_app.core.errors import DataError
 from pepper_app.policy.corpus import (
     default_corpus_path,
     generate_corpus,

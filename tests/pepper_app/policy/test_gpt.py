@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 import torch
 
-from pepper_app.affect_types import EMOTIONS, Affect, FusedAffect
-from pepper_app.dialogue import DialogueTurn, PolicyContext
+from pepper_app.core.affect_types import EMOTIONS, Affect, FusedAffect
+from pepper_app.core.dialogue import DialogueTurn, PolicyContext
 from pepper_app.policy.config import PolicyConfig
 from pepper_app.policy.corpus import generate_corpus, load_corpus, write_corpus
 from pepper_app.policy.gpt import GptPolicy, user_slug
@@ -263,7 +263,7 @@ def test_the_factory_and_run_lm_flag_reach_the_gpt_policy(tiny_dir: Path, tmp_pa
     argv = ["run", "--backend", "sim", "--turns", "2", "--seed", "1", "--config", str(config)]
     argv += ["--db", str(tmp_path / "s.sqlite"), "--no-record", "--quiet", "--lm", str(tiny_dir)]
     assert main(argv) == 0
-    from pepper_app.store import SessionStore
+    from pepper_app.record.store import SessionStore
 
     store = SessionStore(tmp_path / "s.sqlite")
     try:
@@ -276,8 +276,8 @@ def test_the_factory_and_run_lm_flag_reach_the_gpt_policy(tiny_dir: Path, tmp_pa
 
 
 def test_a_session_shares_its_text_model_with_the_ranking(tiny_dir: Path, tmp_path: Path) -> None:
-    from pepper_app.config import AppConfig
-    from pepper_app.launch import NO_RECORD, LaunchOptions, open_session
+    from pepper_app.session.app_config import AppConfig
+    from pepper_app.session.assembly import NO_RECORD, LaunchOptions, open_session
 
     config = AppConfig(policy=PolicyConfig(lm=str(tiny_dir), candidates=2))
     options = LaunchOptions(backend="sim", record=NO_RECORD, db=tmp_path / "s.sqlite")

@@ -12,7 +12,7 @@ import math
 
 import pytest
 
-from pepper_app.errors import ConfigError, DataError
+from pepper_app.core.errors import ConfigError, DataError
 from pepper_app.policy.kl import (
     DEFAULT_HORIZON_UPDATES,
     AdaptiveKLController,

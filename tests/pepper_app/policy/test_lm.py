@@ -9,7 +9,7 @@ import pytest
 import torch
 from transformers import GPT2Config, GPT2LMHeadModel, PreTrainedTokenizerFast
 
-from pepper_app.errors import PepperAppError
+from pepper_app.core.errors import PepperAppError
 from pepper_app.policy.lm import (
     PAD_TOKEN,
     LMLoadError,

@@ -9,7 +9,7 @@ import pytest
 import torch
 from safetensors.torch import load_file
 
-from pepper_app.errors import ConfigError, DataError
+from pepper_app.core.errors import ConfigError, DataError
 from pepper_app.policy.online import MIN_SAMPLES, OnlineLearner
 from pepper_app.policy.ppo import PPOConfig
 

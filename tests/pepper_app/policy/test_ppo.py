@@ -7,7 +7,7 @@ import math
 import pytest
 import torch
 
-from pepper_app.errors import ConfigError, DataError
+from pepper_app.core.errors import ConfigError, DataError
 from pepper_app.policy.ppo import (
     PPOConfig,
     PPOTrainer,

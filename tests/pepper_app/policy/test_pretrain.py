@@ -10,7 +10,7 @@ import pytest
 from transformers import AutoModelForCausalLM, AutoTokenizer
 
 from pepper_app.cli.main import main
-from pepper_app.errors import DataError, UsageError
+from pepper_app.core.errors import DataError, UsageError
 from pepper_app.policy.corpus import generate_corpus, write_corpus
 from pepper_app.policy.lm import default_lm_dir
 from pepper_app.training.pretrain import PAD, PretrainConfig, pretrain

@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from pepper_app.cli.main import main
-from pepper_app.errors import ConfigError, DataError
+from pepper_app.core.errors import ConfigError, DataError
 from pepper_app.policy.ppo import PPOConfig, PPOTrainer, resolve_pad_id
 from pepper_app.policy.pretrain_mix import PretrainMix, PretrainMixConfig, corpus_texts
 from pepper_app.policy.prompting import format_prompt

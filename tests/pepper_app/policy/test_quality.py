@@ -10,7 +10,7 @@ import pytest
 import torch
 from transformers import GPT2Config, GPT2LMHeadModel, PreTrainedTokenizerFast
 
-from pepper_app.affect_types import EMOTIONS
+from pepper_app.core.affect_types import EMOTIONS
 from pepper_app.policy import quality
 from pepper_app.policy.coherence import CoherenceTerm
 

@@ -6,9 +6,9 @@ from __future__ import annotations
 import pytest
 
 from pepper_app.affect.circumplex import affect_reward
-from pepper_app.affect_types import Affect, FusedAffect
-from pepper_app.errors import ConfigError
-from pepper_app.events import SamRating
+from pepper_app.core.affect_types import Affect, FusedAffect
+from pepper_app.core.errors import ConfigError
+from pepper_app.core.events import SamRating
 from pepper_app.policy.reaction import RewardConfig, reaction_value, sam_reward, score_reaction
 
 

@@ -8,7 +8,7 @@ import pytest
 
 from pepper_app.affect.meld import MeldUtterance
 from pepper_app.affect.text import TextAffectModel
-from pepper_app.errors import DataError
+from pepper_app.core.errors import DataError
 from pepper_app.policy.reward import LMRewardModel, MiniLMRewardModel
 
 _JOY = ["a lovely day at the park!", "yes, a lovely cat.", "a lovely day, thanks!", "yes, lovely!"]

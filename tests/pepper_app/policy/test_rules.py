@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from pepper_app.dialogue import DialogueTurn, PolicyContext
+from pepper_app.core.dialogue import DialogueTurn, PolicyContext
 from pepper_app.policy.config import PolicyConfig
 from pepper_app.policy.factory import build_policy
 from pepper_app.policy.rules import ACKS, FOLLOW_UPS, RulePolicy, classify

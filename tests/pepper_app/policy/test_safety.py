@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from pepper_app.dialogue import PolicyResponse
+from pepper_app.core.dialogue import PolicyResponse
 from pepper_app.policy.safety import SAFE_LINES, SafetyFilter, choose_safe
 
 

@@ -7,7 +7,7 @@ from typing import Any
 import pytest
 import torch
 
-from pepper_app.errors import ConfigError
+from pepper_app.core.errors import ConfigError
 from pepper_app.policy.sampling import (
     MASKED_LOGIT,
     Decoding,

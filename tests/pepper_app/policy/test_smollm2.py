@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import pytest
 
-from pepper_app.dialogue import DialogueTurn, PolicyContext
+from pepper_app.core.dialogue import DialogueTurn, PolicyContext
 from pepper_app.policy import smollm2
 from pepper_app.policy.lm import LMLoadError, LoadedLM, load_lm
 

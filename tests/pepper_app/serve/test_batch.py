@@ -7,7 +7,7 @@ from concurrent.futures import Future
 
 import pytest
 
-from pepper_app.dialogue import DialogueTurn, PolicyContext, PolicyResponse
+from pepper_app.core.dialogue import DialogueTurn, PolicyContext, PolicyResponse
 from pepper_app.policy.config import PolicyConfig
 from pepper_app.serve.batch import Batcher
 from pepper_app.serve.policy import PolicyService, UserTable, gpt_factory

@@ -16,14 +16,14 @@ from cryptography import x509
 from cryptography.x509.oid import ExtendedKeyUsageOID
 
 from pepper_app.cli.main import main
-from pepper_app.config import load_config
-from pepper_app.dialogue import PolicyContext
-from pepper_app.errors import ConfigError
+from pepper_app.core.dialogue import PolicyContext
+from pepper_app.core.errors import ConfigError
 from pepper_app.remote.client import RemoteLink, RemotePolicy
 from pepper_app.remote.config import RemoteConfig
 from pepper_app.remote.link import TlsFiles, session_config
 from pepper_app.serve.acl import read_acl
 from pepper_app.serve.certs import ensure_ca, issue
+from pepper_app.session.app_config import load_config
 from tests.pepper_app.serve.conftest import REPO, ServerProcess, free_port, wait_until
 
 ACCEPT_MS = 3000

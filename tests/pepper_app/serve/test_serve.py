@@ -13,21 +13,21 @@ import pytest
 import zenoh
 
 from pepper_app.affect.config import AffectConfig
-from pepper_app.config import AppConfig, RuntimeConfig
-from pepper_app.dialogue import LearnStats, PolicyContext, PolicyResponse
-from pepper_app.launch import NO_RECORD, LaunchOptions, run_session
+from pepper_app.core.dialogue import LearnStats, PolicyContext, PolicyResponse
 from pepper_app.policy.base import Policy
 from pepper_app.policy.config import PolicyConfig
+from pepper_app.record.store import SessionStore
 from pepper_app.remote import wire
 from pepper_app.remote.client import RemoteLink, RemotePolicy, ServerAway
 from pepper_app.remote.config import RemoteConfig
 from pepper_app.remote.link import session_config
-from pepper_app.runner import Runtime
 from pepper_app.serve import start_policy_server
 from pepper_app.serve.config import ServeConfig, ServeSettings
 from pepper_app.serve.policy import PolicyService, UserTable
 from pepper_app.serve.server import ModelServer
-from pepper_app.store import SessionStore
+from pepper_app.session.app_config import AppConfig, RuntimeConfig
+from pepper_app.session.assembly import NO_RECORD, LaunchOptions, run_session
+from pepper_app.session.runtime import Runtime
 from tests.pepper_app.serve.conftest import ServerProcess, free_port, wait_until
 
 
@@ -358,8 +358,8 @@ def test_a_frozen_server_is_seen_gone_within_the_lease_and_back_after(
 
 
 def test_policy_remote_in_a_config_file_names_the_served_policy(tmp_path: Path) -> None:
-    from pepper_app.config import load_config
-    from pepper_app.errors import ConfigError
+    from pepper_app.core.errors import ConfigError
+    from pepper_app.session.app_config import load_config
 
     path = tmp_path / "robot.toml"
     path.write_text('[policy]\nremote = "tcp/127.0.0.1:7447"\n[remote]\nlearn_queue = 8\n')

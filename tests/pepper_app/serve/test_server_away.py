@@ -24,13 +24,13 @@ import rerun.chunk as rc
 from pepper_app.affect.config import AffectConfig
 from pepper_app.affect.factory import build_estimator
 from pepper_app.affect.text import TextAffectModel
-from pepper_app.config import AppConfig, RuntimeConfig
-from pepper_app.launch import NO_RECORD, LaunchOptions, run_session
 from pepper_app.policy.config import PolicyConfig
+from pepper_app.record.store import SessionStore
 from pepper_app.remote.client import RemotePolicy
 from pepper_app.remote.config import RemoteConfig
-from pepper_app.runner import Runtime
-from pepper_app.store import SessionStore
+from pepper_app.session.app_config import AppConfig, RuntimeConfig
+from pepper_app.session.assembly import NO_RECORD, LaunchOptions, run_session
+from pepper_app.session.runtime import Runtime
 from tests.pepper_app.serve.conftest import REPO, ServerProcess, free_port, wait_until
 
 
@@ -181,8 +181,8 @@ def test_a_policy_server_that_never_returns_ends_the_session_within_the_bound(
 
 @pytest.mark.parametrize("limit", ["-1", "nan", '"soon"', "true"])
 def test_a_bad_away_limit_is_a_one_line_config_error(tmp_path: Path, limit: str) -> None:
-    from pepper_app.config import load_config
-    from pepper_app.errors import ConfigError
+    from pepper_app.core.errors import ConfigError
+    from pepper_app.session.app_config import load_config
 
     config = tmp_path / "app.toml"
     config.write_text(f"[remote]\naway_limit_s = {limit}\n", encoding="utf-8")
@@ -194,7 +194,7 @@ def test_an_affect_server_away_from_the_start_is_watched_until_it_comes(
     servers: list[ServerProcess],
 ) -> None:
     from pepper_app.remote.factory import remote_estimator
-    from pepper_app.remote.watch import server_watches
+    from pepper_app.session.linkwatch import server_watches
 
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"

@@ -9,8 +9,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from pepper_app.affect_types import Affect, FusedAffect
-from pepper_app.dialogue import DialogueTurn, LearnStats, PolicyContext, PolicyResponse
+from pepper_app.core.affect_types import Affect, FusedAffect
+from pepper_app.core.dialogue import DialogueTurn, LearnStats, PolicyContext, PolicyResponse
 from pepper_app.remote import wire
 
 

@@ -54,8 +54,8 @@ def held_out_speech() -> dict[str, bytes]:
 
 @pytest.fixture(scope="session")
 def domain_lm(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    from pepper_app.cli.listen import domain_texts
-    from pepper_app.speech.lm import build_lm
+    from pepper_app.session.listening import domain_texts
+    from pepper_app.speech.ngram_lm import build_lm
 
     out = tmp_path_factory.mktemp("lm")
     build_lm(domain_texts(), out)

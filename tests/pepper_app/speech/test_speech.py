@@ -11,13 +11,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pepper_app.cli.listen import domain_texts
 from pepper_app.cli.main import main
-from pepper_app.config import load_config
-from pepper_app.errors import ConfigError
+from pepper_app.core.errors import ConfigError
+from pepper_app.session.app_config import load_config
+from pepper_app.session.listening import domain_texts
 from pepper_app.speech.config import ListenConfig
 from pepper_app.speech.factory import build_recogniser
-from pepper_app.speech.lm import split_sentences
+from pepper_app.speech.ngram_lm import split_sentences
 from pepper_app.speech.sphinx import PocketsphinxRecogniser
 from pepper_app.speech.stream import Final, Partial, StreamListener
 from pepper_app.speech.types import Transcript

@@ -15,8 +15,9 @@ from typing import Any
 import pytest
 
 from pepper_app.study.db import StudyDB
-from pepper_app.study.design import Study, load_study, write_study
-from pepper_app.study.server import TabletServer
+from pepper_app.study.design import Study, load_study
+from pepper_app.study.scaffold import write_study
+from pepper_app.study.tablet_server import TabletServer
 
 webdriver = pytest.importorskip("selenium.webdriver", reason="selenium is not installed")
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")

@@ -9,8 +9,9 @@ from pathlib import Path
 import pytest
 
 from pepper_app.cli.main import main
-from pepper_app.errors import DataError, UsageError
-from pepper_app.study.design import block_randomise, load_study, participant_ids, write_study
+from pepper_app.core.errors import DataError, UsageError
+from pepper_app.study.design import block_randomise, load_study, participant_ids
+from pepper_app.study.scaffold import write_study
 
 
 def test_block_randomisation_balances_every_block_and_follows_the_seed() -> None:

@@ -28,12 +28,13 @@ import pytest
 from hypothesis import example, given
 from hypothesis import strategies as st
 
-from pepper_app.errors import DataError, PepperAppError, UsageError
+from pepper_app.core.errors import DataError, PepperAppError, UsageError
 from pepper_app.study.db import StudyDB
-from pepper_app.study.design import ASSIGNMENT_FILE, STUDY_FILE, Study, load_study, write_study
+from pepper_app.study.design import ASSIGNMENT_FILE, STUDY_FILE, Study, load_study
+from pepper_app.study.participant_run import tablet_settings
 from pepper_app.study.questionnaires import load_file
-from pepper_app.study.runner import tablet_settings
-from pepper_app.study.server import MAX_BODY, TabletServer
+from pepper_app.study.scaffold import write_study
+from pepper_app.study.tablet_server import MAX_BODY, TabletServer
 
 CASE_LIMIT_S = 4.0
 """No case may take longer (the server's read timeout is 0.5 s here)."""

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from pepper_app.errors import DataError
+from pepper_app.core.errors import DataError
 from pepper_app.study.questionnaires import load_file, load_questionnaires
 
 GODSPEED = """

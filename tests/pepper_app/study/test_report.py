@@ -13,11 +13,12 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from pepper_app.store import SessionStore, TurnRecord
+from pepper_app.record.store import SessionStore, TurnRecord
 from pepper_app.study.analysis import export_csv
 from pepper_app.study.db import StudyDB
-from pepper_app.study.design import load_study, write_study
+from pepper_app.study.design import load_study
 from pepper_app.study.report import write_report
+from pepper_app.study.scaffold import write_study
 
 MEASURE_KEYS = {
     "measure",

@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from pepper_app import store as store_module
-from pepper_app.store import SCHEMA_VERSION, SessionStore, StoreError, TurnRecord
+from pepper_app.record import store as store_module
+from pepper_app.record.store import SCHEMA_VERSION, SessionStore, StoreError, TurnRecord
 from pepper_app.study.db import StudyDB
 
 STUDY_TABLES = {"study_participants", "study_answers", "study_tokens", "study_steps"}

@@ -7,13 +7,13 @@ from __future__ import annotations
 from dataclasses import replace
 from pathlib import Path
 
-from hardware.naoqi.emulator import NaoqiEmulator
-from hardware.naoqi.emulator_sim import SimBacking
-from pepper_app.config import AppConfig
+from hardware.naoqi_emulator.emulator import NaoqiEmulator
+from hardware.naoqi_emulator.sim_backing import SimBacking
+from pepper_app.session.app_config import AppConfig
 from pepper_app.speech.config import ListenConfig
 from pepper_app.study.db import StudyDB
-from pepper_app.study.design import write_study
-from pepper_app.study.runner import run_participant
+from pepper_app.study.participant_run import run_participant
+from pepper_app.study.scaffold import write_study
 
 FAST = {
     "heartbeat_s": 0.1,

@@ -10,9 +10,10 @@ from pathlib import Path
 import pytest
 
 from pepper_app.cli.main import main
-from pepper_app.store import SessionStore
+from pepper_app.record.store import SessionStore
 from pepper_app.study.db import StudyDB
-from pepper_app.study.design import load_study, write_study
+from pepper_app.study.design import load_study
+from pepper_app.study.scaffold import write_study
 
 
 @pytest.fixture
@@ -86,9 +87,9 @@ def test_an_interrupted_run_resumes_where_it_stopped(study_root: Path) -> None:
 def test_the_tablet_table_of_study_toml_binds_the_server(study_root: Path) -> None:
     import socket
 
-    from pepper_app.errors import DataError
-    from pepper_app.study.runner import StudyForms, tablet_settings
-    from pepper_app.study.server import TabletServer
+    from pepper_app.core.errors import DataError
+    from pepper_app.study.participant_run import StudyForms, tablet_settings
+    from pepper_app.study.tablet_server import TabletServer
 
     study = load_study(study_root)
     assert tablet_settings(study) == tablet_settings(study).__class__("127.0.0.1", 0, None)

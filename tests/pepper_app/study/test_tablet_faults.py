@@ -22,11 +22,12 @@ from py_trees.common import Status
 
 from hardware.errors import TabletPageError
 from hardware.robot import requires_connection
-from pepper_app.conversation import TabletOutage
+from pepper_app.core.conversation import TabletOutage
 from pepper_app.study.db import StudyDB
-from pepper_app.study.design import Study, load_study, write_study
+from pepper_app.study.design import Study, load_study
 from pepper_app.study.forms import ServerWatch, StudyForms, TabletSettings
-from pepper_app.study.server import TabletServer
+from pepper_app.study.scaffold import write_study
+from pepper_app.study.tablet_server import TabletServer
 
 from ...behaviours.conftest import ScriptedRobot
 
@@ -311,12 +312,12 @@ def test_an_outage_past_the_bound_records_the_form_missing_and_refuses_late_answ
 def test_a_study_run_whose_tablet_goes_offline_records_the_questionnaire_missing(
     tmp_path: Path,
 ) -> None:
-    from hardware.naoqi.emulator import NaoqiEmulator
-    from hardware.naoqi.emulator_sim import SimBacking
-    from pepper_app.config import AppConfig
+    from hardware.naoqi_emulator.emulator import NaoqiEmulator
+    from hardware.naoqi_emulator.sim_backing import SimBacking
+    from pepper_app.record.store import SessionStore
+    from pepper_app.session.app_config import AppConfig
     from pepper_app.speech.config import ListenConfig
-    from pepper_app.store import SessionStore
-    from pepper_app.study.runner import run_participant
+    from pepper_app.study.participant_run import run_participant
 
     from .test_study_emulator import FAST
 
@@ -359,7 +360,7 @@ def test_a_study_run_whose_tablet_goes_offline_records_the_questionnaire_missing
 
 
 def test_the_emulated_tablet_offline_and_silent(served: tuple[TabletServer, StudyDB]) -> None:
-    from hardware.naoqi.emulator import NaoqiEmulator
+    from hardware.naoqi_emulator.emulator import NaoqiEmulator
 
     srv, _ = served
     _, url = srv.issue("P01", 1, "nars")
@@ -378,7 +379,7 @@ def test_the_emulated_tablet_offline_and_silent(served: tuple[TabletServer, Stud
 def test_a_simulated_participant_who_cannot_reach_the_server_leaves_the_form_open(
     served: tuple[TabletServer, StudyDB],
 ) -> None:
-    from pepper_app.study.runner import post_form
+    from pepper_app.study.participant_run import post_form
 
     srv, _ = served
     srv._httpd.shutdown()
