@@ -45,6 +45,7 @@ from pepper_app.affect.fusion import (
 from pepper_app.affect.modality import ModalityReading
 from pepper_app.core.affect_types import EMOTIONS, Affect
 from pepper_app.core.atomic import write_text
+from pepper_app.core.model_card import CardSection, table, write_model_card
 
 log = logging.getLogger(__name__)
 
@@ -401,14 +402,20 @@ def _card(
 ) -> None:
     va_name, va_best = summary["best_single_va"]
     acc_name, acc_best = summary["best_single_acc"]
-    rows = "\n".join(
-        f"| {name} | {r['accuracy']:.3f} | {r['macro_f1']:.3f} | {r['valence_mae']:.3f} | "
-        f"{r['arousal_mae']:.3f} | {r['va_mae']:.3f} |"
-        for name, r in results.items()
+    rows = table(
+        ("method", "accuracy", "macro-F1", "valence MAE", "arousal MAE", "V/A MAE"),
+        (
+            (
+                name,
+                *(
+                    f"{r[key]:.3f}"
+                    for key in ("accuracy", "macro_f1", "valence_mae", "arousal_mae", "va_mae")
+                ),
+            )
+            for name, r in results.items()
+        ),
     )
-    text = f"""# Affect fusion (decision-, feature- and model-level)
-
-Trained by `pepper_app.training.fusion_train` on the simulator's multimodal samples.
+    lead = f"""Trained by `pepper_app.training.fusion_train` on the simulator's multimodal samples.
 
 - Command: `{summary["command"]}`
 - Data: `sim.dataset.generate_samples` - {summary["n_train"]} training samples (seed
@@ -434,24 +441,20 @@ Trained by `pepper_app.training.fusion_train` on the simulator's multimodal samp
 calibrator, the decision the default fusion weighs; "X alone (model-level net)" is the
 trained model-level fusion given only that modality. "decision fusion (uncalibrated)" is
 the same rule over the raw estimates with trust fitted to them; "(default trust)" uses the
-hand-set table of `pepper_app.affect.fusion.TRUST`.
-
-## Held-out results
-
-| method | accuracy | macro-F1 | valence MAE | arousal MAE | V/A MAE |
-|---|---|---|---|---|---|
-{rows}
+hand-set table of `pepper_app.affect.fusion.TRUST`."""
+    results_body = f"""{rows}
 
 Best single modality (V/A MAE): {va_name} at {va_best:.3f};
-best single modality (accuracy): {acc_name} at {acc_best:.3f}.
-
-## Limits
-
-Simulated people only: the simulator's generative model decides how informative each
+best single modality (accuracy): {acc_name} at {acc_best:.3f}."""
+    limits = """Simulated people only: the simulator's generative model decides how informative each
 modality is, so these figures say the fusion works as designed, not how it does on real
-people. Retrain when the text model or a feature extractor changes (its inputs shift).
-"""
-    write_text(out / "MODEL_CARD.md", text)
+people. Retrain when the text model or a feature extractor changes (its inputs shift)."""
+    write_model_card(
+        out,
+        "Affect fusion (decision-, feature- and model-level)",
+        lead,
+        [CardSection("Held-out results", results_body), CardSection("Limits", limits)],
+    )
 
 
 def run(

@@ -1,0 +1,348 @@
+"""A PPO run of the GPT policy on the psychological reward, checkpointed and resumable.
+
+`train_ppo` is what `pepper-app policy train` runs: it starts a run in `out` (or
+continues the checkpoint there up to `steps` in all, taking exactly the steps an
+uninterrupted run would have), logs reward, KL, beta, entropy and value loss to
+OUT/train.rrd and OUT/train.png, checkpoints to OUT (the policy in OUT/policy)
+and writes OUT/MODEL_CARD.md saying what the run optimised.
+"""
+
+from __future__ import annotations
+
+import copy
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from pepper_app.core.errors import UsageError
+from pepper_app.core.model_card import CardSection, bullets, write_model_card
+from pepper_app.policy.checkpoint import Checkpoint, read_checkpoint, restore, save_checkpoint
+from pepper_app.policy.coherence_reward import CoherenceRewardConfig
+from pepper_app.policy.contexts import load_contexts
+from pepper_app.policy.lm import default_lm_dir, load_lm
+from pepper_app.policy.ppo import PPOConfig, PPOTrainer
+from pepper_app.policy.pretrain_mix import PretrainMix, PretrainMixConfig
+from pepper_app.policy.reward_spec import build_coherence, build_reward
+from pepper_app.record.recording import Viz
+
+PLOTTED = ("reward", "kl", "beta", "entropy", "value_loss")
+
+
+@dataclass(frozen=True)
+class PPORun:
+    """What a run trains: base LM, contexts, reward, PPO settings, coherence term, mix.
+
+    `lm` None is the embedded LM. A resumed run takes all of these from its
+    checkpoint (`contexts` and `reward` from here only where an old checkpoint
+    lacks them).
+    """
+
+    lm: str | None
+    contexts: str
+    reward: str
+    config: PPOConfig
+    coherence: CoherenceRewardConfig
+    pretrain_mix: PretrainMixConfig
+
+
+def build_pretrain_mix(config: PretrainMixConfig, model: Any, tokenizer: Any) -> PretrainMix | None:
+    """The pre-training mix on the shipped corpus's training split (None when off)."""
+    if not config.active:
+        return None
+    from pepper_app.policy.ppo import resolve_pad_id
+    from pepper_app.policy.pretrain_mix import corpus_texts
+
+    eos = tokenizer.eos_token or ""
+    max_tokens = int(getattr(model.config, "n_positions", 0) or tokenizer.model_max_length)
+    return PretrainMix(
+        config,
+        corpus_texts(eos),
+        tokenizer,
+        pad_id=resolve_pad_id(tokenizer),
+        max_tokens=min(max_tokens, 1024),
+    )
+
+
+def _coherence_line(coherence: dict[str, Any]) -> str:
+    if coherence["weight"] == 0.0:
+        return "off: the score is the psychological reward alone"
+    return (
+        f"on: score = r + {coherence['weight']} * ({coherence['relevance']} * "
+        f"min(cos(user line, response), {coherence['relevance_cap']}) - "
+        f"{coherence['congruence']} * [stance does not fit the mood]) "
+        "(pepper_app.policy.coherence_reward)"
+    )
+
+
+def _kl_line(cfg: dict[str, Any]) -> str:
+    if cfg.get("kl") == "adaptive":
+        return (
+            f"adaptive: beta from {cfg['beta']:g} towards a KL of {cfg['kl_target']:g} nats, "
+            f"horizon {cfg['kl_horizon_updates']:g} PPO updates"
+        )
+    return f"fixed: beta {cfg['beta']:g}"
+
+
+def write_card(out: Path, meta: dict[str, Any], summary: dict[str, Any]) -> Path:
+    """OUT/MODEL_CARD.md: what the run optimised, how, and where its training ended."""
+    ptx = meta["pretrain_mix"]
+    mix = (
+        "off"
+        if ptx["coef"] == 0.0
+        else f"on: each update's loss + {ptx['coef']} * the LM loss on {ptx['batch_size']} "
+        "corpus training examples (pepper_app.policy.pretrain_mix)"
+    )
+    cfg = meta["config"]
+    whole = not cfg.get("stop_at_sentence_end", True)
+    rollouts = (
+        "whole replies (to end of text or a line break)" if whole else "to the first sentence end"
+    )
+    lines = [
+        f"base LM: `{meta['lm']}`",
+        f"contexts: `{meta['contexts']}` (train split)",
+        f"reward: `{meta['reward']}` (the psychological reward r)",
+        f"coherence term: {_coherence_line(meta['coherence_reward'])}",
+        f"pre-training mix: {mix}",
+        f"rollouts: {rollouts}, at most {cfg['response_length']} tokens",
+        f"KL penalty: {_kl_line(cfg)}",
+        f"steps: {summary['steps']} of batch {summary['batch']}, "
+        f"{summary['seconds']:.0f} s this run",
+        f"score PPO maximised, first/last steps: {summary['reward_first']:.3f} -> "
+        f"{summary['reward_last']:.3f}",
+    ]
+    if summary.get("psych_reward_last") is not None:
+        lines.append(
+            f"r alone, last: {summary['psych_reward_last']:.3f}; term, last: "
+            f"{summary['bonus_last']:.3f}"
+        )
+    lines.append(
+        f"KL to the reference, last: {summary['kl_last']:.2f} nats; beta {summary['beta']:.4f}"
+    )
+    reproduce = (
+        f"    {meta['command']}\n\n"
+        "Load it with `--lm OUT/policy`; score it with "
+        "`python benchmarks/bench_dialogue.py --ppo OUT`."
+    )
+    return write_model_card(
+        out, "PPO-tuned GPT policy", bullets(lines), [CardSection("Reproduce", reproduce)]
+    )
+
+
+def plot_history(history: Sequence[dict[str, float]], path: Path) -> None:
+    """Plot each `PLOTTED` statistic against the PPO step into the PNG at `path`."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(len(PLOTTED), 1, figsize=(7, 2.0 * len(PLOTTED)), sharex=True)
+    steps = [h["step"] for h in history]
+    for ax, key in zip(axes, PLOTTED, strict=True):
+        ax.plot(steps, [h[key] for h in history], lw=1.2)
+        ax.set_ylabel(key)
+        ax.grid(alpha=0.3)
+    axes[-1].set_xlabel("PPO step")
+    fig.suptitle("PPO training (lm-human-preferences)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _mean(values: Sequence[float]) -> float:
+    return sum(values) / len(values) if values else float("nan")
+
+
+def _resumed(
+    out: Path, steps: int, given: PPORun, say: Callable[[str], None]
+) -> tuple[PPORun, Checkpoint]:
+    """The run recorded in `out`'s checkpoint (refused when it is already at `steps`)."""
+    ckpt = read_checkpoint(out)
+    config = PPOConfig.from_dict(ckpt.meta["config"])
+    if "kl_horizon" in ckpt.meta["config"] and config.kl == "adaptive":
+        say(
+            f"converted the checkpoint's KL horizon of {ckpt.meta['config']['kl_horizon']:g} "
+            f"episodes to {config.kl_horizon_updates:g} PPO updates (batch "
+            f"{config.batch_size}): the same beta law"
+        )
+    run = PPORun(
+        lm=str(ckpt.meta["lm"]),
+        contexts=str(ckpt.meta.get("contexts", given.contexts)),
+        reward=str(ckpt.meta.get("reward", given.reward)),
+        config=config,
+        coherence=CoherenceRewardConfig.from_dict(ckpt.meta.get("coherence_reward")),
+        pretrain_mix=PretrainMixConfig.from_dict(ckpt.meta.get("pretrain_mix")),
+    )
+    if ckpt.step >= steps:
+        raise UsageError(
+            f"--resume --steps {steps}: the checkpoint in {out} is already at step "
+            f"{ckpt.step}; expected a larger total --steps"
+        )
+    return run, ckpt
+
+
+def _summary(
+    out: Path,
+    run: PPORun,
+    trainer: PPOTrainer,
+    history: Sequence[dict[str, float]],
+    steps_this_run: int,
+    seconds: float,
+) -> dict[str, Any]:
+    window = max(1, min(5, len(history) // 4))
+    last = history[-window:]
+    split = all("psych_reward" in h for h in last)
+    with_mix = all("ptx_loss" in h for h in last)
+    return {
+        "verb": "policy train",
+        "out": str(out),
+        "lm": run.lm,
+        "steps": trainer.global_step,
+        "steps_this_run": steps_this_run,
+        "batch": run.config.batch_size,
+        "reward_first": _mean([h["reward"] for h in history[:window]]),
+        "reward_last": _mean([h["reward"] for h in last]),
+        "kl_last": _mean([h["kl"] for h in last]),
+        "psych_reward_last": _mean([h["psych_reward"] for h in last]) if split else None,
+        "bonus_last": _mean([h["bonus"] for h in last]) if split else None,
+        "coherence_reward": run.coherence.to_dict(),
+        "pretrain_mix": run.pretrain_mix.to_dict(),
+        "ptx_loss_last": _mean([h["ptx_loss"] for h in last]) if with_mix else None,
+        "beta": trainer.kl_ctl.value,
+        "seconds": seconds,
+        "recording": str(out / "train.rrd"),
+        "plot": str(out / "train.png"),
+        "model_card": str(out / "MODEL_CARD.md"),
+    }
+
+
+class _Logger:
+    """Each step's statistics to the run's rerun recording."""
+
+    def __init__(self, out: Path) -> None:
+        self.viz = Viz(
+            out / "train.rrd", recording_id=f"ppo-{out.name}", application_id="pepper-app-ppo"
+        )
+
+    def __call__(self, stats: dict[str, float]) -> None:
+        self.viz.set_time(stats["step"], int(stats["step"]))
+        for key in (*PLOTTED, "policy_loss", "clipfrac", "response_length"):
+            self.viz.log_scalar(f"ppo/{key}", stats[key])
+        for key in ("psych_reward", "bonus", "ptx_loss"):
+            if key in stats:
+                self.viz.log_scalar(f"ppo/{key}", stats[key])
+
+
+def train_ppo(
+    out: Path,
+    steps: int,
+    run: PPORun,
+    *,
+    resume: bool = False,
+    command: str = "train_ppo()",
+    meld: Path | None = None,
+    save_every: int = 10,
+    device: str = "auto",
+    progress: bool = True,
+    say: Callable[[str], None] = print,
+) -> dict[str, Any]:
+    """Run PPO on the policy up to `steps` in all; save checkpoints, history, plot and card.
+
+    Args:
+        out: the run's directory (checkpoint, policy, recording, plot, card).
+        steps: the run's total PPO steps (a resumed run takes only the rest).
+        run: what a fresh run trains (`resume` reads it from the checkpoint instead).
+        resume: continue the checkpoint in `out`.
+        command: the command line the card and checkpoint record as the way to reproduce it.
+        meld: MELD directory to fit an LM reward head from (`run.reward` 'lm').
+        save_every: checkpoint every this many steps (and at the end).
+        device: 'auto', 'cpu' or 'cuda'.
+        progress: show a progress bar.
+        say: where progress lines go.
+
+    Returns:
+        The run's summary (the `--json` line of `pepper-app policy train`).
+
+    Raises:
+        UsageError: `out` holds a checkpoint and `resume` is off, or the checkpoint is
+            already at `steps`; `run.reward` 'lm' with no head yet and no `meld`.
+        ConfigError: the PPO settings are out of range.
+        KeyboardInterrupt: after saving a checkpoint at the step reached.
+    """
+    history: list[dict[str, float]] = []
+    ckpt: Checkpoint | None = None
+    if resume:
+        run, ckpt = _resumed(out, steps, run, say)
+        history = list(ckpt.meta.get("history", []))
+    elif (out / "checkpoint.json").exists():
+        raise UsageError(
+            f"--out {out}: holds a checkpoint already; pass --resume to continue it "
+            "or choose another --out"
+        )
+    else:
+        run = replace(run, lm=run.lm if run.lm is not None else str(default_lm_dir()))
+    assert run.lm is not None
+    run.config.validate()
+    torch.manual_seed(run.config.seed)
+    contexts = load_contexts(run.contexts, held_out=False)
+    base = load_lm(run.lm, device=device)
+    if ckpt is None:
+        policy = copy.deepcopy(base.model)
+    else:
+        policy = load_lm(out / "policy", device=device).model
+    reward = build_reward(run.reward, out, meld, base.model, base.tokenizer, run.lm, say=say)
+    coherence = build_coherence(run.coherence, reward)
+    mix = build_pretrain_mix(run.pretrain_mix, policy, base.tokenizer)
+    trainer = PPOTrainer(policy, base.model, base.tokenizer, run.config, pretrain_mix=mix)
+    if ckpt is not None:
+        restore(trainer, ckpt)
+        say(f"resumed {out} at step {trainer.global_step}")
+    meta: dict[str, Any] = {
+        "lm": run.lm,
+        "contexts": run.contexts,
+        "reward": run.reward,
+        "coherence_reward": run.coherence.to_dict(),
+        "pretrain_mix": run.pretrain_mix.to_dict(),
+        "config": run.config.to_dict(),
+        "command": command,
+    }
+    out.mkdir(parents=True, exist_ok=True)
+    log = _Logger(out)
+    start = time.perf_counter()
+    for past in history:
+        log(past)
+
+    def save() -> None:
+        save_checkpoint(trainer, out, {**meta, "history": history})
+
+    def on_step(step: int, stats: dict[str, float], rollout: Any) -> None:
+        history.append(stats)
+        log(stats)
+        log.viz.log_transcript("policy", rollout.responses[0])
+        if step % save_every == 0:
+            save()
+
+    remaining = steps - trainer.global_step
+    try:
+        trainer.train(
+            contexts,
+            reward,
+            remaining,
+            on_step=on_step,
+            progress=progress,
+            bonus=None if coherence is None else coherence.bonus,
+        )
+    except KeyboardInterrupt:
+        save()
+        log.viz.close()
+        say(f"interrupted: checkpoint at step {trainer.global_step} saved in {out}")
+        raise
+    save()
+    log.viz.close()
+    plot_history(history, out / "train.png")
+    summary = _summary(out, run, trainer, history, remaining, time.perf_counter() - start)
+    write_card(out, meta, summary)
+    return summary
