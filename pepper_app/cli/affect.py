@@ -9,12 +9,11 @@ Examples:
 from __future__ import annotations
 
 import argparse
-import datetime as dt
 import shlex
 from pathlib import Path
 from typing import Any
 
-from pepper_app.core.errors import DataError, UsageError
+from pepper_app.core.errors import UsageError
 
 SPLITS = ("train", "dev", "test")
 
@@ -177,17 +176,11 @@ def run_train(args: argparse.Namespace) -> int:
         DataError: `--out` exists and is not a directory, or the MELD CSVs are
             missing or malformed.
     """
-    from pepper_app.affect.meld import load_meld, split_path
-    from pepper_app.affect.text import PACKAGED_ENCODER, TextAffectModel
+    from pepper_app.affect.text import PACKAGED_ENCODER
     from pepper_app.cli.output import emit_json
-    from pepper_app.training.text_train import TrainConfig, train_text_model, with_metrics
+    from pepper_app.training.text_model_run import train_text_model_on_meld
+    from pepper_app.training.text_train import TrainConfig
 
-    train_path = split_path(args.meld, "train")
-    dev_path = split_path(args.meld, "dev")
-    if args.out.exists() and not args.out.is_dir():
-        raise DataError(f"{args.out}: exists and is not a directory (expected MODEL_DIR)")
-    train = load_meld(train_path)
-    dev = load_meld(dev_path)
     config = TrainConfig(
         encoder=args.encoder or PACKAGED_ENCODER,
         context=args.context,
@@ -202,41 +195,17 @@ def run_train(args: argparse.Namespace) -> int:
         balance_power=args.balance_power,
         seed=args.seed,
     )
-    print(f"training on {train_path} ({len(train)} utterances), selecting on {dev_path}")
-    result = train_text_model(
-        train, dev, config, cache_dir=None if args.no_cache else args.cache_dir
+    run = train_text_model_on_meld(
+        args.meld,
+        args.out,
+        config,
+        command=_train_command(args),
+        cache_dir=None if args.no_cache else args.cache_dir,
     )
-    command = _train_command(args)
-    trained = result.model
-    trained.save(args.out)
-    reloaded = TextAffectModel.load(args.out, encoder=trained.encoder)
-    report = _evaluate(reloaded, dev, progress=False)
-    metrics = {
-        "split": "dev",
-        "n": report.n,
-        "weighted_f1": report.weighted_f1,
-        "accuracy": report.accuracy,
-        "macro_f1": report.macro_f1,
-        "per_class_f1": report.per_class_f1,
-    }
-    training = {
-        "command": command,
-        "train_file": train_path.name,
-        "train_n": len(train),
-        "dev_file": dev_path.name,
-        "dev_n": len(dev),
-        "best_epoch": result.best_epoch,
-        "history": result.history,
-        "seconds": round(result.seconds, 1),
-        "date": dt.date.today().isoformat(),
-        "seed": args.seed,
-    }
-    reloaded.config = with_metrics(reloaded.config, metrics, training)
-    reloaded.save(args.out)
-    (args.out / "MODEL_CARD.md").write_text(_model_card(reloaded.config, report), encoding="utf-8")
+    metrics = run.metrics
     print(
-        f"dev weighted-F1 {report.weighted_f1:.4f}, accuracy {report.accuracy:.4f} "
-        f"(best epoch {result.best_epoch}, {result.seconds:.0f} s); wrote {args.out}"
+        f"dev weighted-F1 {metrics['weighted_f1']:.4f}, accuracy {metrics['accuracy']:.4f} "
+        f"(best epoch {run.best_epoch}, {run.seconds:.0f} s); wrote {args.out}"
     )
     if args.json:
         emit_json(
@@ -244,97 +213,11 @@ def run_train(args: argparse.Namespace) -> int:
                 "verb": "affect train",
                 "out": str(args.out),
                 **metrics,
-                "best_epoch": result.best_epoch,
-                "seconds": round(result.seconds, 1),
+                "best_epoch": run.best_epoch,
+                "seconds": round(run.seconds, 1),
             }
         )
     return 0
-
-
-def _model_card(config: Any, report: Any) -> str:
-    from pepper_app.core.affect_types import EMOTIONS
-
-    t = config.training
-    tuned = (
-        f"Top {config.tuned_layers} encoder layer(s) fine-tuned, stored here in float16; "
-        "the rest frozen."
-        if config.tuned_layers
-        else "Encoder frozen (its packaged weights are used as they are)."
-    )
-    rows = "\n".join(
-        f"| {e} | {report.per_class_f1[e]:.3f} | {report.support[e]} |" for e in EMOTIONS
-    )
-    history = "\n".join(
-        f"| {h['epoch']} | {h['loss']:.4f} | {h['dev_weighted_f1']:.4f} | {h['dev_accuracy']:.4f} |"
-        for h in t["history"]
-    )
-    return f"""# Text affect model (MELD emotions + circumplex valence/arousal)
-
-Trained {t["date"]} by:
-
-```
-{t["command"]}
-```
-
-## Model
-- Encoder: `{config.encoder}`; features: hidden states {list(config.pool_layers)} each
-  mean-pooled over the utterance's tokens and L2-normalised, concatenated.
-- {tuned}
-- Head: {"MLP, " + str(config.hidden) + " hidden units" if config.hidden else "linear"},
-  dropout {config.dropout}: 7 MELD emotions (softmax) and (valence, arousal) (tanh).
-  The app's psychological reward is the circumplex expectation under the
-  emotion probabilities (`pepper_app.affect.circumplex.affect_reward`).
-- Dialogue context: {config.context} earlier utterance(s) as the second tokenizer segment.
-- Loss: cross-entropy{" (class-weighted)" if "--balance" in t["command"] else ""}
-  + 0.5 * MSE to the circumplex (valence, arousal) of the label.
-
-## Data
-- MELD (Poria et al. 2019, GPL-3.0; not distributed with this project):
-  fit on `{t["train_file"]}` ({t["train_n"]} utterances), epoch selected by dev
-  weighted-F1 on `{t["dev_file"]}` ({t["dev_n"]} utterances). Test split not used.
-- Seed {t["seed"]}; best epoch {t["best_epoch"]}; training took {t["seconds"]} s on CPU.
-
-## Metrics (dev split, this saved model)
-- weighted-F1 **{report.weighted_f1:.4f}**, accuracy {report.accuracy:.4f},
-  macro-F1 {report.macro_f1:.4f}, n = {report.n}.
-- Anchors (MELD test, text): bc-LSTM 0.564, EmoBERTa 0.656.
-- The dev split selected the epoch, so dev figures are mildly optimistic; evaluate
-  the test split with `pepper-app affect eval --split test`.
-
-| emotion | F1 | support |
-|---|---|---|
-{rows}
-
-| epoch | train loss | dev weighted-F1 | dev accuracy |
-|---|---|---|---|
-{history}
-
-## Intended use and limits
-Reads the emotion of short conversational English (sitcom dialogue domain) for
-the robot's psychological reward. Minority classes (fear, disgust) are weak; do
-not use for decisions about people.
-"""
-
-
-def _evaluate(model: Any, utterances: Any, *, progress: bool) -> Any:
-    import numpy as np
-    from tqdm import tqdm
-
-    from pepper_app.affect.meld import dialogue_contexts
-    from pepper_app.affect.metrics import classification_report
-
-    texts = [u.text for u in utterances]
-    contexts = dialogue_contexts(utterances, model.config.context)
-    chunk = 256
-    preds: list[int] = []
-    for start in tqdm(
-        range(0, len(texts), chunk), desc="predicting", unit="chunk", disable=not progress
-    ):
-        probs, _ = model.predict_arrays(
-            texts[start : start + chunk], contexts[start : start + chunk]
-        )
-        preds.extend(int(i) for i in np.argmax(probs, axis=1))
-    return classification_report([u.label for u in utterances], preds)
 
 
 def run_eval(args: argparse.Namespace) -> int:
@@ -346,6 +229,7 @@ def run_eval(args: argparse.Namespace) -> int:
     """
     from pepper_app.affect.meld import load_meld, split_path
     from pepper_app.affect.metrics import plot_confusion
+    from pepper_app.affect.text_eval import evaluate_text_model
     from pepper_app.cli.output import emit_json
     from pepper_app.core.affect_types import EMOTIONS
 
@@ -355,7 +239,7 @@ def run_eval(args: argparse.Namespace) -> int:
     path = split_path(args.meld, args.split)
     utterances = load_meld(path)
     model = _load_model(args.model)
-    report = _evaluate(model, utterances, progress=True)
+    report = evaluate_text_model(model, utterances, progress=True)
     plot_confusion(report, confusion, f"MELD {args.split} ({model.model_dir.name})")
     print(f"MELD {args.split}: {path} ({report.n} utterances), model {model.model_dir}")
     print(
