@@ -186,6 +186,17 @@ def ppo_summary(directory: Path) -> str:
     )
 
 
+def load_judge(*, off: bool) -> tuple[tuple[Any, Any] | None, str]:
+    """(the SmolLM2 judge or None, a note saying which) for the perplexity column."""
+    if off:
+        return None, "off (--no-judge)"
+    if not smollm2.available():
+        return None, f"missing: {smollm2.INSTALL_HINT}"
+    start = time.perf_counter()
+    judge = smollm2.load("cuda" if torch.cuda.is_available() else "cpu")
+    return judge, f"SmolLM2-135M-Instruct ({time.perf_counter() - start:.0f} s to load)"
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--n-corpus", type=int, default=200, help="held-out corpus exchanges")
@@ -223,15 +234,7 @@ def main(argv: list[str] | None = None) -> int:
     text_model = TextAffectModel.load_default()
     items = held_out(args.n_corpus, args.n_bank, args.seed)
     contexts = [with_affect(item, args.affect, text_model) for item in items]
-    judge: tuple[Any, Any] | None = None
-    judge_note = "off (--no-judge)"
-    if not args.no_judge:
-        if smollm2.available():
-            start = time.perf_counter()
-            judge = smollm2.load("cuda" if torch.cuda.is_available() else "cpu")
-            judge_note = f"SmolLM2-135M-Instruct ({time.perf_counter() - start:.0f} s to load)"
-        else:
-            judge_note = f"missing: {smollm2.INSTALL_HINT}"
+    judge, judge_note = load_judge(off=args.no_judge)
     print(f"judge: {judge_note}; {len(items)} utterances; affect from {args.affect}", flush=True)
 
     # A deadline no turn reaches: the rows measure the whole ranking, however busy the CPU.

@@ -286,6 +286,12 @@ def _read(path: Path) -> _Document:
         ) from exc
     root = builder.close()
     btcpp.normalise(root)
+    _check_top_level(path, root, lines)
+    return _Document(path, root, lines)
+
+
+def _check_top_level(path: Path, root: ET.Element, lines: dict[ET.Element, int]) -> None:
+    """Raise `TreeError` unless `root` is `<root BTCPP_format="4">` over known elements."""
     if root.tag != "root":
         raise TreeError(
             path, f'top element is <{root.tag}>: expected <root BTCPP_format="4">', line=1
@@ -304,7 +310,6 @@ def _read(path: Path) -> _Document:
                 + ", ".join(f"<{t}>" for t in TOP_LEVEL),
                 line=lines[child],
             )
-    return _Document(path, root, lines)
 
 
 def _read_with_includes(path: Path) -> list[_Document]:

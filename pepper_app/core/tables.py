@@ -168,6 +168,9 @@ def _describe(tp: Any) -> str:
     return getattr(tp, "__name__", str(tp))
 
 
+_MISFIT = object()  # what a coercion returns for a value that does not fit the type
+
+
 def _coerce(tp: Any, value: Any, where: str, field: str) -> Any:
     origin = get_origin(tp)
     if origin is Literal:
@@ -189,7 +192,16 @@ def _coerce(tp: Any, value: Any, where: str, field: str) -> Any:
     elif dataclasses.is_dataclass(tp) and isinstance(tp, type):
         if isinstance(value, dict):
             return from_table(tp, value, f"{where}.{field}")
-    elif tp is float:
+    else:
+        coerced = _coerce_plain(tp, value)
+        if coerced is not _MISFIT:
+            return coerced
+    raise ConfigError(where, field, value, _describe(tp))
+
+
+def _coerce_plain(tp: Any, value: Any) -> Any:
+    """`value` as a plain type (float, int, Path or any class), or `_MISFIT`."""
+    if tp is float:
         if isinstance(value, int | float) and not isinstance(value, bool):
             return float(value)
     elif tp is int:
@@ -200,7 +212,7 @@ def _coerce(tp: Any, value: Any, where: str, field: str) -> Any:
             return Path(value)
     elif isinstance(tp, type) and isinstance(value, tp):
         return value
-    raise ConfigError(where, field, value, _describe(tp))
+    return _MISFIT
 
 
 def from_table(cls: type[T], table: dict[str, Any], where: str) -> T:

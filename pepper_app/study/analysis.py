@@ -18,6 +18,7 @@ from __future__ import annotations
 import csv
 import os
 from collections import defaultdict
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -102,10 +103,23 @@ def load_data(study: Study) -> StudyData:
         answers = db.answers()
         enrolled = {p: c for p, c, _, _ in db.participants()}
         sessions_of = {p: db.session_ids(p) for p in enrolled}
+    scores: dict[str, dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
+    alphas, missing = _questionnaire_scores(study, answers, enrolled, scores)
+    valence_by_turn = _session_measures(study, sessions_of, scores)
+    flat = {pid: {m: float(np.mean(v)) for m, v in per.items() if v} for pid, per in scores.items()}
+    return StudyData(study, answers, enrolled, flat, valence_by_turn, alphas, missing)
+
+
+def _questionnaire_scores(
+    study: Study,
+    answers: Sequence[Answer],
+    enrolled: Mapping[str, str],
+    scores: dict[str, dict[str, list[float]]],
+) -> tuple[dict[str, float | None], dict[str, dict[str, int]]]:
+    """Add each participant's subscale scores to `scores`; (alphas, missing counts)."""
     by_set: dict[tuple[str, int, str], dict[str, int | None]] = defaultdict(dict)
     for a in answers:
         by_set[(a.participant, a.session, a.questionnaire)][a.item] = a.value
-    scores: dict[str, dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
     alpha_rows: dict[str, list[list[float]]] = defaultdict(list)
     missing: dict[str, dict[str, int]] = {}
     for session, qid in _expected(study):
@@ -129,6 +143,15 @@ def load_data(study: Study) -> StudyData:
     for q in study.used_questionnaires:
         for sub in q.subscales:
             alphas[sub.id] = cronbach_alpha(alpha_rows[sub.id]) if len(sub.items) >= 2 else None
+    return alphas, missing
+
+
+def _session_measures(
+    study: Study,
+    sessions_of: Mapping[str, Sequence[int]],
+    scores: dict[str, dict[str, list[float]]],
+) -> dict[str, list[list[float]]]:
+    """Add mean valence and reward per participant to `scores`; valences by turn index."""
     valence_by_turn: dict[str, list[list[float]]] = {}
     with SessionStore(study.db_path, readonly=True) as store:
         for pid, ids in sessions_of.items():
@@ -136,8 +159,7 @@ def load_data(study: Study) -> StudyData:
             rewards: list[float] = []
             per_turn: list[list[float]] = []
             for sid in ids:
-                turns = store.turns(sid)
-                for t in turns:
+                for t in store.turns(sid):
                     if t.user_affect is not None and "valence" in t.user_affect:
                         v = float(t.user_affect["valence"])  # type: ignore[arg-type]
                         valences.append(v)
@@ -151,8 +173,7 @@ def load_data(study: Study) -> StudyData:
             if rewards:
                 scores[pid]["mean_reward"].append(float(np.mean(rewards)))
             valence_by_turn[pid] = per_turn
-    flat = {pid: {m: float(np.mean(v)) for m, v in per.items() if v} for pid, per in scores.items()}
-    return StudyData(study, answers, enrolled, flat, valence_by_turn, alphas, missing)
+    return valence_by_turn
 
 
 def measure_ids(study: Study) -> list[str]:

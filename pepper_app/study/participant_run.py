@@ -26,6 +26,7 @@ from __future__ import annotations
 import json
 import tomllib
 import urllib.request
+from collections.abc import Callable, Collection
 from dataclasses import replace
 from typing import Any, TextIO
 from urllib.parse import unquote
@@ -106,6 +107,65 @@ def post_form(url: str, answers: dict[str, int | None]) -> int:
         return int(resp.status)
 
 
+def _lived_experiences(
+    study: Study, db: StudyDB, participant: str, tree: str, done: Collection[str]
+) -> list[Experience]:
+    """What a resumed participant already lived through in their sessions, from the record."""
+    from pepper_app.record.store import SessionStore
+
+    experiences: list[Experience] = []
+    if not any(step.startswith("session:") for step in done):
+        return experiences
+    with SessionStore(study.db_path, readonly=True) as store:
+        for sid in db.session_ids(participant):
+            row = store.get_session(sid)
+            if row.tree == tree and row.turns:
+                fallbacks = int(row.summary.get("fallbacks", 0))
+                experiences.append(Experience.from_turns(store.turns(sid), fallbacks))
+    return experiences
+
+
+def _store_self_report(
+    study: Study, db: StudyDB, participant: str, session: int, summary: Any
+) -> None:
+    """The session's SAM ratings (its self-report), for each SAM form not answered already."""
+    stored = {(a.session, a.questionnaire) for a in db.answers() if a.participant == participant}
+    for qid in study.per_session:
+        if (session, qid) not in stored and study.questionnaires[qid].widget == "sam":
+            values = sam_answers(study, qid, summary.self_report)
+            db.add_answers(participant, session, qid, values, summary.session_id)
+
+
+def _session_config(
+    study: Study, config: Any, tree: str, session: int, index: int, participant: str
+) -> Any:
+    """`config` (default the built-in one) with the study's tree, turns, seed, user and policy."""
+    from pepper_app.session.app_config import AppConfig
+
+    base = config if config is not None else AppConfig()
+    session_config = base.with_runtime(
+        tree=tree,
+        turns=study.turns,
+        seed=(study.seed * 1009 + index * 31 + session) % 2**31,
+        user_id=participant,
+    )
+    return replace(
+        session_config,
+        policy=replace(session_config.policy, kind="gpt" if study.policy == "gpt" else "rules"),
+    )
+
+
+def _reporter(out: TextIO | None, participant: str) -> Callable[[str], None]:
+    """A line writer to `out` naming the participant (silent without `out`)."""
+
+    def report(line: str) -> None:
+        if out is not None:
+            out.write(f"{participant}: {line}\n")
+            out.flush()
+
+    return report
+
+
 def run_participant(
     study: Study,
     participant: str,
@@ -127,7 +187,6 @@ def run_participant(
         UsageError: unknown participant, or finished without `again`.
     """
     from pepper_app.record.store import SessionStore
-    from pepper_app.session.app_config import AppConfig
     from pepper_app.session.assembly import NO_RECORD, LaunchOptions, run_session
 
     condition = study.condition_of(participant)
@@ -151,15 +210,7 @@ def run_participant(
         done = db.steps_done(participant)
         traits = Traits.draw(persona or "", np.random.default_rng([study.seed, index, 1]))
         rng = np.random.default_rng([study.seed, index, 2])
-        experiences: list[Experience] = []
-        if any(step.startswith("session:") for step in done):
-            # Resuming after the sessions: what they lived through is in the record.
-            with SessionStore(study.db_path, readonly=True) as store:
-                for sid in db.session_ids(participant):
-                    row = store.get_session(sid)
-                    if row.tree == condition.tree and row.turns:
-                        fallbacks = int(row.summary.get("fallbacks", 0))
-                        experiences.append(Experience.from_turns(store.turns(sid), fallbacks))
+        experiences = _lived_experiences(study, db, participant, condition.tree, done)
 
         def fill(form: Form, local_url: str) -> None:
             q = study.questionnaires[form.questionnaire]
@@ -173,10 +224,7 @@ def run_participant(
 
         missing: list[dict[str, Any]] = []
 
-        def report(line: str) -> None:
-            if out is not None:
-                out.write(f"{participant}: {line}\n")
-                out.flush()
+        report = _reporter(out, participant)
 
         with (
             TabletServer(
@@ -204,19 +252,7 @@ def run_participant(
                     watch=watch,
                     track_loads=not simulated,
                 )
-                base = config if config is not None else AppConfig()
-                session_config = base.with_runtime(
-                    tree=tree,
-                    turns=study.turns,
-                    seed=(study.seed * 1009 + index * 31 + session) % 2**31,
-                    user_id=participant,
-                )
-                session_config = replace(
-                    session_config,
-                    policy=replace(
-                        session_config.policy, kind="gpt" if study.policy == "gpt" else "rules"
-                    ),
-                )
+                session_config = _session_config(study, config, tree, session, index, participant)
                 overrides = dict(robot_overrides or {})
                 if simulated:
                     overrides.update(
@@ -254,15 +290,7 @@ def run_participant(
                     with SessionStore(study.db_path, readonly=True) as store:
                         turns = store.turns(summary.session_id)
                     experiences.append(Experience.from_turns(turns, summary.fallbacks))
-                    stored = {
-                        (a.session, a.questionnaire)
-                        for a in db.answers()
-                        if a.participant == participant
-                    }
-                    for qid in study.per_session:
-                        if (k, qid) not in stored and study.questionnaires[qid].widget == "sam":
-                            values = sam_answers(study, qid, summary.self_report)
-                            db.add_answers(participant, k, qid, values, summary.session_id)
+                    _store_self_report(study, db, participant, k, summary)
                 db.mark_step(participant, name)
         status = FINISHED if exit_code == 0 else "interrupted"
         db.set_status(participant, status)

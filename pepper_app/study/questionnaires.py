@@ -142,6 +142,37 @@ def _anchors(raw: object, lo: int, hi: int, where: str) -> dict[int, str]:
     return out
 
 
+def _item(raw: Any, iw: str, lo: int, hi: int) -> Item:
+    if not isinstance(raw, dict):
+        raise DataError(f"{iw}: expected a table")
+    reverse = raw.get("reverse", False)
+    if not isinstance(reverse, bool):
+        raise DataError(f"{iw}: 'reverse' = {reverse!r}: expected true or false")
+    dimension = raw.get("dimension")
+    if dimension is not None and not isinstance(dimension, str):
+        raise DataError(f"{iw}: 'dimension' = {dimension!r}: expected text")
+    return Item(
+        id=_require(raw, "id", str, iw),
+        text=_require(raw, "text", str, iw),
+        subscale=_require(raw, "subscale", str, iw),
+        reverse=reverse,
+        anchors=_anchors(raw.get("anchors"), lo, hi, iw),
+        dimension=dimension,
+    )
+
+
+def _subscale(raw: Any, sw: str, items: Sequence[Item]) -> Subscale:
+    if not isinstance(raw, dict):
+        raise DataError(f"{sw}: expected a table")
+    sid = _require(raw, "id", str, sw)
+    score = raw.get("score", "mean")
+    if score not in SCORES:
+        raise DataError(f"{sw}: 'score' = {score!r}: expected one of {SCORES}")
+    ids = [i.id for i in items]
+    members = ids if raw.get("all_items") else [i.id for i in items if i.subscale == sid]
+    return Subscale(sid, _require(raw, "name", str, sw), score, tuple(members))
+
+
 def parse_questionnaire(data: Mapping[str, Any], source: Path) -> Questionnaire:
     """Check a questionnaire file's parsed TOML and build it.
 
@@ -160,41 +191,13 @@ def parse_questionnaire(data: Mapping[str, Any], source: Path) -> Questionnaire:
     anchors = _anchors(scale.get("anchors"), lo, hi, f"{where} [scale]")
     raw_subs = _require(data, "subscales", list, where)
     raw_items = _require(data, "items", list, where)
-    items: list[Item] = []
-    for n, raw in enumerate(raw_items, 1):
-        iw = f"{where} item {n}"
-        if not isinstance(raw, dict):
-            raise DataError(f"{iw}: expected a table")
-        reverse = raw.get("reverse", False)
-        if not isinstance(reverse, bool):
-            raise DataError(f"{iw}: 'reverse' = {reverse!r}: expected true or false")
-        dimension = raw.get("dimension")
-        if dimension is not None and not isinstance(dimension, str):
-            raise DataError(f"{iw}: 'dimension' = {dimension!r}: expected text")
-        items.append(
-            Item(
-                id=_require(raw, "id", str, iw),
-                text=_require(raw, "text", str, iw),
-                subscale=_require(raw, "subscale", str, iw),
-                reverse=reverse,
-                anchors=_anchors(raw.get("anchors"), lo, hi, iw),
-                dimension=dimension,
-            )
-        )
+    items = [_item(raw, f"{where} item {n}", lo, hi) for n, raw in enumerate(raw_items, 1)]
     ids = [i.id for i in items]
     if len(set(ids)) != len(ids) or not ids:
         raise DataError(f"{where}: item ids must be unique and there must be at least one")
-    subscales: list[Subscale] = []
-    for n, raw in enumerate(raw_subs, 1):
-        sw = f"{where} subscale {n}"
-        if not isinstance(raw, dict):
-            raise DataError(f"{sw}: expected a table")
-        sid = _require(raw, "id", str, sw)
-        score = raw.get("score", "mean")
-        if score not in SCORES:
-            raise DataError(f"{sw}: 'score' = {score!r}: expected one of {SCORES}")
-        members = ids if raw.get("all_items") else [i.id for i in items if i.subscale == sid]
-        subscales.append(Subscale(sid, _require(raw, "name", str, sw), score, tuple(members)))
+    subscales = [
+        _subscale(raw, f"{where} subscale {n}", items) for n, raw in enumerate(raw_subs, 1)
+    ]
     known = {s.id for s in subscales}
     for item in items:
         if item.subscale not in known:
