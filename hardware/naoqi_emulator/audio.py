@@ -1,9 +1,10 @@
 """The emulated robot's remote audio: ALAudioDevice frames pushed to subscribed clients.
 
-`RemoteAudio` is mixed into `NaoqiEmulator`. `start_audio(name)` starts one
+`RemoteAudio` is a component of `NaoqiEmulator`, constructed with its
+`EmulatorCore`. `start_audio(name)` starts one
 streaming thread per client that calls `name.processRemote` with 170 ms int16
 buffers of the emulator's `Microphone` (speech over room noise, see
-`emulator_voice`) at the rate the client asked for, one buffer per 170 ms /
+`voice`) at the rate the client asked for, one buffer per 170 ms /
 `speed` of wall time, until `stop_audio` or a kill. A client subscribing or
 leaving tells the backing whether the robot listens (on the notifier thread,
 never inside the call).
@@ -20,12 +21,11 @@ import logging
 import math
 import threading
 import time
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 
-from hardware.naoqi_emulator.people import EmulatedPerson
-from hardware.naoqi_emulator.voice import Microphone
+from hardware.naoqi_emulator.core import EmulatorCore
 from pepper_app.speech.types import SAMPLE_RATE
 
 log = logging.getLogger(__name__)
@@ -33,67 +33,64 @@ log = logging.getLogger(__name__)
 FRAME_S = 0.170
 
 
-class _Host(Protocol):
-    _lock: threading.RLock
-    _session: Any
-    _audio: dict[str, threading.Event]
-    audio_prefs: dict[str, tuple[int, int]]
-    people: dict[int, EmulatedPerson]
-    microphone: Microphone
-    speed: float
-
-    @staticmethod
-    def require(condition: bool, message: str) -> None: ...
-
-    def listening_changed(self) -> None: ...
-
-    def audio_clients(self) -> bool: ...
-
-    def _stream_audio(self, session: Any, name: str, rate: int, stop: threading.Event) -> None: ...
-
-
 class RemoteAudio:
-    """ALAudioDevice's remote-audio streaming (mixed into `NaoqiEmulator`)."""
+    """ALAudioDevice's remote-audio streaming, one thread per subscribed client.
 
-    def start_audio(self: _Host, name: str) -> None:
+    A component of `NaoqiEmulator`, constructed with its `EmulatorCore`; its
+    subscriptions are guarded by the core's lock (`core.lock`), which also guards
+    the client preferences (`core.audio_prefs`) it reads.
+    """
+
+    def __init__(self, core: EmulatorCore) -> None:
+        self.core = core
+        self._streams: dict[str, threading.Event] = {}
+
+    def start_audio(self, name: str) -> None:
         """Call `name.processRemote` with 170 ms int16 buffers until unsubscribed.
 
         Raises:
             RuntimeError: no client preferences for `name`, or `name` is already
                 subscribed (a stale subscription included), as the call's error.
         """
-        with self._lock:
-            self.require(name in self.audio_prefs, f"call setClientPreferences({name!r}) first")
-            self.require(
-                name not in self._audio, f"ALAudioDevice::subscribe: {name} is already subscribed"
+        with self.core.lock:
+            self.core.require(
+                name in self.core.audio_prefs, f"call setClientPreferences({name!r}) first"
             )
-            stop = self._audio[name] = threading.Event()
-            session = self._session
-            rate, _channels = self.audio_prefs[name]
+            self.core.require(
+                name not in self._streams, f"ALAudioDevice::subscribe: {name} is already subscribed"
+            )
+            stop = self._streams[name] = threading.Event()
+            session = self.core.session
+            rate, _channels = self.core.audio_prefs[name]
         threading.Thread(
             target=self._stream_audio, args=(session, name, rate, stop), daemon=True
         ).start()
-        self.listening_changed()
+        self.core.listening_changed()
 
-    def stop_audio(self: _Host, name: str) -> None:
+    def stop_audio(self, name: str) -> None:
         """End `name`'s subscription (a stale one included); a name not subscribed is a no-op."""
-        with self._lock:
-            stop = self._audio.pop(name, None)
+        with self.core.lock:
+            stop = self._streams.pop(name, None)
         if stop is not None:
             stop.set()
-            self.listening_changed()
+            self.core.listening_changed()
 
-    def audio_clients(self: _Host) -> bool:
+    def stop_all(self) -> None:
+        """End every subscription (the robot is killed): the streaming threads stop."""
+        with self.core.lock:
+            streams, self._streams = list(self._streams.values()), {}
+        for stop in streams:
+            stop.set()
+
+    def audio_clients(self) -> bool:
         """Whether some client streams the microphone (ALAudioDevice subscribed).
 
-        Read without the emulator's lock (a dict's truth is atomic): speech and the
+        Read without the core's lock (a dict's truth is atomic): speech and the
         people call it on every utterance and must not queue behind a service call.
         """
-        return bool(self._audio)
+        return bool(self._streams)
 
-    def _stream_audio(
-        self: _Host, session: Any, name: str, rate: int, stop: threading.Event
-    ) -> None:
+    def _stream_audio(self, session: Any, name: str, rate: int, stop: threading.Event) -> None:
         samples = round(SAMPLE_RATE * FRAME_S)
         g = math.gcd(rate, SAMPLE_RATE)
         try:
@@ -105,7 +102,7 @@ class RemoteAudio:
         frame = 0
         while not stop.is_set():
             now = time.time()
-            pcm = self.microphone.frame(samples)
+            pcm = self.core.microphone.frame(samples)
             if rate != SAMPLE_RATE:
                 from scipy.signal import resample_poly
 
@@ -117,4 +114,4 @@ class RemoteAudio:
                 log.info("audio client %s gone (its subscription stays): %s", name, exc)
                 return
             frame += 1
-            stop.wait(max(0.0, start + frame * FRAME_S / self.speed - time.monotonic()))
+            stop.wait(max(0.0, start + frame * FRAME_S / self.core.speed - time.monotonic()))

@@ -1,38 +1,41 @@
 """A fake Pepper served over real libqi, for tests, benchmarks and `pepper-app emulate`.
 
-The emulator hosts its own service directory (`listenStandalone`) and registers
-the NAOqi services of `emulator_services` on it (they see it through the
-`emulator_core.EmulatorCore` protocol). It keeps the robot's state (speech,
-posture, LEDs, ASR, tablet), records every call with its arguments and time, and
-takes its other concerns from mixins: faults (`emulator_faults`), the people in
-front of the robot (`emulator_people`, scripted or driven by a `Backing` such as
-`emulator_sim.SimBacking`) and remote audio (`emulator_audio`).
+The emulator keeps the robot's state (speech, posture, LEDs, ASR, tablet), records
+every call with its arguments and time, and composes its other concerns from
+components, each constructed with the emulator as their one `core.EmulatorCore`
+(as the fake services of `services` are): `directory` (a `ServiceDirectory`: the
+standalone libqi session and the services served on it), `faults` (`Faults`:
+hang, slow, periodic drops), `people` (`People`: the people in front of the
+robot, scripted or driven by a `Backing` such as `sim_backing.SimBacking`) and
+`audio` (`RemoteAudio`: ALAudioDevice streaming of the `Microphone`). Its public
+methods (kill, hang, person_arrives, ...) are the emulator's API; those of a
+component delegate to it.
+
+Locking: `lock` (re-entrant) guards the robot state, the call log, the directory,
+the people and the audio subscriptions; `Faults` and `Microphone` have their own.
 """
 
 from __future__ import annotations
 
 import logging
-import re
 import threading
 import time
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
+from types import ModuleType
 from typing import Any, Protocol
 from urllib.parse import urlsplit
 
 from hardware.naoqi.config import QiLogLevel
 from hardware.naoqi.qilog import import_qi
 from hardware.naoqi_emulator.audio import RemoteAudio
-from hardware.naoqi_emulator.faults import FaultInjection
-from hardware.naoqi_emulator.people import EmulatedPerson, PeopleScript
-from hardware.naoqi_emulator.services import (
-    ANNOTATION,
-    SERVICES,
-    MemorySubscriber,
-    speech_seconds,
-)
+from hardware.naoqi_emulator.directory import ServiceDirectory
+from hardware.naoqi_emulator.faults import Faults
+from hardware.naoqi_emulator.people import People
+from hardware.naoqi_emulator.services import ANNOTATION, speech_seconds
 from hardware.naoqi_emulator.voice import ROBOT_VOICE, Microphone
+from pepper_app.speech.synth import Voice
 
 ROBOT_PAGES_HOST = "198.18.0.1"
 """The address of the robot's own web server as its tablet sees it (installed apps' pages)."""
@@ -67,21 +70,16 @@ class Backing(Protocol):
 
 
 @dataclass
-class _Pending:
-    fn: Callable[..., Any]
-    obj: Any
-    args: tuple[Any, ...]
-    promise: Any
-
-
-@dataclass
 class _Speech:
     text: str
     stop: threading.Event = field(default_factory=threading.Event)
 
 
-class NaoqiEmulator(FaultInjection, PeopleScript, RemoteAudio):
-    """The fake robot: service state, call log, fault injection and the people."""
+class NaoqiEmulator:
+    """The fake robot: service state and call log, composed with its components.
+
+    It is the `EmulatorCore` of its services and components (see the module docstring).
+    """
 
     def __init__(
         self,
@@ -109,25 +107,17 @@ class NaoqiEmulator(FaultInjection, PeopleScript, RemoteAudio):
             raise ValueError(f"speed must be positive, got {speed}")
         if not perception_startup_s >= 0:
             raise ValueError(f"perception_startup_s must be >= 0, got {perception_startup_s}")
-        self._qi = import_qi(qi_log_level)
+        self.qi: ModuleType = import_qi(qi_log_level)
         self._listen = listen
         self.omit = frozenset(omit)
+        """Services left out at each start (a test may change it between starts)."""
         self.words_per_s = words_per_s
         self.speed = speed
-        self._lock = threading.RLock()
-        self._session: Any = None
-        self._service_ids: dict[str, int] = {}
-        self._services: list[Any] = []
-        self._subscribers: dict[str, Any] = {}
+        self.lock = threading.RLock()
+        """The core's lock (re-entrant), shared with the directory, people and audio."""
         self._url: str | None = None
         self._calls: list[CallRecord] = []
-        self._hung = False
-        self._pending: list[_Pending] = []
-        self._delay_s = 0.0
-        self._dropper: threading.Thread | None = None
-        self._dropping = threading.Event()
         self._speeches: list[_Speech] = []
-        self._audio: dict[str, threading.Event] = {}
         self.microphone = Microphone()
         self._backing = backing
         self._notifier: ThreadPoolExecutor | None = None
@@ -157,12 +147,13 @@ class NaoqiEmulator(FaultInjection, PeopleScript, RemoteAudio):
         self.asr_subscribers: set[str] = set()
         self.audio_prefs: dict[str, tuple[int, int]] = {}
         self.voice_subscribers: set[str] = set()
-        self.people: dict[int, EmulatedPerson] = {}
         self.said: list[str] = []
         self.perception_startup_s = perception_startup_s
-        self._perceiving = True
-        self._perception_generation = 0
-        self._perception_timer = None
+        # The components, each given this emulator as its EmulatorCore.
+        self.directory = ServiceDirectory(self)
+        self.faults = Faults(self)
+        self.people = People(self)
+        self.audio = RemoteAudio(self)
 
     # -- lifecycle ---------------------------------------------------------
 
@@ -178,30 +169,23 @@ class NaoqiEmulator(FaultInjection, PeopleScript, RemoteAudio):
 
     @property
     def running(self) -> bool:
-        return self._session is not None
+        return self.directory.session is not None
+
+    @property
+    def session(self) -> Any:
+        """The live `qi.Session`, None while not serving."""
+        return self.directory.session
 
     def start(self) -> NaoqiEmulator:
         """Serve on the listen URL (port 0 picks a free port, kept for `restart`)."""
         listen = self._listen
         if self._url is not None:  # a restart: same host as asked, same port as found
             listen = f"{self._listen.rsplit(':', 1)[0]}:{self.port}"
-        generation = self.perception_stopped()
-        session = self._qi.Session()
-        try:
-            session.listenStandalone(listen)
-        except RuntimeError as exc:
-            raise OSError(f"cannot serve NAOqi on {listen}: {exc}") from exc
-        services = [cls(self) for cls in SERVICES if cls.NAME not in self.omit]
-        ids = {svc.NAME: session.registerService(svc.NAME, svc) for svc in services}
-        with self._lock:
-            self._session = session
-            self._services = services
-            self._service_ids = ids
-            self._subscribers = {}
-            endpoints = [e for e in session.endpoints() if e.startswith("tcp://")]
-            loopback = [e for e in endpoints if e.startswith("tcp://127.")]
-            self._url = (loopback or endpoints)[0]
-        self._start_perception(generation)
+        generation = self.people.perception_stopped()
+        url = self.directory.open(listen, self.omit)
+        with self.lock:
+            self._url = url
+        self.people.start_perception(generation, self.perception_startup_s / self.speed)
         if self._backing is not None:
             self._backing.attach(self)
         return self
@@ -209,7 +193,7 @@ class NaoqiEmulator(FaultInjection, PeopleScript, RemoteAudio):
     def stop(self) -> None:
         """Stop serving for good (faults, audio and the backing included)."""
         self.stop_dropping()
-        with self._lock:
+        with self.lock:
             notifier, self._notifier = self._notifier, None
         if notifier is not None:
             notifier.shutdown(wait=True)
@@ -217,6 +201,66 @@ class NaoqiEmulator(FaultInjection, PeopleScript, RemoteAudio):
             self._backing.detach()
         self.resume()
         self.kill()
+
+    # -- faults and lifecycle ----------------------------------------------
+
+    def kill(self) -> None:
+        """Close the session at once, as if NAOqi crashed: clients see `disconnected`."""
+        with self.lock:
+            detached = self.directory.detach()
+            self.audio.stop_all()
+            self.asr_subscribers.clear()
+            self.voice_subscribers.clear()
+        self.people.perception_stopped()
+        if detached is not None:
+            detached.close()
+        # Only now end the blocked calls: their replies can no longer reach anyone.
+        self.stop_speech()
+
+    def restart(self) -> NaoqiEmulator:
+        """Serve again on the same port after `kill` (a no-op while serving).
+
+        Its people perception starts `perception_startup_s` later, as at every start.
+        """
+        if self.running:
+            return self
+        return self.start()
+
+    def unregister(self, service: str) -> None:
+        """Remove one service from the directory, as when a NAOqi module crashes."""
+        self.directory.unregister(service)
+
+    def register(self, service: str) -> None:
+        """Serve one more service (one left out by `omit` or `unregister`) on the live session.
+
+        A restarted NAOqi loads its modules one after another, so a client may meet
+        a session whose directory lacks ALPeoplePerception for a while; this is how a
+        test makes that moment last.
+
+        Raises:
+            ValueError: `service` is not one the emulator has, or is already served,
+                or the emulator is not serving.
+        """
+        self.directory.register(service)
+
+    def hang(self) -> None:
+        """Stop answering every call (the socket stays open) until `resume`."""
+        self.faults.hang()
+
+    def resume(self) -> None:
+        """Answer again, including every call held while hung."""
+        self.faults.resume()
+
+    def slow(self, delay_s: float) -> None:
+        """Delay every call by `delay_s` seconds (0 to stop)."""
+        self.faults.slow(delay_s)
+
+    def drop_every(self, period_s: float, down_s: float = 0.2) -> None:
+        """Kill the session every `period_s` seconds and restart it `down_s` later."""
+        self.faults.drop_every(period_s, down_s)
+
+    def stop_dropping(self) -> None:
+        self.faults.stop_dropping()
 
     def __enter__(self) -> NaoqiEmulator:
         return self.start() if not self.running else self
@@ -227,7 +271,7 @@ class NaoqiEmulator(FaultInjection, PeopleScript, RemoteAudio):
     # -- call log ----------------------------------------------------------
 
     def calls(self, service: str | None = None, method: str | None = None) -> list[CallRecord]:
-        with self._lock:
+        with self.lock:
             return [
                 c
                 for c in self._calls
@@ -236,29 +280,16 @@ class NaoqiEmulator(FaultInjection, PeopleScript, RemoteAudio):
             ]
 
     def clear_calls(self) -> None:
-        with self._lock:
+        with self.lock:
             self._calls.clear()
 
     def dispatch(
         self, service: str, method: str, fn: Callable[..., Any], obj: Any, args: tuple[Any, ...]
     ) -> Any:
         """Record a call, then answer it, hold it (hang) or delay it (slow)."""
-        with self._lock:
+        with self.lock:
             self._calls.append(CallRecord(service, method, args, time.monotonic()))
-            if self._hung:
-                pending = _Pending(fn, obj, args, self._qi.Promise())
-                self._pending.append(pending)
-                return pending.promise.future()
-            delay = self._delay_s
-        if delay:
-            time.sleep(delay)
-        return fn(obj, *args)
-
-    def _complete(self, item: _Pending) -> None:
-        try:
-            item.promise.setValue(item.fn(item.obj, *item.args))
-        except Exception as exc:
-            item.promise.setError(str(exc))
+        return self.faults.answer(fn, obj, args)
 
     @staticmethod
     def require(condition: bool, message: str) -> None:
@@ -269,36 +300,26 @@ class NaoqiEmulator(FaultInjection, PeopleScript, RemoteAudio):
     # -- ALMemory ----------------------------------------------------------
 
     def get_data(self, key: str) -> Any:
-        with self._lock:
+        with self.lock:
             if key not in self.data:
                 raise RuntimeError(f"ALMemory::getData\n\tData not found: {key}")
             return self.data[key]
 
     def insert_data(self, key: str, value: Any) -> None:
-        with self._lock:
+        with self.lock:
             self.data[key] = value
-        self._emit(key, value)
+        self.directory.signal(key, value)
 
     def raise_event(self, key: str, value: Any) -> None:
         """Set `key` and signal its subscribers, as `ALMemory.raiseEvent` does."""
         self.insert_data(key, value)
 
     def keys_matching(self, pattern: str) -> list[str]:
-        with self._lock:
+        with self.lock:
             return sorted(k for k in self.data if pattern in k)
 
     def subscriber(self, key: str) -> Any:
-        with self._lock:
-            sub = self._subscribers.get(key)
-            if sub is None:
-                sub = self._subscribers[key] = MemorySubscriber()
-            return sub
-
-    def _emit(self, key: str, value: Any) -> None:
-        with self._lock:
-            sub = self._subscribers.get(key) if self._session is not None else None
-        if sub is not None:
-            sub.signal(value)
+        return self.directory.subscriber(key)
 
     # -- speech ------------------------------------------------------------
 
@@ -313,7 +334,7 @@ class NaoqiEmulator(FaultInjection, PeopleScript, RemoteAudio):
         if animations:
             duration = max(duration, 0.5)
         speech = _Speech(spoken)
-        with self._lock:
+        with self.lock:
             self._speeches.append(speech)
             self.animations.extend(animations)
         if self._backing is not None and spoken:
@@ -323,7 +344,7 @@ class NaoqiEmulator(FaultInjection, PeopleScript, RemoteAudio):
         if self.audio_clients():
             self.microphone.say(spoken, ROBOT_VOICE, track="robot")
         stopped = speech.stop.wait(duration / self.speed)
-        with self._lock:
+        with self.lock:
             self._speeches.remove(speech)
             if not stopped:
                 self.said.append(spoken)
@@ -335,7 +356,7 @@ class NaoqiEmulator(FaultInjection, PeopleScript, RemoteAudio):
                 listener(spoken)
 
     def stop_speech(self) -> None:
-        with self._lock:
+        with self.lock:
             speeches = list(self._speeches)
             for speech in speeches:
                 speech.stop.set()
@@ -376,13 +397,13 @@ class NaoqiEmulator(FaultInjection, PeopleScript, RemoteAudio):
 
     @property
     def speaking(self) -> bool:
-        with self._lock:
+        with self.lock:
             return bool(self._speeches)
 
     # -- speech recognition ------------------------------------------------
 
     def asr_running(self) -> bool:
-        with self._lock:
+        with self.lock:
             return bool(self.asr_subscribers) and not self.asr_paused
 
     def listening_changed(self) -> None:
@@ -398,34 +419,68 @@ class NaoqiEmulator(FaultInjection, PeopleScript, RemoteAudio):
         """
         if self._backing is not None:
             listening = self.asr_running() or self.audio_clients()
-            with self._lock:
+            with self.lock:
                 if self._notifier is None:
                     self._notifier = ThreadPoolExecutor(1, thread_name_prefix="emulator-backing")
                 notifier = self._notifier
             notifier.submit(self._backing.robot_listens, listening)
 
+    # -- remote audio (the `audio` component) ------------------------------
+
+    def start_audio(self, name: str) -> None:
+        """Stream the microphone to client `name` (`RemoteAudio.start_audio`)."""
+        self.audio.start_audio(name)
+
+    def stop_audio(self, name: str) -> None:
+        """End `name`'s subscription (a stale one included)."""
+        self.audio.stop_audio(name)
+
+    def audio_clients(self) -> bool:
+        """Whether some client streams the microphone (ALAudioDevice subscribed)."""
+        return self.audio.audio_clients()
+
+    # -- the people (the `people` component) -------------------------------
+
+    @property
+    def perceiving(self) -> bool:
+        """Whether the people perception reports (`people` module docstring)."""
+        return self.people.perceiving
+
+    def person_arrives(self, person_id: int, distance: float = 1.0) -> None:
+        self.people.person_arrives(person_id, distance)
+
+    def person_leaves(self, person_id: int) -> None:
+        self.people.person_leaves(person_id)
+
+    def person_says(
+        self,
+        text: str,
+        confidence: float = 0.8,
+        person_id: int | None = None,
+        voice: Voice | None = None,
+    ) -> bool:
+        """A person speaks; whether the ASR caught it (`People.person_says`)."""
+        return self.people.person_says(text, confidence, person_id, voice)
+
+    def set_expression(self, person_id: int, expression: Sequence[float]) -> None:
+        """ExpressionProperties [neutral, happy, surprised, angry, sad] of one person."""
+        self.people.set_expression(person_id, expression)
+
+    def set_mood(self, person_id: int, valence: float, attention: float = 0.5) -> None:
+        self.people.set_mood(person_id, valence, attention)
+
+    def voice_emotion(self, levels: Sequence[int], excitement: int = 0) -> None:
+        """Raise ALVoiceEmotionAnalysis/EmotionRecognized (`People.voice_emotion`)."""
+        self.people.voice_emotion(levels, excitement)
+
+    def visible_people(self) -> list[int]:
+        """Who the people perception reports (nobody while it is not running)."""
+        return self.people.visible_people()
+
+    def person_state(self) -> dict[str, Any]:
+        """ALMood.currentPersonState() for the perceived person nearest the robot."""
+        return self.people.person_state()
+
     def recognise(self, text: str) -> list[Any] | None:
         """What ALSpeechRecognition would report for `text` with the current vocabulary."""
-        with self._lock:
-            vocabulary, spotting = list(self.asr_vocabulary), self.asr_word_spotting
-        lowered = " ".join(re.findall(r"[a-z0-9']+", text.lower()))
-        if not spotting:
-            return [p, 1.0] if (p := _exact(vocabulary, lowered)) else None
-        hits = [p for p in vocabulary if re.search(rf"\b{re.escape(p.lower())}\b", lowered)]
-        if hits:
-            return [f"<...> {max(hits, key=len)} <...>", 1.0]
-        # Nothing spotted: like a real engine (and SimRobot), report the closest guess
-        # at half confidence, here yes/no by the speaker's mood.
-        choices = {p.lower(): p for p in vocabulary}
-        if "yes" not in choices or "no" not in choices:
-            return None
-        with self._lock:
-            moods = [p.valence for p in self.people.values() if p.valence is not None]
-        return [f"<...> {choices['yes' if not moods or moods[0] >= 0 else 'no']} <...>", 0.5]
-
-
-def _exact(vocabulary: Sequence[str], lowered: str) -> str | None:
-    for phrase in vocabulary:
-        if phrase.lower() == lowered:
-            return phrase
-    return None
+        return self.people.recognise(text)

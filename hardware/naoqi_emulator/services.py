@@ -285,7 +285,7 @@ class ALSpeechRecognition(Service):
 
 @qi.multiThreaded()
 class ALAudioDevice(Service):
-    """Microphone streaming to remote clients (16 kHz mono or 48 kHz), see `emulator_audio`."""
+    """Microphone streaming to remote clients (16 kHz mono or 48 kHz), see `audio`."""
 
     NAME = "ALAudioDevice"
 
