@@ -185,3 +185,44 @@ def test_omitted_services_are_absent() -> None:
         names = {i["name"] for i in session.services()}
         session.close()
     assert "ALTabletService" not in names and "ALMood" not in names and "ALMemory" in names
+
+
+def test_register_serves_an_unregistered_service_again(
+    emulator: NaoqiEmulator, client: Any
+) -> None:
+    emulator.unregister("ALMood")
+    with pytest.raises(ValueError, match="cannot register 'ALMemory'"):
+        emulator.register("ALMemory")  # already served
+    emulator.register("ALMood")
+    assert client.service("ALMood").ping() is True
+
+
+def test_a_kill_ends_every_audio_subscription(emulator: NaoqiEmulator) -> None:
+    emulator.audio_prefs["Client"] = (16000, 3)
+    emulator.start_audio("Client")  # the client is not reachable: its stream ends at once
+    assert emulator.audio_clients()
+    emulator.kill()
+    assert not emulator.audio_clients() and not emulator.running
+    emulator.restart()
+    emulator.start_audio("Client")  # not stale: the kill ended the subscription
+    emulator.stop_audio("Client")
+
+
+def test_slow_delays_every_call_until_set_back_to_zero(
+    emulator: NaoqiEmulator, client: Any
+) -> None:
+    memory = client.service("ALMemory")
+    emulator.slow(0.3)
+    started = time.monotonic()
+    assert memory.ping() is True
+    assert time.monotonic() - started >= 0.3
+    emulator.slow(0)
+    assert emulator.faults.answer(lambda _obj: 7, None, ()) == 7
+
+
+def test_each_component_is_built_on_the_emulator_as_its_core(emulator: NaoqiEmulator) -> None:
+    for component in (emulator.directory, emulator.faults, emulator.people, emulator.audio):
+        assert component.core is emulator
+    emulator.person_arrives(4, 0.8)
+    assert emulator.people.present[4].distance == 0.8
+    assert emulator.visible_people() == [4]
