@@ -21,6 +21,10 @@ def domain_lm(config: ListenConfig) -> tuple[Path, Path] | None:
 def build_recogniser(config: ListenConfig) -> Recogniser | None:
     """The engine `config.engine` names, loaded; None for "wordspot".
 
+    Whisper: a CTranslate2 directory (or none: the wheel's tiny.en) runs on
+    faster-whisper; a transformers directory (config.json and weights, no
+    model.bin) on transformers.
+
     Raises:
         ConfigError: the engine's package or model directory is missing, naming
             the engine and what to install.
@@ -29,10 +33,20 @@ def build_recogniser(config: ListenConfig) -> Recogniser | None:
     if config.engine == "wordspot":
         return None
     if config.engine == "whisper":
-        from pepper_app.speech.whisper import WhisperRecogniser
+        from pepper_app.speech.fast_whisper import FasterWhisperRecogniser, is_ctranslate2_dir
 
-        assert config.model is not None  # validate() guarantees it
-        return WhisperRecogniser(config.model, language=config.language)
+        model = config.model
+        if (
+            model is not None
+            and (model / "config.json").is_file()
+            and not is_ctranslate2_dir(model)
+        ):
+            from pepper_app.speech.whisper import WhisperRecogniser
+
+            return WhisperRecogniser(model, language=config.language)
+        return FasterWhisperRecogniser(
+            model, language=config.language, cpu_threads=config.cpu_threads
+        )
     if config.engine == "vosk":
         from pepper_app.speech.vosk import VoskRecogniser
 

@@ -1,5 +1,6 @@
 """Free speech end to end over libqi: the emulator's person speaks (espeak-ng), the
-backend hears it through processRemote -> self-hearing gate -> endpointer -> pocketsphinx."""
+backend hears it through processRemote -> self-hearing gate -> endpointer -> the default
+`[listen]` engine (Whisper tiny.en where faster-whisper is installed, else pocketsphinx)."""
 
 from __future__ import annotations
 
@@ -28,7 +29,7 @@ pytestmark = pytest.mark.skipif(
 )
 
 # Bound on the word error rate over the sentences below, end to end (synthetic speech
-# in the default voice over the emulator's room noise, domain LM).
+# in the default voice over the emulator's room noise, the default engine).
 WER_BOUND = 0.35
 SENTENCES = (
     "I went to the coast last summer.",
@@ -70,7 +71,7 @@ def test_the_persons_sentences_come_back_as_transcripts(hearing_robot: Any, even
     for count, sentence in enumerate(SENTENCES, 1):
         emulator.person_says(sentence, person_id=1)
         heard = log.wait_event(Heard, count)[-1]
-        assert heard.engine == "pocketsphinx" and heard.person_id == "1"
+        assert heard.engine == ListenConfig().engine and heard.person_id == "1"
         pairs.append((sentence, heard.text))
     assert word_error_rate(pairs) <= WER_BOUND, pairs
     assert any(isinstance(e, HeardPartial) and e.text for e in log.events)
@@ -98,7 +99,7 @@ def test_the_robot_does_not_hear_itself_or_the_person_while_it_speaks(
     assert not log.of(Heard), "heard while the robot spoke"
     emulator.person_says("My parents live in the countryside.", person_id=1)
     heard = log.wait_event(Heard)
-    assert len(heard) == 1 and "countryside" in heard[0].text
+    assert len(heard) == 1 and "countryside" in heard[0].text.replace(" ", "").lower()
 
 
 def test_a_whole_session_hears_every_user_turn_through_real_audio(
@@ -128,7 +129,7 @@ def test_a_whole_session_hears_every_user_turn_through_real_audio(
     with SessionStore(tmp_path / "s.sqlite", readonly=True) as store:
         heard = [p for _, kind, p in store.events(summary.session_id) if kind == "heard"]
         turns = store.turns(summary.session_id)
-    assert heard and all(h["engine"] == "pocketsphinx" for h in heard)
+    assert heard and all(h["engine"] == ListenConfig().engine for h in heard)
     assert all(0.0 <= h["confidence"] <= 1.0 for h in heard)
     said = {t.index: t.user_text for t in turns}
     assert all(said[h["turn"]] == h["text"] for h in heard)
