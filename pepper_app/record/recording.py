@@ -35,7 +35,19 @@ import rerun_bindings
 
 from hardware.world_snapshot import WorldSnapshot
 from pepper_app.core.affect_types import MODALITIES, FusedAffect
+from pepper_app.core.conversation import (
+    AffectEstimated,
+    Learned,
+    LinkAbsence,
+    PersonAbsence,
+    ResponseChosen,
+    Said,
+    SelfReported,
+    TabletOutage,
+    TurnCompleted,
+)
 from pepper_app.core.errors import PepperAppError
+from pepper_app.record.sink import NoteContext, NoteSink
 
 Status = py_trees.common.Status
 
@@ -352,6 +364,53 @@ class Viz:
         tb: TracebackType | None,
     ) -> None:
         self.close()
+
+
+class RerunSink(NoteSink):
+    """The recording's sink: each note as rerun logs (transcript, scalars, events).
+
+    It writes to a `Viz` it does not own: closing the sink leaves the recording
+    open for its opener to close.
+    """
+
+    def __init__(self, viz: Viz) -> None:
+        self.viz = viz
+
+    def said(self, note: Said, ctx: NoteContext) -> None:
+        self.viz.log_transcript(ctx.robot if note.speaker == "robot" else ctx.user, note.text)
+
+    def affect_estimated(self, note: AffectEstimated, ctx: NoteContext) -> None:
+        self.viz.log_affect(note.affect)
+        self.viz.log_scalar("reward/affect", note.reward)
+
+    def response_chosen(self, note: ResponseChosen, ctx: NoteContext) -> None:
+        self.viz.log_scalar("policy/latency_ms", note.response.latency_s * 1000)
+
+    def learned(self, note: Learned, ctx: NoteContext) -> None:
+        viz = self.viz
+        viz.log_scalar("reward/score", note.score)
+        if note.stats.updated:
+            viz.log_scalar("policy/kl", note.stats.kl)
+            viz.log_scalar("policy/beta", note.stats.beta)
+            viz.log_scalar("policy/loss", note.stats.loss)
+
+    def self_reported(self, note: SelfReported, ctx: NoteContext) -> None:
+        self.viz.log_scalar("reward/sam_valence", float(note.valence))
+
+    def person_absence(self, note: PersonAbsence, ctx: NoteContext) -> None:
+        self.viz.log_event(f"person {note.phase}: {note.person} ({note.unseen_s:.1f} s unseen)")
+        self.viz.log_scalar("perception/unseen_s", note.unseen_s)
+
+    def tablet_outage(self, note: TabletOutage, ctx: NoteContext) -> None:
+        self.viz.log_event(f"tablet {note.phase}: {note.questionnaire}: {note.reason}")
+
+    def link_absence(self, note: LinkAbsence, ctx: NoteContext) -> None:
+        self.viz.log_event(f"{note.link} {note.phase}: {note.meanwhile} ({note.away_s:.1f} s away)")
+        self.viz.log_scalar(f"links/{note.link.replace(' ', '_')}_away_s", note.away_s)
+
+    def turn_completed(self, note: TurnCompleted, ctx: NoteContext) -> None:
+        if note.turn.reward is not None:
+            self.viz.log_scalar("reward/turn", note.turn.reward)
 
 
 def _send_blueprint(rec: rr.RecordingStream, application_id: str) -> None:

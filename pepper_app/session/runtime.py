@@ -7,9 +7,11 @@ Each tick, on one thread:
      published, so a seeded run is deterministic) into the `Perception` on the
      blackboard;
   3. tick the tree once;
-  4. route the leaves' notes: the transcript to the terminal and rerun, affect
-     and reward traces to rerun, each finished turn to the store (committed
-     before the next tick, hence before the next turn begins);
+  4. fan the leaves' notes out to their sinks (`pepper_app.record.sink`), in
+     the order store -> rerun -> terminal: each finished turn to the store
+     (committed before the next tick, hence before the next turn begins), affect
+     and reward traces to rerun, the transcript to the terminal, which prints a
+     note only once the store took it;
   5. sleep one tick period on the session clock (the simulator steps its
      physics in that sleep).
 The session ends when the tree's root finishes, or at `max_session_s`.
@@ -38,19 +40,12 @@ from pepper_app.bt.loader import LoadedTree
 from pepper_app.core.clock import Clock, VirtualClock
 from pepper_app.core.conversation import (
     ANONYMOUS,
-    AffectEstimated,
     Conversation,
     EndReason,
-    Learned,
     LinkAbsence,
     Note,
-    PersonAbsence,
     ResponseChosen,
-    Said,
     SelfReported,
-    TabletOutage,
-    TurnCompleted,
-    TurnDraft,
 )
 from pepper_app.core.events import (
     ConnectionChanged,
@@ -61,8 +56,10 @@ from pepper_app.core.events import (
     RobotEvent,
 )
 from pepper_app.core.perception import PERCEPTION_KEY, Perception
-from pepper_app.record.recording import Viz
+from pepper_app.record.recording import RerunSink, Viz
+from pepper_app.record.sink import NoteContext, NoteFanOut, NoteSink
 from pepper_app.record.store import SessionStore, StoreError, TurnRecord
+from pepper_app.record.store_sink import StoreSink
 from pepper_app.record.transcript import TranscriptPrinter
 from pepper_app.session.app_config import AppConfig
 from pepper_app.session.linkwatch import LinkWatch
@@ -131,32 +128,19 @@ class SessionSummary:
         return asdict(self)
 
 
-def turn_record(draft: TurnDraft) -> TurnRecord:
-    """The store's record of a finished turn (all numbers finite)."""
-    extras = {k: float(v) for k, v in draft.extras.items() if math.isfinite(v)}
-    if draft.heard_confidence is not None and math.isfinite(draft.heard_confidence):
-        extras["heard_confidence"] = float(draft.heard_confidence)
-    return TurnRecord(
-        index=draft.index,
-        started_at=draft.started_at,
-        ended_at=draft.ended_at,
-        topic=draft.topic,
-        user_text=draft.user_text,
-        user_affect=None if draft.user_affect is None else _affect_dict(draft),
-        robot_text=draft.robot_text,
-        response_source=draft.response_source,
-        reward=draft.reward,
-        listen_latency_s=max(0.0, draft.listen_latency_s),
-        respond_latency_s=max(0.0, draft.respond_latency_s),
-        extras=extras,
-    )
+class _Counts(NoteSink):
+    """The session's own counts for its summary (it writes nothing; first in the fan-out)."""
 
+    def __init__(self) -> None:
+        self.fallbacks = 0
+        self.self_report: dict[str, int] | None = None
 
-def _affect_dict(draft: TurnDraft) -> dict[str, object]:
-    assert draft.user_affect is not None
-    fused = draft.user_affect.fused.to_dict()
-    fused["per_modality"] = {m: a.to_dict() for m, a in draft.user_affect.per_modality.items()}
-    return fused
+    def response_chosen(self, note: ResponseChosen, ctx: NoteContext) -> None:
+        if note.fell_back:
+            self.fallbacks += 1
+
+    def self_reported(self, note: SelfReported, ctx: NoteContext) -> None:
+        self.self_report = {"valence": note.valence, "arousal": note.arousal}
 
 
 class Runtime:
@@ -197,9 +181,10 @@ class Runtime:
         self.perception = Perception(connected=False)
         self.session_id = 0
         self.ticks = 0
-        self.turns: list[TurnRecord] = []
-        self.fallbacks = 0
-        self.self_report: dict[str, int] | None = None
+        self._counts = _Counts()
+        self._store_sink = StoreSink(store)
+        # Store -> rerun -> terminal: a note the store refuses is neither logged nor printed.
+        self._notes = NoteFanOut([self._counts, self._store_sink, RerunSink(viz), printer])
         self._started_at = 0.0
         self._wall_started = 0.0
         self._world_every = max(1, round(config.runtime.tick_hz / WORLD_LOG_HZ))
@@ -210,12 +195,26 @@ class Runtime:
         self._last_world: WorldSnapshot | None = None
         self._pending_events: list[RobotEvent] = []
         self.links = list(links)
-        self._pending_absences: list[LinkAbsence] = []
         self._link_gone_at: float | None = None
 
     @property
     def condition(self) -> str:
         return self.tree.name
+
+    @property
+    def turns(self) -> list[TurnRecord]:
+        """The turns stored so far, in order."""
+        return self._store_sink.turns
+
+    @property
+    def fallbacks(self) -> int:
+        """How many responses the rule fallback (or a last-resort line) spoke."""
+        return self._counts.fallbacks
+
+    @property
+    def self_report(self) -> dict[str, int] | None:
+        """The last SAM rating taken, if any."""
+        return self._counts.self_report
 
     def on_tick(self, callback: Callable[[Runtime], None]) -> None:
         """Call `callback(runtime)` after every tick (tests, benchmarks)."""
@@ -254,9 +253,7 @@ class Runtime:
         )
         pending, self._pending_events = self._pending_events, []
         self._store_events(pending)
-        absences, self._pending_absences = self._pending_absences, []
-        for absence in absences:
-            self._store_absence(absence)
+        self._store_sink.opened(self.session_id)
         return self.session_id
 
     def _user_id(self) -> str:
@@ -407,6 +404,7 @@ class Runtime:
         """Close the session record and return its summary."""
         reason = self.conversation.end_reason or EndReason.TREE_FINISHED
         self._ensure_record()
+        self._notes.close()
         if status is None:
             status = reason.status
             if reason is EndReason.TREE_FINISHED and self.tree.root.status == Status.SUCCESS:
@@ -501,87 +499,20 @@ class Runtime:
                 payload = {k: v for k, v in asdict(event).items() if k != "t"}
                 self.store.add_event(self.session_id, event.t, type(event).__name__, payload)
 
-    def _store_absence(self, note: LinkAbsence) -> None:
-        """A link's loss, return or end in the store (kept until the session record opens)."""
-        if not self.session_id:
-            self._pending_absences.append(note)
-            return
-        payload = {"away_s": round(note.away_s, 3), "limit_s": note.limit_s}
-        key = note.link.replace(" ", "_")
-        self.store.add_event(self.session_id, note.t, f"{key}_{note.phase}", payload)
-
     def _route(self, notes: list[Note]) -> None:
+        """Fan each note out to the sinks (`pepper_app.record.sink`), store first.
+
+        Printed once stored: the terminal is the last sink, so a printed line (a
+        turn's "stored") is a promise that the store holds it; a store error stops
+        the fan-out (and this tick) before anything is logged or printed.
+        """
         # A link lost before anyone arrived must not open the record under no one's id.
         if any(not isinstance(note, LinkAbsence) for note in notes):
             self._ensure_record()
-        user = self.conversation.user_id
+        ctx = NoteContext(user=self.conversation.user_id, robot=self.robot.robot_id)
+        fan_out = self._notes.note
         for note in notes:
-            self._store_and_log(note, user)
-            # Printed once stored: a printed line (a turn's "stored") is a promise that it is.
-            self.printer.note(note, user)
-
-    def _store_and_log(self, note: Note, user: str) -> None:
-        """A note's store writes, then its rerun logs; prints nothing (`_route` prints after)."""
-        if isinstance(note, Said):
-            speaker = self.robot.robot_id if note.speaker == "robot" else user
-            self.viz.log_transcript(speaker, note.text)
-        elif isinstance(note, AffectEstimated):
-            self.viz.log_affect(note.affect)
-            self.viz.log_scalar("reward/affect", note.reward)
-        elif isinstance(note, ResponseChosen):
-            if note.fell_back:
-                self.fallbacks += 1
-            if note.rejected:
-                self.store.add_event(
-                    self.session_id,
-                    note.t,
-                    "fallback" if note.fell_back else "rejected",
-                    {"source": note.response.source, "rejected": list(note.rejected)},
-                )
-            self.viz.log_scalar("policy/latency_ms", note.response.latency_s * 1000)
-        elif isinstance(note, Learned):
-            self.viz.log_scalar("reward/score", note.score)
-            if note.stats.updated:
-                self.viz.log_scalar("policy/kl", note.stats.kl)
-                self.viz.log_scalar("policy/beta", note.stats.beta)
-                self.viz.log_scalar("policy/loss", note.stats.loss)
-        elif isinstance(note, SelfReported):
-            self.self_report = {"valence": note.valence, "arousal": note.arousal}
-            self.store.add_event(self.session_id, note.t, "self_report", self.self_report)
-            self.viz.log_scalar("reward/sam_valence", float(note.valence))
-        elif isinstance(note, PersonAbsence):
-            payload = {"person": note.person, "unseen_s": round(note.unseen_s, 3)}
-            self.store.add_event(self.session_id, note.t, f"person_{note.phase}", payload)
-            self.viz.log_event(f"person {note.phase}: {note.person} ({note.unseen_s:.1f} s unseen)")
-            self.viz.log_scalar("perception/unseen_s", note.unseen_s)
-        elif isinstance(note, TabletOutage):
-            payload = {
-                "questionnaire": note.questionnaire,
-                "reason": note.reason,
-                "down_s": round(note.down_s, 3),
-            }
-            self.store.add_event(self.session_id, note.t, f"tablet_{note.phase}", payload)
-            self.viz.log_event(f"tablet {note.phase}: {note.questionnaire}: {note.reason}")
-        elif isinstance(note, LinkAbsence):
-            self._store_absence(note)
-            self.viz.log_event(
-                f"{note.link} {note.phase}: {note.meanwhile} ({note.away_s:.1f} s away)"
-            )
-            self.viz.log_scalar(f"links/{note.link.replace(' ', '_')}_away_s", note.away_s)
-        elif isinstance(note, TurnCompleted):
-            record = turn_record(note.turn)
-            self.store.add_turn(self.session_id, record)
-            if note.turn.heard_confidence is not None:
-                heard = {
-                    "turn": note.turn.index,
-                    "text": note.turn.user_text,
-                    "confidence": round(note.turn.heard_confidence, 4),
-                    "engine": note.turn.heard_engine,
-                }
-                self.store.add_event(self.session_id, note.t, "heard", heard)
-            self.turns.append(record)
-            if record.reward is not None:
-                self.viz.log_scalar("reward/turn", record.reward)
+            fan_out(note, ctx)
 
 
 _STORED_EVENTS = (PersonArrived, PersonLeft, ConnectionChanged, PerceptionChanged)

@@ -24,7 +24,7 @@ from pepper_app.affect.text import TextAffectModel
 from pepper_app.core.dialogue import PolicyContext, PolicyResponse
 from pepper_app.policy.base import Policy
 from pepper_app.policy.config import PolicyConfig
-from pepper_app.record.store import SessionStore
+from pepper_app.record.store import SessionStore, StoreError, TurnRecord
 from pepper_app.session.app_config import AppConfig, RuntimeConfig
 from pepper_app.session.assembly import NO_RECORD, LaunchOptions, run_session
 from pepper_app.session.runtime import Runtime, SessionSummary
@@ -323,3 +323,38 @@ def test_only_trees_that_ask_the_configured_policy_build_it() -> None:
 
     assert uses_configured_policy(load_tree("session").root)
     assert not uses_configured_policy(load_tree("baseline").root)
+
+
+def test_a_turn_the_store_refuses_is_never_printed(
+    tmp_path: Path, estimator: AffectEstimator, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Notes fan out store -> rerun -> terminal; a store error stops them before printing."""
+    sinks: list[str] = []
+
+    def refuse_the_second_turn(runtime: Runtime) -> None:
+        sinks.extend(type(sink).__name__ for sink in runtime._notes.sinks)
+        add_turn = runtime.store.add_turn
+
+        def add(session_id: int, turn: TurnRecord) -> None:
+            if turn.index == 1:
+                raise StoreError("disk full")
+            add_turn(session_id, turn)
+
+        monkeypatch.setattr(runtime.store, "add_turn", add)
+
+    out = io.StringIO()
+    config = AppConfig(
+        runtime=RuntimeConfig(tree="session", turns=3, seed=0),
+        policy=PolicyConfig(kind="rules", deadline_ms=300.0),
+    )
+    options = LaunchOptions(
+        backend="sim", robot_overrides={"seed": 0}, record=NO_RECORD, db=tmp_path / "s.sqlite"
+    )
+    with pytest.raises(StoreError, match="disk full"):
+        run_session(config, options, out=out, estimator=estimator, prepare=refuse_the_second_turn)
+    assert sinks == ["_Counts", "StoreSink", "RerunSink", "TranscriptPrinter"]
+    printed = [line for line in out.getvalue().splitlines() if "stored, reward" in line]
+    assert len(printed) == 1 and "-- turn 1 (" in printed[0], out.getvalue()
+    with SessionStore(tmp_path / "s.sqlite", readonly=True) as store:
+        (row,) = store.list_sessions()
+        assert [t.index for t in store.turns(row.id)] == [0]
