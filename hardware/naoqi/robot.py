@@ -138,6 +138,7 @@ class NaoqiRobot(Robot):
                 clock,
                 self._speaker,
                 config.min_confidence,
+                rate=config.audio_sample_rate,
             )
         self._perception = PerceptionTracker(
             self._conn, clock, self._push, config.perception_hz, config.perception_start_max_s
@@ -170,6 +171,8 @@ class NaoqiRobot(Robot):
             self._events.append(event)
 
     def poll_events(self) -> list[RobotEvent]:
+        if self.hearing is not None and self.hearing.failure is not None:
+            raise RobotError(self.hearing.failure)
         with self._lock:
             events = list(self._events)
             self._events.clear()

@@ -13,6 +13,14 @@ the sink leaves them out of the queue and marks the gap), and turns the
 stream's events into robot events: `Hearing` partials while the person speaks,
 `Heard` with the engine's name and confidence at each utterance end, and the
 utterance's `VoiceObservation` (prosody of the same audio) for voice affect.
+
+Frames arrive at `[robot.naoqi] audio_sample_rate` (16 or 48 kHz) and are
+brought to the 16 kHz every engine takes (`Downsampler`, stateful across frames)
+before the stream sees them. Malformed frames (the sink drops and counts them
+in `FrameQueue.bad`) are warned about once; when `ALL_BAD_FRAMES` of them have
+arrived and not one good frame, `failure` says so and the robot raises it as a
+RobotError from `poll_events` (a deaf robot ends the session, it does not wait
+forever for a person it cannot hear).
 """
 
 from __future__ import annotations
@@ -32,8 +40,12 @@ from pepper_app.core.events import Heard, HeardPartial, RobotEvent
 from pepper_app.speech.config import ListenConfig
 from pepper_app.speech.stream import Event, Final, Partial, StreamListener
 from pepper_app.speech.types import SAMPLE_RATE
+from pepper_app.speech.wav import Downsampler
 
 log = logging.getLogger(__name__)
+
+ALL_BAD_FRAMES = 12
+"""Malformed frames (about 2 s of the robot's 170 ms buffers) with no good one: deaf."""
 
 
 class SpeechStream(Protocol):
@@ -71,6 +83,7 @@ class Hearing:
         clock: stamps events.
         speaker: the id of the person in front of the robot.
         min_confidence: transcripts below it are dropped (logged).
+        rate: the sample rate of the frames (a multiple of 16 kHz).
     """
 
     def __init__(
@@ -82,8 +95,12 @@ class Hearing:
         clock: Clock,
         speaker: Callable[[], str],
         min_confidence: float,
+        rate: int = SAMPLE_RATE,
     ) -> None:
         self.frames = frames
+        self._downsample = Downsampler(rate)
+        self._bad_warned = False
+        self.failure: str | None = None
         self.stream = stream
         self.engine = engine
         self._push = push
@@ -117,19 +134,40 @@ class Hearing:
     def _run(self) -> None:
         while not self._stop.is_set():
             frame = self.frames.get(timeout_s=0.1)
+            self._check_frames()
             if frame is None:
                 continue
             if frame == GAP:
                 self.stream.reset()
+                self._downsample.reset()
                 continue
             try:
-                events = self.stream.feed(frame)
+                events = self.stream.feed(self._downsample(frame))
             except (RuntimeError, ValueError) as exc:
                 log.warning("speech-to-text failed on a frame (dropped): %s", exc)
                 self.stream.reset()
                 continue
             for event in events:
                 self._report(event)
+
+    def _check_frames(self) -> None:
+        bad = self.frames.bad
+        if not bad:
+            return
+        if not self._bad_warned:
+            self._bad_warned = True
+            log.warning(
+                "remote audio: malformed frames from ALAudioDevice dropped (not one channel of "
+                "16-bit samples, or a length that disagrees with the sample count); the count "
+                "is in robot.frames.bad"
+            )
+        good = self.frames.received + self.frames.muted
+        if self.failure is None and bad >= ALL_BAD_FRAMES and good == 0:
+            self.failure = (
+                f"remote audio: all {bad} frames from ALAudioDevice were malformed, "
+                "none could be heard: the robot is deaf (check the robot's audio settings)"
+            )
+            log.error("%s", self.failure)
 
     def _report(self, event: Event) -> None:
         now = self._clock.now()

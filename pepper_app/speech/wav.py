@@ -110,3 +110,44 @@ def _check_complete(path: Path) -> None:
             f"{path}: truncated WAV: the header promises {declared} bytes of audio, "
             f"the file holds {actual}"
         )
+
+
+class Downsampler:
+    """A live stream of 16-bit mono PCM at `rate` (a multiple of 16 kHz) -> 16 kHz, chunk by chunk.
+
+    An anti-aliasing FIR low-pass (cut at 90% of 8 kHz) whose state carries from
+    one chunk to the next, then every `rate // 16000`-th sample, counted across
+    chunks: a stream cut into frames comes out as the whole stream would, with
+    no clicks at frame edges. At 16 kHz it passes chunks through unchanged.
+
+    Raises:
+        ValueError: `rate` is not a positive multiple of 16000.
+    """
+
+    def __init__(self, rate: int) -> None:
+        if rate <= 0 or rate % SAMPLE_RATE:
+            raise ValueError(f"sample rate {rate}: expected a multiple of {SAMPLE_RATE}")
+        self.rate = rate
+        self.factor = rate // SAMPLE_RATE
+        self._taps = np.ones(1)
+        if self.factor > 1:
+            from scipy.signal import firwin
+
+            self._taps = firwin(24 * self.factor + 1, 0.9 / self.factor)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the filter state (the stream broke)."""
+        self._state = np.zeros(len(self._taps) - 1)
+        self._phase = 0
+
+    def __call__(self, pcm: bytes) -> bytes:
+        if self.factor == 1:
+            return pcm
+        from scipy.signal import lfilter
+
+        samples = np.frombuffer(pcm, "<i2").astype(np.float64)
+        filtered, self._state = lfilter(self._taps, 1.0, samples, zi=self._state)
+        kept: np.ndarray = filtered[self._phase :: self.factor]
+        self._phase = (self._phase - len(samples)) % self.factor
+        return bytes(np.clip(np.rint(kept), -32768, 32767).astype("<i2").tobytes())

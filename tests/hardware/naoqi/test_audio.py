@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from typing import Any
 
 import numpy as np
@@ -110,3 +111,71 @@ def test_bad_frames_are_dropped_and_counted_never_raised() -> None:
 def test_wordspot_builds_no_engine() -> None:
     assert build_stream(ListenConfig(engine="wordspot")) is None
     assert build_stream(None) is None
+
+
+def test_malformed_frames_are_warned_once_and_all_bad_frames_end_in_a_robot_error(
+    caplog: Any,
+) -> None:
+    import logging
+
+    import pytest
+
+    from hardware.errors import RobotError
+    from hardware.naoqi.stt import ALL_BAD_FRAMES, Hearing
+
+    queue = FrameQueue(capacity=64)
+    sink = RemoteAudioSink(queue)
+    hearing = Hearing(queue, LoudnessStream(), "loudness", lambda e: None, WallClock(), str, 0.0)
+    caplog.set_level(logging.WARNING, logger="hardware.naoqi.stt")
+    hearing.start()
+    try:
+        for _ in range(ALL_BAD_FRAMES + 3):
+            sink.processRemote(2, 160, [0, 0], bytes(4 * 160))  # stereo, not asked for
+        deadline = time.monotonic() + 5.0
+        while hearing.failure is None and time.monotonic() < deadline:
+            time.sleep(0.02)
+    finally:
+        hearing.stop()
+    assert queue.bad == ALL_BAD_FRAMES + 3
+    warnings = [r for r in caplog.records if "malformed frames" in r.getMessage()]
+    assert len(warnings) == 1
+    assert hearing.failure is not None and "deaf" in hearing.failure
+
+    robot = NaoqiRobot.__new__(NaoqiRobot)
+    robot.hearing = hearing
+    with pytest.raises(RobotError, match="all 15 frames from ALAudioDevice were malformed"):
+        robot.poll_events()
+
+
+def test_a_good_frame_keeps_a_few_bad_ones_a_warning() -> None:
+    from hardware.naoqi.stt import ALL_BAD_FRAMES, Hearing
+
+    queue = FrameQueue(capacity=64)
+    sink = RemoteAudioSink(queue)
+    hearing = Hearing(queue, LoudnessStream(), "loudness", lambda e: None, WallClock(), str, 0.0)
+    sink.processRemote(1, 160, [0, 0], bytes(2 * 160))
+    for _ in range(ALL_BAD_FRAMES * 2):
+        sink.processRemote(1, 160, [0, 0], bytes(3))
+    hearing._check_frames()
+    assert hearing.failure is None and queue.bad == ALL_BAD_FRAMES * 2
+
+
+def test_the_downsampler_matches_a_whole_stream_resample_across_frames() -> None:
+    from scipy.signal import resample_poly
+
+    from pepper_app.speech.wav import Downsampler
+
+    t = np.arange(48000 * 2) / 48000
+    tone = (8000 * np.sin(2 * np.pi * 440 * t) + 8000 * np.sin(2 * np.pi * 11000 * t)).astype("<i2")
+    down = Downsampler(48000)
+    out = np.frombuffer(
+        b"".join(down(tone[i : i + 8160].tobytes()) for i in range(0, tone.size, 8160)), "<i2"
+    )
+    assert out.size == tone.size // 3
+    reference = resample_poly(tone.astype(float), 1, 3)
+    # The 11 kHz tone (above 16 kHz's Nyquist) is filtered out, not folded to 5 kHz;
+    # the 440 Hz tone passes (the filter's delay is 12 output samples).
+    lag = 12
+    error = out[lag + 100 : -100].astype(float) - reference[100 : -100 - lag]
+    assert float(np.sqrt(np.mean(error**2))) < 0.05 * 8000
+    assert Downsampler(16000)(tone[:10].tobytes()) == tone[:10].tobytes()

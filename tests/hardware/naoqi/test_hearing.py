@@ -133,3 +133,30 @@ def test_a_whole_session_hears_every_user_turn_through_real_audio(
     assert all(0.0 <= h["confidence"] <= 1.0 for h in heard)
     said = {t.index: t.user_text for t in turns}
     assert all(said[h["turn"]] == h["text"] for h in heard)
+
+
+@pytest.mark.parametrize("rate", [16000, 48000])
+def test_both_audio_rates_are_heard_at_16_khz(rate: int, lm_dir: Path, make_config: Any) -> None:
+    """48 kHz frames are downsampled before the engine (they once went in as if 16 kHz)."""
+    from tests.hardware.naoqi.conftest import EventLog
+
+    sentence = SENTENCES[0]
+    with NaoqiEmulator(speed=SPEED) as emulator:
+        robot = NaoqiRobot(
+            make_config(emulator.url, min_confidence=0.0, audio_sample_rate=rate),
+            WallClock(),
+            listen=ListenConfig(lm_dir=lm_dir),
+        )
+        robot.connect()
+        try:
+            log = EventLog(robot)
+            emulator.person_arrives(1)
+            robot.listen(None)
+            prefs = emulator.calls("ALAudioDevice", "setClientPreferences")[0].args
+            assert prefs[1] == rate
+            emulator.person_says(sentence, person_id=1)
+            heard = log.wait_event(Heard)[-1]
+            assert word_error_rate([(sentence, heard.text)]) <= WER_BOUND, heard
+            assert robot.frames.bad == 0
+        finally:
+            robot.disconnect()
