@@ -5,7 +5,8 @@ interface and scout the LAN). An endpoint that leaves the machine without TLS
 is refused unless `insecure` is set: a served policy hears every user's words
 and answers whoever asks. TLS comes from `TlsFiles` (CA, certificate, key,
 mutual authentication); access control is passed through as zenoh's
-`access_control` object.
+`access_control` object. The config itself comes from the one builder the bus
+uses too, `pepper_app.transport.zenoh_config`.
 
 The lease bounds how long a silently vanished peer (a cable pulled) goes
 unnoticed; a crashed process is seen at once, because its OS closes the socket.
@@ -14,59 +15,22 @@ unnoticed; a crashed process is seen at once, because its OS closes the socket.
 from __future__ import annotations
 
 import ipaddress
-import json
-from dataclasses import dataclass
-from pathlib import Path
 from typing import Any, Literal
 
 import zenoh
 
 from pepper_app.core.errors import ConfigError
 
-PROTOCOLS: tuple[str, ...] = ("tcp", "udp", "tls", "quic", "unixsock-stream", "ws")
+# The TLS files, the protocols and the port are the shared builder's (imported from here too).
+from pepper_app.transport.zenoh_config import DEFAULT_PORT, PROTOCOLS, TlsFiles, zenoh_config
+
 SECURE_PROTOCOLS: tuple[str, ...] = ("tls", "quic", "unixsock-stream")
-DEFAULT_PORT = 7447
 LEASE_MS = 3000
 """A peer not heard from for this long is dropped (zenoh sends 4 keep-alives per lease)."""
 
 
 class InsecureEndpoint(ConfigError):
     """A non-loopback endpoint without TLS, and `--insecure` was not given."""
-
-
-@dataclass(frozen=True)
-class TlsFiles:
-    """The `[tls]` table: PEM files for zenoh's TLS link.
-
-    `ca` verifies the other side; `cert`/`key` are this side's identity (a
-    listener's server certificate, a client's certificate under mTLS). `mtls`
-    makes a listener demand a certificate from the same CA of every client.
-    `verify_name` (zenoh's `verify_name_on_connect`, on by default) makes a
-    connecting side refuse a listener unless the host of the endpoint it dials
-    (a DNS name or an IP address) is among the subjectAltNames of the
-    listener's certificate, as `pepper-app certs --host` writes them; off, any
-    certificate of the CA with serverAuth is accepted from any address. Whether
-    or not it is on, a connecting side refuses a certificate without serverAuth
-    (a robot's, see `pepper_app.serve.certs`).
-    """
-
-    ca: Path | None = None
-    cert: Path | None = None
-    key: Path | None = None
-    mtls: bool = True
-    verify_name: bool = True
-
-    def validate(self, where: str = "[tls]") -> None:
-        for name in ("ca", "cert", "key"):
-            path = getattr(self, name)
-            if path is not None and not Path(path).is_file():
-                raise ConfigError(where, name, str(path), "an existing PEM file")
-        if (self.cert is None) != (self.key is None):
-            raise ConfigError(where, "cert", self.cert, "cert and key given together")
-
-    @property
-    def configured(self) -> bool:
-        return self.ca is not None
 
 
 def endpoint_host(endpoint: str) -> str:
@@ -129,32 +93,19 @@ def session_config(
     access_control: dict[str, Any] | None = None,
     lease_ms: int = LEASE_MS,
 ) -> zenoh.Config:
-    """A zenoh config with every exposure-relevant key set (checks are `check_endpoints`')."""
-    config = zenoh.Config()
-    config.insert_json5("mode", json.dumps(mode))
-    config.insert_json5("listen/endpoints", json.dumps(list(listen)))
-    config.insert_json5("connect/endpoints", json.dumps(list(connect)))
-    config.insert_json5("scouting/multicast/enabled", "false")
-    config.insert_json5("scouting/gossip/enabled", json.dumps(mode == "router"))
-    config.insert_json5("transport/link/tx/lease", json.dumps(lease_ms))
-    # Keep trying until the other side is up (a client's open blocks until then).
-    config.insert_json5("connect/timeout_ms", json.dumps({"router": -1, "peer": -1, "client": -1}))
-    config.insert_json5("connect/exit_on_failure", "false")
-    config.insert_json5(
-        "connect/retry",
-        json.dumps({"period_init_ms": 200, "period_max_ms": 1000, "period_increase_factor": 2}),
+    """A zenoh config with every exposure-relevant key set (checks are `check_endpoints`').
+
+    Built by `pepper_app.transport.zenoh_config.zenoh_config`, as the bus's is:
+    gossip scouting only for a router, the lease, and a connect that keeps
+    trying until the other side is up (a client's open blocks until then).
+    """
+    return zenoh_config(
+        mode=mode,
+        listen=listen,
+        connect=connect,
+        gossip=mode == "router",
+        lease_ms=lease_ms,
+        retry_forever=True,
+        tls=tls,
+        access_control=access_control,
     )
-    config.insert_json5("adminspace/enabled", "true")
-    config.insert_json5("adminspace/permissions", json.dumps({"read": True, "write": False}))
-    if tls is not None and tls.configured:
-        prefix = "transport/link/tls/"
-        config.insert_json5(prefix + "root_ca_certificate", json.dumps(str(tls.ca)))
-        config.insert_json5(prefix + "enable_mtls", json.dumps(tls.mtls))
-        config.insert_json5(prefix + "verify_name_on_connect", json.dumps(tls.verify_name))
-        if tls.cert is not None and tls.key is not None:
-            for side in ("listen", "connect"):
-                config.insert_json5(f"{prefix}{side}_certificate", json.dumps(str(tls.cert)))
-                config.insert_json5(f"{prefix}{side}_private_key", json.dumps(str(tls.key)))
-    if access_control is not None:
-        config.insert_json5("access_control", json.dumps(access_control))
-    return config

@@ -35,10 +35,9 @@ from pepper_app.core.errors import ConfigError, PepperAppError
 from pepper_app.core.events import EVENT_TYPES, RobotEvent
 from pepper_app.core.tables import check_range
 from pepper_app.transport.codec import CodecError, decode, encode
+from pepper_app.transport.zenoh_config import DEFAULT_PORT, PROTOCOLS, zenoh_config
 
 log = logging.getLogger(__name__)
-
-_PROTOCOLS: tuple[str, ...] = ("tcp", "udp", "tls", "quic", "unixsock-stream", "ws")
 
 
 class BusError(PepperAppError):
@@ -70,13 +69,13 @@ class BusConfig:
         for field in ("listen", "connect"):
             for i, endpoint in enumerate(getattr(self, field)):
                 protocol, sep, address = endpoint.partition("/")
-                if not sep or protocol not in _PROTOCOLS or not address:
+                if not sep or protocol not in PROTOCOLS or not address:
                     raise ConfigError(
                         "[bus]",
                         f"{field}[{i}]",
                         endpoint,
-                        f"a zenoh endpoint PROTOCOL/ADDRESS with PROTOCOL in {_PROTOCOLS}"
-                        " (e.g. 'tcp/127.0.0.1:7447')",
+                        f"a zenoh endpoint PROTOCOL/ADDRESS with PROTOCOL in {PROTOCOLS}"
+                        f" (e.g. 'tcp/127.0.0.1:{DEFAULT_PORT}')",
                     )
         if self.mode == "client" and not self.connect:
             raise ConfigError(
@@ -84,19 +83,16 @@ class BusConfig:
             )
 
     def to_zenoh(self) -> zenoh.Config:
-        """The zenoh config; every key set explicitly so no default leaks in."""
-        config = zenoh.Config()
-        config.insert_json5("mode", json.dumps(self.mode))
-        config.insert_json5("listen/endpoints", json.dumps(list(self.listen)))
-        config.insert_json5("connect/endpoints", json.dumps(list(self.connect)))
-        config.insert_json5("scouting/multicast/enabled", json.dumps(self.multicast_scouting))
-        # Read-only admin space: the only way to learn the port bound for ":0".
-        config.insert_json5("adminspace/enabled", "true")
-        config.insert_json5("adminspace/permissions", json.dumps({"read": True, "write": False}))
-        # Events are small; zenoh's shared-memory transport keeps one /dev/shm file
-        # descriptor open per closed session, which an all-day process runs out of.
-        config.insert_json5("transport/shared_memory/enabled", "false")
-        return config
+        """The zenoh config (`pepper_app.transport.zenoh_config`): no default leaks in."""
+        return zenoh_config(
+            mode=self.mode,
+            listen=self.listen,
+            connect=self.connect,
+            multicast_scouting=self.multicast_scouting,
+            # Events are small; zenoh's shared-memory transport keeps one /dev/shm file
+            # descriptor open per closed session, which an all-day process runs out of.
+            shared_memory=False,
+        )
 
 
 def event_key(robot_id: str, event_type: str) -> str:
