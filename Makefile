@@ -69,8 +69,12 @@ format: setup
 
 check: lint
 
+# Workers for pytest-xdist. Most tests wait on real processes, sockets and timeouts rather than
+# compute, so 4 workers on 2 cores finish sooner than 2; `make test PYTEST_WORKERS=0` runs serially.
+PYTEST_WORKERS ?= 4
+
 test: setup system lint
-	$(BIN)/pytest -q
+	$(BIN)/pytest -q -n $(PYTEST_WORKERS)
 
 clean:
 	rm -rf $(VENV) .mypy_cache .pytest_cache .ruff_cache
