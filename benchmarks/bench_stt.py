@@ -1,29 +1,29 @@
 """Speech-to-text on synthetic speech: word error rate, latency, real-time factor, affect cost.
 
-    python benchmarks/bench_stt.py [--sentences 200] [--seed 0] [--whisper DIR] [--vosk DIR]
+    python benchmarks/bench_stt.py [--seed 0] [--snr-db 10] [--whisper DIR] [--vosk DIR]
 
-Sentences are drawn with a fixed seed from the simulator's utterance bank and
-rendered by espeak-ng, each in one of the personas' voices (`synth.voice_for`,
-arousal 0), with 0.5 s of silence around it. Each is streamed through the app's
-own listening path (`StreamListener`: pocketsphinx's endpointer, then the engine)
-in 170 ms chunks, as the robot's frames arrive. Conditions, side by side:
+Sentences are held out of every text the project ships (the domain LM's text
+included): tests/pepper_app/speech/held_out_sentences.txt plus `EXTRA` below,
+rendered by espeak-ng (`-v en-us -s 150`) with 0.5 s of silence around each, clean
+and with seeded white noise at `--snr-db` below the speech's mean power. Each is
+streamed through the app's own listening path (`StreamListener`: pocketsphinx's
+endpointer, then the engine) in 170 ms chunks, as the robot's frames arrive.
+Conditions, side by side in one run:
 
 - pocketsphinx, general: the en-us language model the wheel ships;
 - pocketsphinx, domain: the model `pepper-app listen build-lm` builds from the
-  project's text, which contains the bank's sentences;
-- pocketsphinx, domain held out: the same build without the benchmark's
-  sentences, the honest figure for sentences the text never saw;
-- pocketsphinx, domain with the second pass (`[listen] second_pass`);
-- whisper / vosk on a local model directory, when given.
+  project's text (which never saw these sentences);
+- whisper: faster-whisper on the wheel's tiny.en (the default engine), or on
+  `--whisper DIR`; vosk on `--vosk DIR` when given.
 
-Per condition: WER, end of speech -> transcript latency p50/p95 (the audio the
-endpointer needs after the speech ends, plus the decoder's finish) and the
-finish alone (p95), decoding
-real-time factor (wall time of feeding and finishing / audio time), and the
-affect cost of recognition errors: the text model's valence on the transcript
-against on the true sentence (mean absolute difference) and how often its
-emotion agrees. Synthetic speech is not a person in a noisy room: these figures
-bound what the pipeline does, not what a user will see. Last line: one-line JSON.
+Per condition and noise: WER, end of speech -> transcript latency p50/p95 (the
+audio the endpointer needs after the speech ends, plus the decoder's finish), the
+finish alone (p95), decoding real-time factor (wall time of feeding and
+finishing / audio time), and the affect cost of recognition errors: the text
+model's valence on the transcript against on the true sentence (mean absolute
+difference) and how often its emotion agrees. Synthetic speech is not a person in
+a noisy room: these figures bound what the pipeline does, not what a user will
+see. Last line: one-line JSON.
 """
 
 from __future__ import annotations
@@ -47,7 +47,21 @@ from pepper_app.speech.ngram_lm import build_lm
 from pepper_app.speech.stream import Final, StreamListener
 from pepper_app.speech.types import Recogniser
 from pepper_app.speech.wer import normalise, word_error_rate
-from sim.utterances import UtteranceBank
+
+HELD_OUT = Path(__file__).parents[1] / "tests/pepper_app/speech/held_out_sentences.txt"
+EXTRA = (
+    "My sister called me from the airport this afternoon.",
+    "Do you know a good place to get coffee around here?",
+    "I left my umbrella on the bus again.",
+    "The kids built a snowman in the garden yesterday.",
+    "We are thinking about painting the kitchen yellow.",
+    "He fixed the broken chair with some glue and tape.",
+    "It took me an hour to find a parking space.",
+    "Our neighbours have a very noisy dog.",
+    "Can you remind me to call the dentist tomorrow?",
+    "She reads the newspaper every morning with her tea.",
+)
+VOICE = synth.Voice("en-us", rate_wpm=150, pitch=50)
 
 CHUNK = 5440  # 170 ms of 16 kHz int16, the robot's buffer
 PAD = bytes(16000)  # 0.5 s of silence
@@ -83,6 +97,14 @@ def run_condition(
     return {"hyps": hypotheses, "latencies": latencies, "decodes": decodes, "rtf": busy / audio}
 
 
+def _noisy(clip: bytes, speech: bytes, snr_db: float, rng: np.random.Generator) -> bytes:
+    """`clip` plus white noise `snr_db` below the mean power of `speech` (the unpadded sentence)."""
+    power = float(np.mean(np.frombuffer(speech, "<i2").astype(np.float64) ** 2))
+    sigma = (power / 10 ** (snr_db / 10)) ** 0.5
+    noisy = np.frombuffer(clip, "<i2") + rng.normal(0.0, sigma, len(clip) // 2)
+    return np.clip(np.rint(noisy), -32768, 32767).astype("<i2").tobytes()
+
+
 def affect_cost(truths: list[str], hyps: list[str], model: Any) -> tuple[float, float]:
     """(mean |valence(transcript) - valence(truth)|, emotion agreement)."""
     _, true_va = model.predict_arrays(truths)
@@ -103,9 +125,11 @@ def affect_cost(truths: list[str], hyps: list[str], model: Any) -> tuple[float, 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--sentences", type=int, default=200)
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--whisper", type=Path, metavar="DIR", help="local Whisper checkpoint")
+    parser.add_argument("--seed", type=int, default=0, help="the noise's seed")
+    parser.add_argument("--snr-db", type=float, default=10.0, help="the noisy row's SNR")
+    parser.add_argument(
+        "--whisper", type=Path, metavar="DIR", help="Whisper directory (default: tiny.en)"
+    )
     parser.add_argument("--vosk", type=Path, metavar="DIR", help="local Vosk model")
     args = parser.parse_args()
     if not synth.available():
@@ -115,38 +139,32 @@ def main() -> int:
     import torch
 
     torch.set_num_threads(1)
-    bank = UtteranceBank.load()
-    rng = np.random.default_rng(args.seed)
-    unique = sorted({line.text for line in bank.lines})
-    chosen = [unique[i] for i in rng.choice(len(unique), args.sentences, replace=False)]
-    personas = list(synth.PERSONA_VOICES)
+    lines = HELD_OUT.read_text(encoding="utf-8").splitlines()
+    chosen = [line.strip() for line in lines if line.strip()] + list(EXTRA)
     t0 = time.perf_counter()
-    clips = [
-        PAD + synth.render(s, synth.voice_for(personas[i % len(personas)], 0.0)) + PAD
-        for i, s in enumerate(chosen)
+    speech = [synth.render(s, VOICE) for s in chosen]
+    rng = np.random.default_rng(args.seed)
+    noises = {"clean": [PAD + pcm + PAD for pcm in speech]}
+    noises[f"{args.snr_db:g} dB"] = [
+        _noisy(PAD + pcm + PAD, pcm, args.snr_db, rng) for pcm in speech
     ]
-    print(f"rendered {len(clips)} sentences in {time.perf_counter() - t0:.1f} s")
+    print(f"rendered {len(chosen)} held-out sentences in {time.perf_counter() - t0:.1f} s")
 
     listen = ListenConfig()
     with tempfile.TemporaryDirectory() as tmp:
-        domain_dir, held_dir = Path(tmp) / "domain", Path(tmp) / "held"
+        domain_dir = Path(tmp) / "domain"
         texts = domain_texts()
+        assert not set(chosen) & set(texts), "a benchmark sentence is in the domain text"
         build_lm(texts, domain_dir)
-        held = set(chosen)
-        build_lm([t for t in texts if t not in held], held_dir)
+        ps = replace(listen, engine="pocketsphinx")
         conditions: list[tuple[str, Recogniser | None]] = [
-            ("pocketsphinx general", build_recogniser(replace(listen, domain_lm=False))),
-            ("pocketsphinx domain", build_recogniser(replace(listen, lm_dir=domain_dir))),
-            ("pocketsphinx domain held out", build_recogniser(replace(listen, lm_dir=held_dir))),
+            ("pocketsphinx general", build_recogniser(replace(ps, domain_lm=False))),
             (
-                "pocketsphinx domain 2nd pass",
-                build_recogniser(replace(listen, lm_dir=domain_dir, second_pass=True)),
+                "pocketsphinx domain",
+                build_recogniser(replace(ps, lm_dir=domain_dir, domain_lm=True)),
             ),
+            ("whisper", build_recogniser(replace(listen, engine="whisper", model=args.whisper))),
         ]
-        if args.whisper is not None:
-            conditions.append(
-                ("whisper", build_recogniser(replace(listen, engine="whisper", model=args.whisper)))
-            )
         if args.vosk is not None:
             conditions.append(
                 ("vosk", build_recogniser(replace(listen, engine="vosk", model=args.vosk)))
@@ -159,37 +177,40 @@ def main() -> int:
             f"{'condition':30} {'WER':>6} {'lat p50':>8} {'lat p95':>8} {'RTF':>6} "
             f"{'finish95':>8} {'dV MAE':>7} {'emo agree':>9}"
         )
-        for name, recogniser in conditions:
+        for base, recogniser in conditions:
             assert recogniser is not None
-            out = run_condition(recogniser, listen, clips)
-            wer = word_error_rate(list(zip(chosen, out["hyps"], strict=True)))
-            mae, agree = affect_cost(chosen, out["hyps"], model)
-            p50, p95 = _percentile(out["latencies"], 50), _percentile(out["latencies"], 95)
-            finish95 = _percentile(out["decodes"], 95)
-            results[name] = {
-                "wer": round(wer, 4),
-                "latency_p50_ms": None if p50 is None else round(1000 * p50, 1),
-                "latency_p95_ms": None if p95 is None else round(1000 * p95, 1),
-                "finish_p95_ms": None if finish95 is None else round(1000 * finish95, 1),
-                "rtf": round(out["rtf"], 4),
-                "valence_mae": round(mae, 4),
-                "emotion_agreement": round(agree, 4),
-            }
-            r = results[name]
-            print(
-                f"{name:30} {wer:6.3f} {r['latency_p50_ms']!s:>8} {r['latency_p95_ms']!s:>8} "
-                f"{out['rtf']:6.3f} {r['finish_p95_ms']!s:>8} {mae:7.3f} {agree:9.3f}"
-            )
-    general = results["pocketsphinx general"]["wer"]
-    held_wer = results["pocketsphinx domain held out"]["wer"]
-    print(
-        f"domain LM vs general: WER {general:.3f} -> {results['pocketsphinx domain']['wer']:.3f} "
-        f"(sentences in the LM's text), {held_wer:.3f} (held out)"
-    )
+            for noise, clips in noises.items():
+                name = f"{base} {noise}"
+                out = run_condition(recogniser, listen, clips)
+                wer = word_error_rate(list(zip(chosen, out["hyps"], strict=True)))
+                mae, agree = affect_cost(chosen, out["hyps"], model)
+                p50, p95 = _percentile(out["latencies"], 50), _percentile(out["latencies"], 95)
+                finish95 = _percentile(out["decodes"], 95)
+                results[name] = {
+                    "wer": round(wer, 4),
+                    "latency_p50_ms": None if p50 is None else round(1000 * p50, 1),
+                    "latency_p95_ms": None if p95 is None else round(1000 * p95, 1),
+                    "finish_p95_ms": None if finish95 is None else round(1000 * finish95, 1),
+                    "rtf": round(out["rtf"], 4),
+                    "valence_mae": round(mae, 4),
+                    "emotion_agreement": round(agree, 4),
+                }
+                r = results[name]
+                print(
+                    f"{name:30} {wer:6.3f} {r['latency_p50_ms']!s:>8} "
+                    f"{r['latency_p95_ms']!s:>8} {out['rtf']:6.3f} {r['finish_p95_ms']!s:>8} "
+                    f"{mae:7.3f} {agree:9.3f}",
+                    flush=True,
+                )
+    longest = max(len(pcm) for pcm in speech) / 32000
     summary = {
         "sentences": len(chosen),
+        "longest_s": round(longest, 2),
         "seed": args.seed,
+        "snr_db": args.snr_db,
+        "voice": f"{VOICE.name} -s {VOICE.rate_wpm}",
         "endpointer_window_s": listen.vad_window_s,
+        "default_engine": listen.engine,
         "conditions": results,
     }
     print(json.dumps(summary, sort_keys=True))

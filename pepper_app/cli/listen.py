@@ -10,9 +10,11 @@ and resampled to 16 kHz) and prints what the `[listen]` engine (or `--engine`)
 heard; with `--json` the last line is {"text", "engine", "seconds", ...}.
 `build-lm` writes a domain language model of the conversation text the project
 ships (the dialogue corpus, the robot's phrase banks, the simulator's utterance
-bank) into DIR; pocketsphinx uses it when `[listen] lm_dir` points there (the
-default is runs/lm, built there on first use when missing: it lowers the word
-error rate: docs/results.md, Speech-to-text).
+bank) into DIR; pocketsphinx uses it with `--lm-dir DIR` or `[listen] domain_lm =
+true` (lm_dir default runs/lm, built there on first use when missing). It lowers
+the word error rate only on the project's own lines and raises it on everyday
+speech, so it is off by default (docs/results.md, Speech-to-text). The default
+engine is Whisper tiny.en (faster-whisper), pocketsphinx the light one.
 """
 
 from __future__ import annotations
@@ -47,7 +49,7 @@ def add_parser(sub: Any) -> None:
     transcribe.add_argument("--engine", choices=ENGINE_CHOICES, help="default: [listen] engine")
     transcribe.add_argument("--model", type=Path, metavar="DIR", help="model directory")
     transcribe.add_argument(
-        "--lm-dir", type=Path, metavar="DIR", help="domain LM directory (default: [listen] lm_dir)"
+        "--lm-dir", type=Path, metavar="DIR", help="pocketsphinx: use the domain LM in DIR"
     )
     transcribe.add_argument(
         "--general", action="store_true", help="pocketsphinx: ignore the domain LM"
@@ -136,6 +138,7 @@ def _transcribe(args: argparse.Namespace) -> int:
         changes["model"] = args.model
     if args.lm_dir is not None:
         changes["lm_dir"] = args.lm_dir
+        changes["domain_lm"] = True
     if args.general:
         changes["domain_lm"] = False
     listen = replace(listen, **changes)

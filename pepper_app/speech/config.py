@@ -12,7 +12,10 @@
              directory instead of the wheel's
     cpu_threads  whisper's CPU threads
     lm_dir   a domain language model built by `pepper-app listen build-lm`; used
-             by pocketsphinx when `domain_lm` is true and the directory holds one
+             by pocketsphinx when `domain_lm` is true and the directory holds one.
+             Off by default: on everyday sentences it was not built from, it makes
+             pocketsphinx worse (held-out WER 0.61 against 0.31 with the general
+             model); it helps only on the project's own lines
 
 Times are seconds of audio. Speech starts and ends where pocketsphinx's
 endpointer says (`vad_window_s`, `vad_ratio` of voiced frames in the window);
@@ -55,7 +58,7 @@ class ListenConfig:
     model: Path | None = None
     cpu_threads: int = 2
     lm_dir: Path = DEFAULT_LM_DIR
-    domain_lm: bool = True
+    domain_lm: bool = False
     language: str = "en"
     vad_window_s: float = 0.3
     vad_ratio: float = 0.9
