@@ -28,11 +28,16 @@ from __future__ import annotations
 
 import argparse
 import sys
-from dataclasses import fields
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, TextIO
 
 from pepper_app.core.errors import UsageError
+
+if TYPE_CHECKING:
+    from pepper_app.session.app_config import AppConfig
+    from pepper_app.session.assembly import LaunchOptions
+    from pepper_app.session.run_request import RunRequest
+    from pepper_app.session.runtime import SessionSummary
 
 BACKENDS = ("sim", "naoqi")
 
@@ -148,6 +153,31 @@ def _check_args(args: argparse.Namespace, backend: str) -> None:
             raise UsageError(f"--{flag} is for the naoqi backend (this run uses {backend})")
 
 
+def _request(args: argparse.Namespace, backend: str) -> RunRequest:
+    from pepper_app.session.run_request import RunRequest
+
+    return RunRequest(
+        backend=backend,
+        tree=args.tree,
+        turns=args.turns,
+        seed=args.seed,
+        user_id=args.participant,
+        realtime=args.realtime,
+        policy=args.policy,
+        remote=args.remote,
+        lm=args.lm,
+        insecure=args.insecure,
+        persona=args.persona,
+        url=args.url,
+        user=args.user,
+        token=args.token,
+        record=args.record,
+        no_record=args.no_record,
+        db=args.db,
+        viewer=args.viewer,
+    )
+
+
 def run(args: argparse.Namespace) -> int:
     """Hold one conversation with the configured backend, tree and policy.
 
@@ -162,109 +192,44 @@ def run(args: argparse.Namespace) -> int:
         PepperAppError: from the libraries it drives; `main` prints it on one line
             and exits with its code.
     """
-    from dataclasses import replace
-
-    from hardware.factory import config_class
     from pepper_app.cli.output import emit_json
     from pepper_app.session.app_config import load_config
-    from pepper_app.session.assembly import NO_RECORD, LaunchOptions, run_session
+    from pepper_app.session.assembly import run_session
+    from pepper_app.session.run_request import prepare_run
+    from pepper_app.session.summary_text import session_text
 
     if args.config is not None and not args.config.is_file():
         raise UsageError(f"--config {args.config}: no such file (expected a TOML file)")
     config = load_config(args.config)
     backend = args.backend or config.backend
     _check_args(args, backend)
-    runtime: dict[str, Any] = {}
-    for flag in ("tree", "turns", "seed"):
-        value = getattr(args, flag)
-        if value is not None:
-            runtime[flag] = value
-    if args.participant is not None:
-        runtime["user_id"] = args.participant
-    if args.realtime:
-        runtime["realtime"] = True
-    config = config.with_runtime(**runtime)
-    policy = config.policy
-    if args.lm is not None:
-        policy = replace(policy, kind="gpt", lm=args.lm, remote=None)
-    elif args.remote is not None:
-        policy = replace(policy, kind="remote", remote=args.remote)
-    elif args.policy is not None:
-        remote = policy.remote if args.policy == "remote" else None
-        policy = replace(policy, kind=args.policy, remote=remote)
-    if args.insecure:
-        config = replace(config, remote=replace(config.remote, insecure=True))
-    policy.validate()
-    config = replace(config, policy=policy)
-
-    overrides: dict[str, Any] = {}
-    robot_fields = {f.name for f in fields(config_class(backend))}
-    if args.seed is not None and "seed" in robot_fields:
-        overrides["seed"] = args.seed
-    for flag in ("persona", "url", "user", "token"):
-        value = getattr(args, flag)
-        if value is not None:
-            overrides[flag] = value
-    options = LaunchOptions(
-        backend=backend,
-        robot_overrides=overrides,
-        record=NO_RECORD if args.no_record else args.record,
-        db=args.db,
-        viewer=args.viewer,
-    )
+    config, options = prepare_run(config, _request(args, backend))
     out = None if args.quiet else sys.stdout
     if args.sessions is not None:
         return _run_many(config, options, args, out)
     summary = run_session(config, options, out=out)
-    mv = "n/a" if summary.mean_valence is None else f"{summary.mean_valence:+.3f}"
-    mr = "n/a" if summary.mean_reward is None else f"{summary.mean_reward:+.3f}"
-    lines = [
-        f"session {summary.session_id} {summary.status} ({summary.end_reason}) after "
-        f"{summary.duration_s:.1f} s session time, {summary.wall_s:.2f} s wall",
-        f"  turns: {summary.turns}   mean valence: {mv}   mean reward: {mr}"
-        + (f"   fallbacks: {summary.fallbacks}" if summary.fallbacks else ""),
-        *(
-            [
-                f"  served policy: {summary.remote['calls']} calls, {summary.remote['failures']}"
-                f" failed, lost {summary.remote['server_losses']}x; learn calls queued"
-                f" {summary.remote['learn_queued']}, replayed {summary.remote['learn_replayed']},"
-                f" dropped {summary.remote['learn_dropped']}"
-            ]
-            if summary.remote
-            else []
-        ),
-        f"  record: {summary.record} (open it with `rerun {summary.record}`)"
-        if summary.record
-        else "  record: none",
-        f"  db: {summary.db} (pepper-app sessions show {summary.session_id} --db {summary.db})",
-    ]
-    sys.stdout.write("\n".join(lines) + "\n")
+    sys.stdout.write(session_text(summary))
     if args.json:
         emit_json(summary.to_dict())
     return summary.exit_code
 
 
-def _run_many(config: Any, options: Any, args: argparse.Namespace, out: Any) -> int:
+def _run_many(
+    config: AppConfig, options: LaunchOptions, args: argparse.Namespace, out: TextIO | None
+) -> int:
     """`--sessions N`: the lobby loop, one summary line per session and a total."""
     from pepper_app.cli.output import emit_json
     from pepper_app.session.lobby import run_sessions
+    from pepper_app.session.summary_text import lobby_session_line, lobby_text
 
-    def line(s: Any) -> None:
-        sys.stdout.write(
-            f"session {s.session_id} {s.status} ({s.end_reason}): {s.turns} turns with "
-            f"{s.user_id}, {s.wall_s:.1f} s wall\n"
-        )
+    def line(s: SessionSummary) -> None:
+        sys.stdout.write(lobby_session_line(s))
         sys.stdout.flush()
 
     lobby = run_sessions(config, options, args.sessions, out=out, on_session=line)
-    totals = lobby.to_dict()
-    sys.stdout.write(
-        f"{totals['sessions']} sessions, {totals['turns']} turns, "
-        + ", ".join(f"{k} {v}" for k, v in sorted(totals["statuses"].items()))
-        + f"; {lobby.wall_s:.1f} s wall; db: {options.db or config.output.db or 'runs/'}\n"
-    )
+    sys.stdout.write(lobby_text(lobby, str(options.db or config.output.db or "runs/")))
     if lobby.interrupted:
         sys.stderr.write("pepper-app run: interrupted\n")
     if args.json:
-        emit_json(totals)
+        emit_json(lobby.to_dict())
     return lobby.exit_code
