@@ -59,6 +59,16 @@ def add_parser(sub: Any) -> None:
     models.set_defaults(handler=run)
 
 
+def _write(flag: str, path: Path, text: str) -> None:
+    from pepper_app.core.errors import UsageError
+
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(text, encoding="utf-8")
+    except OSError as exc:
+        raise UsageError(f"{flag} {path}: cannot write ({exc.strerror})") from exc
+
+
 def run(args: argparse.Namespace) -> int:
     """List, check and show the trees, or describe the leaves, by sub-verb.
 
@@ -73,86 +83,60 @@ def run(args: argparse.Namespace) -> int:
         PepperAppError: from the libraries it drives; `main` prints it on one line
             and exits with its code.
     """
+    verbs = {"list": _list, "leaves": _leaves, "models": _models, "show": _show}
+    return verbs[args.tree_verb](args)
+
+
+def _list(args: argparse.Namespace) -> int:
     from pepper_app.cli.output import emit_json
     from trees import TREES_DIR, tree_names
 
-    if args.tree_verb == "list":
-        names = tree_names()
-        for name in names:
-            sys.stdout.write(f"{name}\t{TREES_DIR / (name + '.xml')}\n")
-        if args.json:
-            emit_json({"trees": names, "dir": str(TREES_DIR)})
-        return 0
+    names = tree_names()
+    for name in names:
+        sys.stdout.write(f"{name}\t{TREES_DIR / (name + '.xml')}\n")
+    if args.json:
+        emit_json({"trees": names, "dir": str(TREES_DIR)})
+    return 0
 
-    import py_trees
 
-    from pepper_app.bt.loader import leaf_attributes, load_tree, port_keys
-    from pepper_app.core.errors import UsageError
+def _leaves(args: argparse.Namespace) -> int:
+    from pepper_app.bt.leaf_catalogue import catalogue_text, leaf_catalogue
+    from pepper_app.cli.output import emit_json
 
-    if args.tree_verb == "models":
-        return _models(args)
+    catalogue = leaf_catalogue()
+    sys.stdout.write(catalogue_text(catalogue))
+    if args.json:
+        emit_json({"leaves": {tag: entry.attributes for tag, entry in catalogue.items()}})
+    return 0
 
-    if args.tree_verb == "leaves":
-        from behaviours.registry import REGISTRY
 
-        described = {tag: leaf_attributes(cls) for tag, cls in REGISTRY.items()}
-        for tag, cls in REGISTRY.items():
-            doc = (sys.modules[cls.__module__].__doc__ or "").strip().splitlines()
-            sys.stdout.write(f"<{tag}>  {doc[0] if doc else ''}\n")
-            for kind, items in described[tag].items():
-                if items:
-                    sys.stdout.write(f"    {kind:<11} " + "; ".join(items) + "\n")
-        if args.json:
-            emit_json({"leaves": described})
-        return 0
+def _show(args: argparse.Namespace) -> int:
+    from pepper_app.bt.tree_view import view_tree
+    from pepper_app.cli.output import emit_json
 
-    py_trees.blackboard.Blackboard.clear()
-    loaded = load_tree(args.tree)
-    nodes = list(loaded.root.iterate())
-    sys.stdout.write(f"{loaded.tree_id} ({loaded.path}), {len(nodes)} nodes\n")
-    sys.stdout.write(py_trees.display.unicode_tree(loaded.root) + "\n")
+    view = view_tree(args.tree)
+    sys.stdout.write(view.header() + "\n")
+    sys.stdout.write(view.drawing() + "\n")
     if args.ports:
-        for node, port, key in port_keys(loaded.root):
-            sys.stdout.write(f"  {node}.{port} -> {key}\n")
+        sys.stdout.write("".join(line + "\n" for line in view.port_lines()))
     if args.dot is not None:
-        graph = py_trees.display.dot_tree(loaded.root)
-        try:
-            args.dot.parent.mkdir(parents=True, exist_ok=True)
-            args.dot.write_text(graph.to_string(), encoding="utf-8")
-        except OSError as exc:
-            raise UsageError(f"--dot {args.dot}: cannot write ({exc.strerror})") from exc
+        _write("--dot", args.dot, view.dot())
         sys.stdout.write(f"wrote {args.dot}\n")
     if args.json:
-        emit_json(
-            {
-                "tree": loaded.name,
-                "id": loaded.tree_id,
-                "path": str(loaded.path),
-                "nodes": len(nodes),
-                "dot": None if args.dot is None else str(args.dot),
-                "ports": {f"{n}.{p}": k for n, p, k in port_keys(loaded.root)},
-            }
-        )
+        emit_json(view.to_dict(args.dot))
     return 0
 
 
 def _models(args: argparse.Namespace) -> int:
     from behaviours.registry import REGISTRY
-    from pepper_app.bt.btcpp import nodes_model
-    from pepper_app.bt.loader import leaf_parameters, type_name
+    from pepper_app.bt.leaf_catalogue import leaves_nodes_model
     from pepper_app.cli.output import emit_json
-    from pepper_app.core.errors import UsageError
 
-    params = {tag: leaf_parameters(cls) for tag, cls in REGISTRY.items()}
-    text = nodes_model(REGISTRY, params, type_name)
+    text = leaves_nodes_model(REGISTRY)
     if args.out is None:
         sys.stdout.write(text)
     else:
-        try:
-            args.out.parent.mkdir(parents=True, exist_ok=True)
-            args.out.write_text(text, encoding="utf-8")
-        except OSError as exc:
-            raise UsageError(f"--out {args.out}: cannot write ({exc.strerror})") from exc
+        _write("--out", args.out, text)
         sys.stdout.write(f"wrote {args.out}: {len(REGISTRY)} leaves\n")
     if args.json:
         emit_json({"leaves": len(REGISTRY), "out": None if args.out is None else str(args.out)})
