@@ -20,7 +20,7 @@ import io
 import sys
 from typing import Any
 
-from pepper_app.cli.policy_respond import add_policy_arguments, is_text
+from pepper_app.cli.policy_respond import add_policy_arguments
 from pepper_app.core.errors import UsageError
 
 
@@ -48,6 +48,8 @@ def _read(prompt: str) -> str | None:
     encoding) is refused with `NOT_TEXT` on stdout and the next line is read, so
     the policy's tokenizers only ever see text.
     """
+    from pepper_app.policy.utterance_lines import is_text
+
     while True:
         try:
             line = input(prompt)

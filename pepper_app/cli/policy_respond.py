@@ -63,26 +63,22 @@ def add_parser(sub: Any) -> None:
 
 
 def _model_lm(model: Path) -> str:
-    if (model / "checkpoint.json").is_file():
-        from pepper_app.policy.checkpoint import POLICY_DIR
+    from pepper_app.policy.checkpoint import model_lm_dir
 
-        return str(model / POLICY_DIR)
-    if (model / "config.json").is_file():
-        return str(model)
-    raise UsageError(
-        f"--model {model}: neither a `policy train` output (checkpoint.json) "
-        "nor a model directory (config.json)"
-    )
+    lm = model_lm_dir(model)
+    if lm is None:
+        raise UsageError(
+            f"--model {model}: neither a `policy train` output (checkpoint.json) "
+            "nor a model directory (config.json)"
+        )
+    return lm
 
 
 def build_responder(args: argparse.Namespace, *, keep_history: bool) -> Responder:
     """The policy the arguments name, with the text model reading affect and topics."""
     from dataclasses import replace
 
-    from pepper_app.affect.text import TextAffectModel
-    from pepper_app.policy.coherence import embed
-    from pepper_app.policy.factory import build_policy
-    from pepper_app.policy.responder import Responder, text_affect_reader, topic_guesser
+    from pepper_app.policy.responder import make_responder
     from pepper_app.session.app_config import load_config
 
     if args.config is not None and not args.config.is_file():
@@ -98,64 +94,7 @@ def build_responder(args: argparse.Namespace, *, keep_history: bool) -> Responde
     if args.candidates is not None:
         policy_config = replace(policy_config, candidates=args.candidates)
     policy_config.validate()
-    text_model = TextAffectModel.load_default()
-    policy = build_policy(policy_config, seed=args.seed, user_id="cli", text_model=text_model)
-    return Responder(
-        policy,
-        read_affect=text_affect_reader(text_model) if policy_config.kind == "gpt" else None,
-        guess_topic=topic_guesser(embed),
-        keep_history=keep_history,
-    )
-
-
-def parse_line(line: str, number: int) -> tuple[str | None, str]:
-    """(topic or None, utterance) of one input line `topic<TAB>utterance` or `utterance`.
-
-    Raises:
-        DataError: the topic is not one of TOPICS.
-    """
-    from pepper_app.policy.vocabulary import TOPICS
-
-    if "\t" not in line:
-        return None, line.strip()
-    topic, text = line.split("\t", 1)
-    topic = topic.strip()
-    if topic not in TOPICS:
-        raise DataError(
-            f"input line {number}: topic {topic!r} is not one of {', '.join(TOPICS)} "
-            "(expected 'topic<TAB>utterance' or just the utterance)"
-        )
-    return topic, text.strip()
-
-
-def utf8_lines(data: bytes, where: str) -> list[str]:
-    """`data` decoded as UTF-8 and split into lines.
-
-    Args:
-        data: the bytes of a file or of stdin.
-        where: what a `DataError` names (`stdin`, `--input FILE`).
-
-    Raises:
-        DataError: a byte that is not UTF-8, named with its line, so that no
-            undecodable text reaches the tokenizers (which reject surrogates).
-    """
-    try:
-        return data.decode("utf-8").splitlines()
-    except UnicodeDecodeError as exc:
-        line = data.count(b"\n", 0, exc.start) + 1
-        raise DataError(
-            f"{where}: line {line}: byte {data[exc.start]:#04x} is not UTF-8: "
-            "expected UTF-8 text, one utterance a line"
-        ) from None
-
-
-def is_text(line: str) -> bool:
-    """Whether `line` is text: it has no lone surrogate (a byte the decoder could not read)."""
-    try:
-        line.encode("utf-8")
-    except UnicodeEncodeError:
-        return False
-    return True
+    return make_responder(policy_config, seed=args.seed, keep_history=keep_history)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -175,7 +114,8 @@ def run(args: argparse.Namespace) -> int:
             and exits with its code.
     """
     from pepper_app.cli.output import emit_json
-    from pepper_app.policy.quality import percentile
+    from pepper_app.policy.responder import ReplyTally
+    from pepper_app.policy.utterance_lines import utterances
 
     if args.input is not None and not args.input.is_file():
         raise UsageError(f"--input {args.input}: no such file (expected one utterance a line)")
@@ -184,7 +124,7 @@ def run(args: argparse.Namespace) -> int:
             data = args.input.read_bytes()
         except OSError as exc:
             raise DataError(f"--input {args.input}: cannot read it ({exc})") from exc
-        raw = utf8_lines(data, f"--input {args.input}")
+        lines = utterances(data, f"--input {args.input}")
     else:
         buffer = getattr(sys.stdin, "buffer", None)
         # A text stream without bytes underneath: its lone surrogates (undecodable
@@ -194,31 +134,14 @@ def run(args: argparse.Namespace) -> int:
             if buffer is not None
             else sys.stdin.read().encode("utf-8", "surrogatepass")
         )
-        raw = utf8_lines(data, "stdin")
-    lines = [(parse_line(text, n), n) for n, text in enumerate(raw, 1) if text.strip()]
-    if not lines:
-        raise DataError("no utterances to answer: expected one utterance a line")
+        lines = utterances(data, "stdin")
     responder = build_responder(args, keep_history=False)
-    latencies: list[float] = []
-    rejected = 0
-    sources: dict[str, int] = {}
-    for (topic, text), _ in lines:
+    tally = ReplyTally()
+    for topic, text in lines:
         reply = responder.answer(text, topic)
-        latencies.append(reply.latency_ms)
-        rejected += len(reply.rejected)
-        kind = reply.source.split("(", 1)[0]
-        sources[kind] = sources.get(kind, 0) + 1
+        tally.add(reply)
         sys.stdout.write(json.dumps(reply.to_json(), ensure_ascii=False) + "\n")
         sys.stdout.flush()
     if args.json:
-        emit_json(
-            {
-                "policy": responder.policy.name,
-                "answered": len(latencies),
-                "latency_p50_ms": round(percentile(latencies, 50), 2),
-                "latency_p95_ms": round(percentile(latencies, 95), 2),
-                "safety_rejections": rejected,
-                "sources": sources,
-            }
-        )
+        emit_json({"policy": responder.policy.name, **tally.to_dict()})
     return 0

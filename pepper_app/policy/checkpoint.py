@@ -127,3 +127,17 @@ def read_checkpoint(path: Path) -> Checkpoint:
 def restore(trainer: PPOTrainer, checkpoint: Checkpoint) -> None:
     """Load the value head, optimiser, KL and RNG state into a trainer built on its policy."""
     trainer.load_state_dict(checkpoint.state)
+
+
+def model_lm_dir(model: Path) -> str | None:
+    """The language model directory of `model`: a `policy train` output or a model directory.
+
+    Returns:
+        The policy directory inside a training output (it has checkpoint.json), the
+        directory itself where it holds a model (config.json), else None.
+    """
+    if (model / "checkpoint.json").is_file():
+        return str(model / POLICY_DIR)
+    if (model / "config.json").is_file():
+        return str(model)
+    return None

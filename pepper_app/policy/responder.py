@@ -14,7 +14,7 @@ from __future__ import annotations
 import json
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -23,12 +23,14 @@ from pepper_app.core.affect_types import FusedAffect
 from pepper_app.core.dialogue import DialogueTurn, PolicyContext
 from pepper_app.policy.base import Policy
 from pepper_app.policy.prompting import emotion_tag
+from pepper_app.policy.quality import percentile
 from pepper_app.policy.rules import RulePolicy
 from pepper_app.policy.safety import SafetyFilter, choose_safe
 from pepper_app.policy.vocabulary import TOPICS
 
 if TYPE_CHECKING:
     from pepper_app.affect.text import TextAffectModel
+    from pepper_app.policy.config import PolicyConfig
 
 AffectReader = Callable[[str, Sequence[str]], FusedAffect | None]
 TopicGuesser = Callable[[str], str]
@@ -180,3 +182,52 @@ class Responder:
             latency_ms=latency_ms,
             rejected=choice.rejected,
         )
+
+
+def make_responder(config: PolicyConfig, *, seed: int, keep_history: bool) -> Responder:
+    """The policy `config` names, answering as a `Responder` for the user "cli".
+
+    The default text model reads the person's affect from their words (for the GPT
+    policy; the rules ignore it) and MiniLM similarity guesses a missing topic.
+
+    Raises:
+        PepperAppError: the policy or the text model cannot load.
+    """
+    from pepper_app.affect.text import TextAffectModel
+    from pepper_app.policy.coherence import embed
+    from pepper_app.policy.factory import build_policy
+
+    text_model = TextAffectModel.load_default()
+    policy = build_policy(config, seed=seed, user_id="cli", text_model=text_model)
+    return Responder(
+        policy,
+        read_affect=text_affect_reader(text_model) if config.kind == "gpt" else None,
+        guess_topic=topic_guesser(embed),
+        keep_history=keep_history,
+    )
+
+
+@dataclass
+class ReplyTally:
+    """What a run of replies came to: latencies, safety rejections, answers by source."""
+
+    latencies: list[float] = field(default_factory=list)
+    rejected: int = 0
+    sources: dict[str, int] = field(default_factory=dict)
+
+    def add(self, reply: Reply) -> None:
+        """Count one reply (its source without the parenthesised detail)."""
+        self.latencies.append(reply.latency_ms)
+        self.rejected += len(reply.rejected)
+        kind = reply.source.split("(", 1)[0]
+        self.sources[kind] = self.sources.get(kind, 0) + 1
+
+    def to_dict(self) -> dict[str, Any]:
+        """Replies answered, latency p50/p95 in ms, safety rejections, sources."""
+        return {
+            "answered": len(self.latencies),
+            "latency_p50_ms": round(percentile(self.latencies, 50), 2),
+            "latency_p95_ms": round(percentile(self.latencies, 95), 2),
+            "safety_rejections": self.rejected,
+            "sources": self.sources,
+        }
