@@ -24,15 +24,11 @@ robots.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from pepper_app.core.errors import UsageError
-
-if TYPE_CHECKING:
-    from pepper_app.serve.certs import Usage
 
 
 def _names(text: str) -> list[str]:
@@ -94,8 +90,8 @@ def run(args: argparse.Namespace) -> int:
             and exits with its code.
     """
     from pepper_app.cli.output import emit_json
-    from pepper_app.serve.acl import fleet_acl
-    from pepper_app.serve.certs import DEFAULT_HOSTS, check_host, ensure_ca, issue
+    from pepper_app.serve.acl import write_fleet_acl
+    from pepper_app.serve.certs import DEFAULT_HOSTS, issue_fleet
 
     names = [*args.robots, *args.servers, *args.names]
     if not names:
@@ -104,34 +100,19 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"a name is given twice: {', '.join(names)}")
     if not 1 <= args.days <= 3650:
         raise UsageError(f"--days {args.days}: expected 1..3650")
-    hosts = tuple(args.host) if args.host else DEFAULT_HOSTS
-    for host in hosts:
-        check_host(host)  # before anything is written
-    ca = ensure_ca(args.out)
-    usages: list[tuple[str, Usage]] = [
-        *((name, "client") for name in args.robots),
-        *((name, "both") for name in args.servers),
-        *((name, "server") for name in args.names),
-    ]
-    issued = [
-        issue(
-            args.out,
-            name,
-            usage=usage,
-            hosts=None if usage == "client" else hosts,
-            days=args.days,
-            ca=ca,
-        )
-        for name, usage in usages
-    ]
+    ca, issued = issue_fleet(
+        args.out,
+        robots=args.robots,
+        servers=args.servers,
+        names=args.names,
+        hosts=tuple(args.host) if args.host else DEFAULT_HOSTS,
+        days=args.days,
+    )
     for item in issued:
         sys.stdout.write(f"{item.name}: {item.cert} {item.key}\n")
     sys.stdout.write(f"CA: {ca.cert} (keep {ca.key} off the robots)\n")
     if args.acl is not None:
-        servers = {s: s.removesuffix("-server") for s in args.servers}
-        args.acl.write_text(
-            json.dumps(fleet_acl(args.robots, servers), indent=2) + "\n", encoding="utf-8"
-        )
+        write_fleet_acl(args.acl, args.robots, args.servers)
         sys.stdout.write(f"ACL: {args.acl}\n")
     if args.json:
         emit_json(

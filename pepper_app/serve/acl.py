@@ -12,6 +12,7 @@ send is an ingress rule, what it may receive an egress one.
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Any
 
@@ -130,3 +131,13 @@ def _rule(
         "permission": "allow",
         "key_exprs": key_exprs,
     }
+
+
+def write_fleet_acl(path: Path, robots: list[str], servers: list[str]) -> None:
+    """Write `fleet_acl` of `robots` and `servers` to `path` as indented JSON.
+
+    A server name ending in `-server` serves the service before it
+    (`policy-server` serves `pepper/policy/**`); any other serves its own name.
+    """
+    services = {s: s.removesuffix("-server") for s in servers}
+    path.write_text(json.dumps(fleet_acl(robots, services), indent=2) + "\n", encoding="utf-8")

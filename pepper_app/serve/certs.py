@@ -205,3 +205,44 @@ def issue(
     _write_key(key_path, key)
     cert_path.write_bytes(cert.public_bytes(serialization.Encoding.PEM))
     return Issued(name, cert_path, key_path)
+
+
+def issue_fleet(
+    out: Path,
+    *,
+    robots: list[str],
+    servers: list[str],
+    names: list[str],
+    hosts: tuple[str, ...] = DEFAULT_HOSTS,
+    days: int = 825,
+) -> tuple[Issued, list[Issued]]:
+    """The lab CA in `out` (made once, then reused) and a certificate for each name.
+
+    Args:
+        out: the certificate directory.
+        robots: robot ids, each given a client-only certificate with no host names.
+        servers: model server names, each given a server-and-client certificate.
+        names: listeners such as the router, each given a server-only certificate.
+        hosts: the subjectAltNames of the server and listener certificates.
+        days: the certificates' validity.
+
+    Returns:
+        (the CA, the issued certificates in the order robots, servers, names).
+
+    Raises:
+        ConfigError: a host that is no IP address or DNS name (checked before
+            anything is written), or a name that cannot be a certificate's.
+    """
+    for host in hosts:
+        check_host(host)  # before anything is written
+    ca = ensure_ca(out)
+    usages: list[tuple[str, Usage]] = [
+        *((name, "client") for name in robots),
+        *((name, "both") for name in servers),
+        *((name, "server") for name in names),
+    ]
+    issued = [
+        issue(out, name, usage=usage, hosts=None if usage == "client" else hosts, days=days, ca=ca)
+        for name, usage in usages
+    ]
+    return ca, issued
