@@ -34,7 +34,7 @@ from hardware.naoqi_emulator.directory import ServiceDirectory
 from hardware.naoqi_emulator.faults import Faults
 from hardware.naoqi_emulator.people import People
 from hardware.naoqi_emulator.services import ANNOTATION, speech_seconds
-from hardware.naoqi_emulator.voice import ROBOT_VOICE, Microphone
+from hardware.naoqi_emulator.voice import ROBOT_VOICE, Microphone, check_snr_db
 from pepper_app.speech.synth import Voice
 
 ROBOT_PAGES_HOST = "198.18.0.1"
@@ -92,8 +92,15 @@ class NaoqiEmulator:
         backing: Backing | None = None,
         qi_log_level: QiLogLevel = "silent",
         perception_startup_s: float = 0.0,
+        room_noise_snr_db: float | None = None,
+        noise_seed: int = 0,
     ) -> None:
         """A fake robot to `start` on `listen`.
+
+        `room_noise_snr_db`: the microphone's room noise, seeded by `noise_seed`, at
+        this SNR below the person's speech (white noise against each utterance's mean
+        power, kept through the silences; see `voice`); None: a faint white hiss.
+        Settable later as the attribute `room_noise_snr_db`.
 
         `perception_startup_s`: after each start (a restart included), how long the
         people perception reports nobody (emulated seconds, divided by `speed`, as
@@ -101,12 +108,14 @@ class NaoqiEmulator:
         people perception runs. 0: it reports from the start.
 
         Raises:
-            ValueError: `speed` not > 0 or `perception_startup_s` not >= 0.
+            ValueError: `speed` not > 0, `perception_startup_s` not >= 0, or
+                `room_noise_snr_db` not a finite number in [-20, 80].
         """
         if speed <= 0:
             raise ValueError(f"speed must be positive, got {speed}")
         if not perception_startup_s >= 0:
             raise ValueError(f"perception_startup_s must be >= 0, got {perception_startup_s}")
+        check_snr_db(room_noise_snr_db)
         self.qi: ModuleType = import_qi(qi_log_level)
         self._listen = listen
         self.omit = frozenset(omit)
@@ -118,7 +127,7 @@ class NaoqiEmulator:
         self._url: str | None = None
         self._calls: list[CallRecord] = []
         self._speeches: list[_Speech] = []
-        self.microphone = Microphone()
+        self.microphone = Microphone(seed=noise_seed, snr_db=room_noise_snr_db)
         self._backing = backing
         self._notifier: ThreadPoolExecutor | None = None
         self._said_listeners: list[Callable[[str], None]] = []
@@ -154,6 +163,19 @@ class NaoqiEmulator:
         self.faults = Faults(self)
         self.people = People(self)
         self.audio = RemoteAudio(self)
+
+    @property
+    def room_noise_snr_db(self) -> float | None:
+        """The room noise's SNR below the person's speech in dB (None: a faint hiss).
+
+        Setting it takes effect on the next frame; ValueError for NaN, inf or a value
+        outside [-20, 80].
+        """
+        return self.microphone.snr_db
+
+    @room_noise_snr_db.setter
+    def room_noise_snr_db(self, value: float | None) -> None:
+        self.microphone.snr_db = value
 
     # -- lifecycle ---------------------------------------------------------
 

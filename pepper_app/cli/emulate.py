@@ -11,6 +11,8 @@ a whole session on a laptop:
 `--perception-startup` is how long after it starts (and after every restart)
 the robot's people perception reports nobody, as a real robot's does while
 it starts: emulated seconds, divided by `--speed` like every emulated time.
+`--room-noise-snr-db DB` mixes seeded white room noise into the microphone, DB
+below the person's speech power over each utterance (and through the silences).
 """
 
 from __future__ import annotations
@@ -48,6 +50,15 @@ def add_parser(sub: Any) -> None:
         f"(>= 0, divided by --speed; default {PERCEPTION_STARTUP_S:g})",
     )
     parser.add_argument(
+        "--room-noise-snr-db",
+        type=float,
+        default=None,
+        metavar="DB",
+        help="room noise (seeded white) this many dB below the person's speech, -20..80 "
+        "(default: a faint hiss)",
+    )
+    parser.add_argument("--noise-seed", type=int, default=0, help="the room noise's seed")
+    parser.add_argument(
         "--no-sim", action="store_true", help="serve the services with nobody in the room"
     )
     parser.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
@@ -72,6 +83,12 @@ def _check(args: argparse.Namespace) -> None:
         raise UsageError(
             f"--perception-startup {args.perception_startup}: expected a number of seconds >= 0"
         )
+    from hardware.naoqi_emulator.voice import check_snr_db
+
+    try:
+        check_snr_db(args.room_noise_snr_db)
+    except ValueError as exc:
+        raise UsageError(f"--room-noise-snr-db: {exc}") from None
     if args.duration is not None and not args.duration > 0:
         raise UsageError(f"--duration {args.duration}: expected a number of seconds > 0")
 
@@ -87,7 +104,7 @@ def run(args: argparse.Namespace) -> int:
 
     Raises:
         UsageError: a malformed `--listen` address, `--speed` or `--duration` <= 0,
-            `--perception-startup` < 0.
+            `--perception-startup` < 0, `--room-noise-snr-db` not finite in [-20, 80].
         PepperAppError: from the libraries it drives; `main` prints it on one line
             and exits with its code.
     """
@@ -103,6 +120,8 @@ def run(args: argparse.Namespace) -> int:
         speed=args.speed,
         backing=backing,
         perception_startup_s=args.perception_startup,
+        room_noise_snr_db=args.room_noise_snr_db,
+        noise_seed=args.noise_seed,
     )
     try:
         emulator.start()
