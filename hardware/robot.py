@@ -150,6 +150,15 @@ class Robot(ABC):
     def poll_events(self) -> list[RobotEvent]:
         """Return (and forget) the events produced since the last poll, oldest first."""
 
+    def input_faults(self) -> dict[str, int]:
+        """How much of the robot's input was malformed and left out, by kind, so far.
+
+        The session summary copies it (`SessionSummary.input_faults`); the first
+        of each kind is also said once as an `InputFault` event. A backend whose
+        input cannot be malformed keeps this default: nothing to count.
+        """
+        return {}
+
     def world_snapshot(self) -> WorldSnapshot | None:
         """The room as the backend knows it (None where it knows none, e.g. a real robot)."""
         return None

@@ -9,7 +9,8 @@ Frames go into a bounded queue that drops the oldest when the consumer lags.
 
 The sink runs on libqi's threads and never raises back into them: a buffer that
 is not what was asked for (not one channel of 16-bit samples, or a length that
-disagrees with its sample count) is dropped and counted in `FrameQueue.bad`.
+disagrees with its sample count) is dropped and counted in `FrameQueue.bad`
+(`FrameQueue.first_bad` describes the first).
 While the robot hears itself (`muted()` true) frames are counted in
 `FrameQueue.muted` and left out, and one `GAP` marks where the stream broke.
 """
@@ -38,6 +39,8 @@ class FrameQueue:
         self.received = 0
         self.dropped = 0
         self.bad = 0
+        self.first_bad = ""
+        """What the first malformed frame was ("" until one came)."""
         self.muted = 0
 
     def put(self, frame: bytes) -> None:
@@ -81,6 +84,10 @@ class RemoteAudioSink:
             pcm = b""
         with self._lock:
             if channels != 1 or samples <= 0 or len(pcm) != 2 * samples:
+                if not self._queue.bad:
+                    self._queue.first_bad = (
+                        f"the first: {channels} channel(s), {samples} samples in {len(pcm)} bytes"
+                    )
                 self._queue.bad += 1
                 return
             if self._muted():

@@ -178,6 +178,10 @@ class NaoqiRobot(Robot):
             self._events.clear()
         return events
 
+    def input_faults(self) -> dict[str, int]:
+        """Malformed remote-audio frames dropped so far (`FrameQueue.bad`)."""
+        return {"bad_audio_frames": self.frames.bad}
+
     # -- connection --------------------------------------------------------
 
     def connect(self, timeout_s: float = 5.0) -> None:

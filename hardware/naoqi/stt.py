@@ -17,10 +17,11 @@ utterance's `VoiceObservation` (prosody of the same audio) for voice affect.
 Frames arrive at `[robot.naoqi] audio_sample_rate` (16 or 48 kHz) and are
 brought to the 16 kHz every engine takes (`Downsampler`, stateful across frames)
 before the stream sees them. Malformed frames (the sink drops and counts them
-in `FrameQueue.bad`) are warned about once; when `ALL_BAD_FRAMES` of them have
-arrived and not one good frame, `failure` says so and the robot raises it as a
-RobotError from `poll_events` (a deaf robot ends the session, it does not wait
-forever for a person it cannot hear).
+in `FrameQueue.bad`) are warned about once, in the log and as one `InputFault`
+event (the robot's `input_faults()` counts them for the session summary); when
+`ALL_BAD_FRAMES` of them have arrived and not one good frame, `failure` says
+so and the robot raises it as a RobotError from `poll_events` (a deaf robot
+ends the session, it does not wait forever for a person it cannot hear).
 """
 
 from __future__ import annotations
@@ -36,13 +37,17 @@ import numpy as np
 from hardware.naoqi.audio import GAP, FrameQueue
 from pepper_app.affect.voice import prosody
 from pepper_app.core.clock import Clock
-from pepper_app.core.events import Heard, HeardPartial, RobotEvent
+from pepper_app.core.events import Heard, HeardPartial, InputFault, RobotEvent
 from pepper_app.speech.config import ListenConfig
 from pepper_app.speech.stream import Event, Final, Partial, StreamListener
 from pepper_app.speech.types import SAMPLE_RATE
 from pepper_app.speech.wav import Downsampler
 
 log = logging.getLogger(__name__)
+
+AUDIO_SOURCE = "ALAudioDevice"
+BAD_FRAMES = "malformed audio frames"
+"""The `InputFault` said at the first malformed frame (its `source` and `fault`)."""
 
 ALL_BAD_FRAMES = 12
 """Malformed frames (about 2 s of the robot's 170 ms buffers) with no good one: deaf."""
@@ -160,6 +165,9 @@ class Hearing:
                 "remote audio: malformed frames from ALAudioDevice dropped (not one channel of "
                 "16-bit samples, or a length that disagrees with the sample count); the count "
                 "is in robot.frames.bad"
+            )
+            self._push(
+                InputFault(self._clock.now(), AUDIO_SOURCE, BAD_FRAMES, self.frames.first_bad)
             )
         good = self.frames.received + self.frames.muted
         if self.failure is None and bad >= ALL_BAD_FRAMES and good == 0:

@@ -13,6 +13,11 @@ A subscription outlives its client: when a client's session goes away without
 unsubscribing (it lost the link to a hung robot), its name stays subscribed
 and a second `subscribe` of that name fails until it is unsubscribed, so a
 client that comes back must unsubscribe its stale name first.
+
+`malform(count, every)` makes the robot send malformed buffers, as a misconfigured
+ALAudioDevice would: every `every`-th frame (the others good) declares one sample
+more than its buffer holds, until `count` of them have gone out (counted in
+`malformed_sent`).
 """
 
 from __future__ import annotations
@@ -44,6 +49,35 @@ class RemoteAudio:
     def __init__(self, core: EmulatorCore) -> None:
         self.core = core
         self._streams: dict[str, threading.Event] = {}
+        self._malform_left = 0
+        self._malform_every = 1
+        self._since_malformed = 0
+        self.malformed_sent = 0
+        """Malformed frames sent so far (to any client)."""
+
+    def malform(self, count: int, every: int = 1) -> None:
+        """Send the next `count` malformed frames, one in every `every` (the rest good).
+
+        A malformed frame declares one sample more than its buffer holds (its
+        length disagrees with its sample count).
+        """
+        if count < 0 or every < 1:
+            raise ValueError(f"malform({count}, every={every}): expected count >= 0, every >= 1")
+        with self.core.lock:
+            self._malform_left, self._malform_every, self._since_malformed = count, every, 0
+
+    def _malformed_now(self) -> bool:
+        """Whether the frame going out now is to be malformed (and count it)."""
+        with self.core.lock:
+            if not self._malform_left:
+                return False
+            self._since_malformed += 1
+            if self._since_malformed < self._malform_every:
+                return False
+            self._since_malformed = 0
+            self._malform_left -= 1
+            self.malformed_sent += 1
+            return True
 
     def start_audio(self, name: str) -> None:
         """Call `name.processRemote` with 170 ms int16 buffers until unsubscribed.
@@ -108,8 +142,9 @@ class RemoteAudio:
 
                 wave = resample_poly(np.frombuffer(pcm, "<i2"), rate // g, SAMPLE_RATE // g)
                 pcm = np.clip(wave, -32768, 32767).astype("<i2").tobytes()
+            declared = len(pcm) // 2 + (1 if self._malformed_now() else 0)
             try:
-                sink.processRemote(1, len(pcm) // 2, [int(now), int((now % 1) * 1e6)], pcm)
+                sink.processRemote(1, declared, [int(now), int((now % 1) * 1e6)], pcm)
             except RuntimeError as exc:
                 log.info("audio client %s gone (its subscription stays): %s", name, exc)
                 return

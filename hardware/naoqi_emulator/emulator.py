@@ -461,6 +461,10 @@ class NaoqiEmulator:
         """Whether some client streams the microphone (ALAudioDevice subscribed)."""
         return self.audio.audio_clients()
 
+    def malform_audio(self, count: int, every: int = 1) -> None:
+        """Send `count` malformed audio frames, one in every `every` (`RemoteAudio.malform`)."""
+        self.audio.malform(count, every)
+
     # -- the people (the `people` component) -------------------------------
 
     @property

@@ -122,6 +122,23 @@ class PerceptionChanged:
     reason: str = ""
 
 
+@dataclass(frozen=True)
+class InputFault:
+    """Some of the robot's input is malformed and left out: said once, counted on.
+
+    A backend sends one per `source` and `fault` in a session, at the first
+    malformed item (`detail` describes it); how many there were in all is in
+    `hardware.robot.Robot.input_faults`, which the session summary copies. A
+    source whose every item is malformed ends the session with a RobotError
+    instead.
+    """
+
+    t: float
+    source: str
+    fault: str
+    detail: str = ""
+
+
 RobotEvent = (
     PersonArrived
     | PersonLeft
@@ -133,6 +150,7 @@ RobotEvent = (
     | RobotAffect
     | ConnectionChanged
     | PerceptionChanged
+    | InputFault
     | FaceObservation
     | BodyObservation
     | VoiceObservation
@@ -151,6 +169,7 @@ EVENT_TYPES: dict[str, type] = {
         RobotAffect,
         ConnectionChanged,
         PerceptionChanged,
+        InputFault,
         FaceObservation,
         BodyObservation,
         VoiceObservation,

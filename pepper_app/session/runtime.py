@@ -24,7 +24,7 @@ import logging
 import math
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from operator import attrgetter
 from pathlib import Path
 from statistics import fmean
@@ -50,6 +50,7 @@ from pepper_app.core.conversation import (
 from pepper_app.core.events import (
     ConnectionChanged,
     HeardPartial,
+    InputFault,
     PerceptionChanged,
     PersonArrived,
     PersonLeft,
@@ -119,6 +120,9 @@ class SessionSummary:
     wall_s: float = 0.0
     # A served policy's counts (pepper_app.remote.client.RemotePolicy.remote_stats).
     remote: dict[str, int] | None = None
+    input_faults: dict[str, int] = field(default_factory=dict)
+    """The robot's malformed input left out, by kind (`Robot.input_faults`), e.g.
+    {"bad_audio_frames": 3} on NAOqi; {} where the backend counts none."""
 
     @property
     def exit_code(self) -> int:
@@ -196,6 +200,7 @@ class Runtime:
         self._pending_events: list[RobotEvent] = []
         self.links = list(links)
         self._link_gone_at: float | None = None
+        self._faults_said: set[tuple[str, str]] = set()
 
     @property
     def condition(self) -> str:
@@ -281,6 +286,7 @@ class Runtime:
             if self.ticks:
                 self._announce_links(drained)
             self._show_partials(drained)
+            self._announce_faults(drained)
             if not self.session_id and self.perception.engaged is not None:
                 self._ensure_record()
             self._store_events(drained)
@@ -443,6 +449,7 @@ class Runtime:
             self_report=self.self_report,
             wall_s=time.perf_counter() - self._wall_started,
             remote=self._remote_stats(),
+            input_faults=dict(self.robot.input_faults()),
         )
         self.store.end_session(
             self.session_id,
@@ -482,6 +489,23 @@ class Runtime:
                 state = "running" if event.running else "starting"
                 self.printer.text(f"robot's people perception {state} ({event.reason})")
 
+    def _announce_faults(self, events: list[RobotEvent]) -> None:
+        """Say malformed robot input on the terminal, once per source and fault a session.
+
+        The count goes on (`Robot.input_faults`) and ends in the session summary.
+        """
+        for event in events:
+            if isinstance(event, InputFault):
+                key = (event.source, event.fault)
+                if key in self._faults_said:
+                    continue
+                self._faults_said.add(key)
+                detail = f" ({event.detail})" if event.detail else ""
+                self.printer.text(
+                    f"[{event.t:7.1f} s] robot: {event.fault} from {event.source}{detail};"
+                    " counting them in the summary"
+                )
+
     def _show_partials(self, events: list[RobotEvent]) -> None:
         """What the recogniser hears while the person still speaks, on the terminal and rerun."""
         for event in events:
@@ -515,7 +539,7 @@ class Runtime:
             fan_out(note, ctx)
 
 
-_STORED_EVENTS = (PersonArrived, PersonLeft, ConnectionChanged, PerceptionChanged)
+_STORED_EVENTS = (PersonArrived, PersonLeft, ConnectionChanged, PerceptionChanged, InputFault)
 _event_time = attrgetter("t")
 
 

@@ -179,3 +179,36 @@ def test_the_downsampler_matches_a_whole_stream_resample_across_frames() -> None
     error = out[lag + 100 : -100].astype(float) - reference[100 : -100 - lag]
     assert float(np.sqrt(np.mean(error**2))) < 0.05 * 8000
     assert Downsampler(16000)(tone[:10].tobytes()) == tone[:10].tobytes()
+
+
+def test_malformed_frames_among_good_ones_are_said_once_and_counted(
+    emulator: NaoqiEmulator, make_config: Any, event_log: Any
+) -> None:
+    """Through the emulator: one InputFault at the first bad frame, the rest only counted."""
+    from pepper_app.core.events import InputFault
+
+    stream = LoudnessStream()
+    robot = NaoqiRobot(make_config(emulator.url), WallClock(), stt=stream, stt_engine="loudness")
+    robot.connect()
+    try:
+        log = event_log(robot)
+        assert robot.input_faults() == {"bad_audio_frames": 0}
+        emulator.malform_audio(4, every=2)  # good, bad, good, bad, ...
+        robot.listen(None)
+        log.wait_for(lambda: emulator.audio.malformed_sent == 4, "4 malformed frames sent")
+        log.wait_for(lambda: robot.frames.bad == 4 and log.of(InputFault), "the InputFault")
+        emulator.malform_audio(3)  # three in a row, later in the session
+        log.wait_for(lambda: robot.frames.bad == 7, "3 more malformed frames counted")
+        assert emulator.audio.malformed_sent == 7
+        emulator.person_arrives(4)
+        emulator.person_says(" ".join(["word"] * 6), person_id=4)
+        heard = log.wait_event(Heard)[0]  # the session goes on: the robot still hears
+        assert heard.text.startswith("loud for")
+        (fault,) = log.of(InputFault)
+        assert (fault.source, fault.fault) == ("ALAudioDevice", "malformed audio frames")
+        assert "2721 samples in 5440 bytes" in fault.detail
+        assert robot.input_faults() == {"bad_audio_frames": 7}
+        assert robot.hearing is not None and robot.hearing.failure is None
+        assert all(len(f) == 2 * 2720 for f in stream.frames)
+    finally:
+        robot.disconnect()

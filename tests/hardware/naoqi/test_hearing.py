@@ -160,3 +160,51 @@ def test_both_audio_rates_are_heard_at_16_khz(rate: int, lm_dir: Path, make_conf
             assert robot.frames.bad == 0
         finally:
             robot.disconnect()
+
+
+def test_a_session_with_malformed_frames_warns_once_and_counts_them_in_the_summary(
+    tmp_path: Path, lm_dir: Path
+) -> None:
+    """Bad frames among good ones: one transcript line, one stored event, the count summed up."""
+    import io
+
+    backing = SimBacking("introvert", seed=3, speed=SPEED)
+    config = load_config(None).with_runtime(turns=1, seed=3, listen_timeout_s=12.0)
+    config = replace(
+        config, policy=replace(config.policy, kind="rules"), listen=ListenConfig(lm_dir=lm_dir)
+    )
+    out = io.StringIO()
+    with NaoqiEmulator(speed=SPEED, backing=backing) as emulator:
+        emulator.malform_audio(5, every=2)  # from the first frames the robot gets
+        summary = run_session(
+            config,
+            LaunchOptions(
+                backend="naoqi",
+                robot_overrides={
+                    "heartbeat_s": 0.1,
+                    "heartbeat_timeout_s": 1.0,
+                    "min_confidence": 0.0,
+                    "url": emulator.url,
+                },
+                record=NO_RECORD,
+                db=tmp_path / "s.sqlite",
+            ),
+            out=out,
+        )
+        sent = emulator.audio.malformed_sent
+    assert sent == 5
+    assert summary.status == "completed" and summary.turns == 1, summary
+    assert summary.input_faults == {"bad_audio_frames": sent}
+    assert summary.to_dict()["input_faults"] == {"bad_audio_frames": sent}
+    warned = [line for line in out.getvalue().splitlines() if "malformed audio frames" in line]
+    assert len(warned) == 1, out.getvalue()
+    assert "robot: malformed audio frames from ALAudioDevice (" in warned[0]
+    assert warned[0].endswith("; counting them in the summary")
+    with SessionStore(tmp_path / "s.sqlite", readonly=True) as store:
+        faults = [p for _, kind, p in store.events(summary.session_id) if kind == "InputFault"]
+        row = store.get_session(summary.session_id)
+    assert [(f["source"], f["fault"]) for f in faults] == [
+        ("ALAudioDevice", "malformed audio frames")
+    ]
+    assert "samples in" in faults[0]["detail"]
+    assert row.summary["input_faults"] == {"bad_audio_frames": sent}

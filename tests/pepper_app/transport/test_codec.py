@@ -14,6 +14,7 @@ from pepper_app.core.events import (
     ConnectionChanged,
     Heard,
     HeardPartial,
+    InputFault,
     PerceptionChanged,
     PersonArrived,
     PersonLeft,
@@ -38,6 +39,9 @@ SAMPLES = {
     ),
     "ConnectionChanged": ConnectionChanged(9.0, False, reason="socket closed"),
     "PerceptionChanged": PerceptionChanged(9.5, True, reason="the robot reports people again"),
+    "InputFault": InputFault(
+        9.75, "ALAudioDevice", "malformed audio frames", detail="2 channels of 160 samples"
+    ),
     "FaceObservation": FaceObservation(10.0, "p1", 0.12, 0.05, 0.41, 0.5, 0.28, 0.9),
     "BodyObservation": BodyObservation(11.0, "p1", 0.3, 0.7, -0.2),
     "VoiceObservation": VoiceObservation(12.0, "p1", 180.0, 25.0, -20.0, 4.5, 1.2, 0.8),
