@@ -1,7 +1,8 @@
 """The human-readable summary of a session and of a run of many (what `run` prints).
 
 `session_text(summary)` is the few lines after one conversation (status, turns,
-means, a served policy's counts, the recording and the database);
+means, the robot's malformed input left out, a served policy's counts, the
+recording and the database);
 `lobby_session_line(summary)` the one line per session of a many-session run and
 `lobby_text(lobby, db)` its total. Each ends with a newline.
 """
@@ -25,6 +26,12 @@ def session_text(summary: SessionSummary) -> str:
         f"   mean reward: {_mean(summary.mean_reward)}"
         + (f"   fallbacks: {summary.fallbacks}" if summary.fallbacks else ""),
     ]
+    faults = {kind: n for kind, n in summary.input_faults.items() if n}
+    if faults:
+        lines.append(
+            "  robot input left out: "
+            + ", ".join(f"{n} {kind.replace('_', ' ')}" for kind, n in sorted(faults.items()))
+        )
     if summary.remote:
         r = summary.remote
         lines.append(

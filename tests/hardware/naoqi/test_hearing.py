@@ -168,6 +168,8 @@ def test_a_session_with_malformed_frames_warns_once_and_counts_them_in_the_summa
     """Bad frames among good ones: one transcript line, one stored event, the count summed up."""
     import io
 
+    from pepper_app.session.summary_text import session_text
+
     backing = SimBacking("introvert", seed=3, speed=SPEED)
     config = load_config(None).with_runtime(turns=1, seed=3, listen_timeout_s=12.0)
     config = replace(
@@ -196,6 +198,7 @@ def test_a_session_with_malformed_frames_warns_once_and_counts_them_in_the_summa
     assert summary.status == "completed" and summary.turns == 1, summary
     assert summary.input_faults == {"bad_audio_frames": sent}
     assert summary.to_dict()["input_faults"] == {"bad_audio_frames": sent}
+    assert "\n  robot input left out: 5 bad audio frames\n" in session_text(summary)
     warned = [line for line in out.getvalue().splitlines() if "malformed audio frames" in line]
     assert len(warned) == 1, out.getvalue()
     assert "robot: malformed audio frames from ALAudioDevice (" in warned[0]
