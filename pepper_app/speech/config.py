@@ -18,7 +18,10 @@
              model); it helps only on the project's own lines
 
 Times are seconds of audio. Speech starts and ends where pocketsphinx's
-endpointer says (`vad_window_s`, `vad_ratio` of voiced frames in the window);
+endpointer says (`vad_window_s`, `vad_ratio` of voiced frames in the window,
+`vad_mode` its VAD's aggressiveness 0-3: default 2, since modes 0 and 1, the
+library's default, call steady room noise speech and never end an utterance in
+white noise at 10 dB SNR);
 utterances shorter than `min_speech_s` are dropped as noise, longer than
 `max_utterance_s` are cut. After the robot stops talking, `self_hearing_tail_s`
 more of audio is ignored (echo, the end of its own sentence). `second_pass`
@@ -62,6 +65,7 @@ class ListenConfig:
     language: str = "en"
     vad_window_s: float = 0.3
     vad_ratio: float = 0.9
+    vad_mode: int = 2
     min_speech_s: float = 0.25
     max_utterance_s: float = 20.0
     self_hearing_tail_s: float = 0.4
@@ -81,6 +85,7 @@ class ListenConfig:
         check_range(WHERE, "cpu_threads", self.cpu_threads, 1, 64)
         check_range(WHERE, "vad_window_s", self.vad_window_s, 0.03, 3.0)
         check_range(WHERE, "vad_ratio", self.vad_ratio, 0.05, 1.0)
+        check_range(WHERE, "vad_mode", self.vad_mode, 0, 3)
         check_range(WHERE, "min_speech_s", self.min_speech_s, 0.0, 10.0)
         check_range(WHERE, "max_utterance_s", self.max_utterance_s, 1.0, 120.0)
         check_range(WHERE, "self_hearing_tail_s", self.self_hearing_tail_s, 0.0, 10.0)

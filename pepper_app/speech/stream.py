@@ -7,7 +7,12 @@ the utterance where the endpointer hears it stop (or at `max_utterance_s`). It
 returns what happened in that chunk: a `Partial` when speech starts and each
 time the running hypothesis changes (at most every `partial_every_s` of audio),
 a `Final` at each utterance end. Utterances shorter than `min_speech_s` are
-dropped as noise (a cough, a door). Times are seconds of audio since the
+dropped as noise (a cough, a door). The VAD's aggressiveness is `vad_mode`
+(pocketsphinx's 0-3, default 2): in steady room noise the loosest modes call
+the noise speech (white noise at 10 dB SNR: 93% of its frames voiced in mode 0,
+91% in mode 1, 2% in mode 2), so the endpointer never heard speech end and the
+robot transcribed nothing; mode 2 ends every utterance there and keeps clean
+speech's boundaries within about 0.1 s of mode 0's. Times are seconds of audio since the
 listener was built or reset, so the same code runs on a live stream, a file and
 a benchmark.
 
@@ -19,6 +24,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from typing import Any
 
 from pepper_app.speech.config import ListenConfig
 from pepper_app.speech.sphinx import import_pocketsphinx
@@ -69,9 +75,7 @@ class StreamListener:
 
     def reset(self) -> None:
         """Forget any half-heard utterance and restart the clock at 0 (listening resumed)."""
-        self._endpointer = self._ps.Endpointer(
-            window=self.config.vad_window_s, ratio=self.config.vad_ratio, sample_rate=SAMPLE_RATE
-        )
+        self._endpointer = self._new_endpointer()
         self._frame_bytes = int(self._endpointer.frame_bytes)
         self._pending = b""
         self._samples = 0
@@ -82,6 +86,14 @@ class StreamListener:
         self._last_partial = ""
         self.utterances = 0
         self.dropped_short = 0
+
+    def _new_endpointer(self) -> Any:
+        return self._ps.Endpointer(
+            window=self.config.vad_window_s,
+            ratio=self.config.vad_ratio,
+            vad_mode=self.config.vad_mode,
+            sample_rate=SAMPLE_RATE,
+        )
 
     @property
     def in_speech(self) -> bool:
@@ -134,11 +146,7 @@ class StreamListener:
             self._end(events, end, delay_s=max(0.0, now - end))
         elif now - self._start_s >= self.config.max_utterance_s:
             self._end(events, now, delay_s=0.0)
-            self._endpointer = self._ps.Endpointer(
-                window=self.config.vad_window_s,
-                ratio=self.config.vad_ratio,
-                sample_rate=SAMPLE_RATE,
-            )
+            self._endpointer = self._new_endpointer()
 
     def _speech(self, pcm: bytes, events: list[Event]) -> None:
         self._utterance.append(pcm)
