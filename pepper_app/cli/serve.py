@@ -137,22 +137,11 @@ def run(args: argparse.Namespace) -> int:
 
 def _status(config: Any, args: argparse.Namespace) -> int:
     from pepper_app.cli.output import emit_json
-    from pepper_app.serve.status import fleet_status
+    from pepper_app.serve.status import fleet_status, status_text
 
     endpoints = config.serve.connect or config.serve.listen
     report = fleet_status(endpoints, config)
-    for server in report["servers"]:
-        users = server.get("users") or {}
-        sys.stdout.write(
-            f"{server['service']:7s} server {server['zid']}: {server.get('requests_per_s', 0):.1f}"
-            f" req/s, {server.get('requests', 0)} requests, {len(users)} users"
-            + (f" ({', '.join(sorted(users))})" if users else "")
-            + "\n"
-        )
-    if not report["servers"]:
-        sys.stdout.write("no servers alive\n")
-    for robot in report["robots"]:
-        sys.stdout.write(f"robot   {robot}\n")
+    sys.stdout.write(status_text(report))
     if args.json:
         emit_json({"verb": "serve", "what": "status", **report})
     return 0

@@ -68,3 +68,23 @@ def _wait_connected(session: zenoh.Session, timeout_s: float = 3.0) -> None:
             time.sleep(0.2)  # the peer's declarations follow its connection
             return
         time.sleep(0.02)
+
+
+def status_text(report: dict[str, Any]) -> str:
+    """`fleet_status`'s report as `pepper-app serve status` prints it, one line a server or robot.
+
+    A server's line has its service, zid, request rate, requests and users; with
+    no server alive the line says so; each robot follows on a line of its own.
+    """
+    lines = []
+    for server in report["servers"]:
+        users = server.get("users") or {}
+        lines.append(
+            f"{server['service']:7s} server {server['zid']}: {server.get('requests_per_s', 0):.1f}"
+            f" req/s, {server.get('requests', 0)} requests, {len(users)} users"
+            + (f" ({', '.join(sorted(users))})" if users else "")
+        )
+    if not report["servers"]:
+        lines.append("no servers alive")
+    lines += [f"robot   {robot}" for robot in report["robots"]]
+    return "".join(line + "\n" for line in lines)
