@@ -76,6 +76,8 @@ class PerceptionTracker:
         """True from a lost link until the new session's perception reports."""
         self._start_deadline: float | None = None
         """Monotonic time the start-up wait ends (set once a session is up)."""
+        self._caught_up = True
+        """False from a lost link until the new session's visible people were queried."""
         self._work: queue.Queue[tuple[str, Any]] = queue.Queue()
         self._present: dict[int, None] = {}
         self._lock = threading.Lock()
@@ -103,11 +105,26 @@ class PerceptionTracker:
 
     def _services_changed(self, names: frozenset[str]) -> None:
         """A service came or went mid-session (libqi's thread: only queue work)."""
-        if "ALPeoplePerception" in names and self.starting:
+        if "ALPeoplePerception" in names:
+            self._catch_up_later()
+
+    def _catch_up_later(self) -> None:
+        """Queue the new session's query of who is visible, unless it was made."""
+        with self._lock:
+            due = not self._caught_up
+        if due:
             self._work.put(("catch_up", None))
 
     def _catch_up(self) -> None:
-        """Who the robot sees now: people no longer visible left, visible ones arrived."""
+        """Who the robot sees now: people no longer visible left, visible ones arrived.
+
+        Made once per session after a lost link: at `on_session` when the robot serves
+        ALPeoplePerception, else when it appears, or when its first event arrives
+        (queued before that event, so a person who left during the restart is seen
+        gone even if the service appeared unnoticed while the session was set up).
+        """
+        with self._lock:
+            self._caught_up = True
         visible = {int(p) for p in self._conn.call("ALPeoplePerception", "getVisiblePeopleList")}
         with self._lock:
             gone = [p for p in self._present if p not in visible]
@@ -119,6 +136,7 @@ class PerceptionTracker:
     def link_lost(self) -> None:
         """The link went down: the robot's people perception counts as stopped until it reports."""
         with self._lock:
+            self._caught_up = False
             if self._starting:
                 self._start_deadline = None
                 return
@@ -134,6 +152,7 @@ class PerceptionTracker:
         self._work.put(("running", (reason, self._clock.now())))
 
     def _just_left(self, value: Any) -> None:
+        self._catch_up_later()
         self._reported("the robot reports people again")
         self._work.put(("left", value))
 
@@ -151,6 +170,7 @@ class PerceptionTracker:
         except (TypeError, ValueError, OverflowError):
             log.warning("malformed %s payload dropped: %r", JUST_ARRIVED, value)
             return
+        self._catch_up_later()
         self._reported(reason)
         with self._lock:
             if person_id in self._present:
@@ -233,7 +253,9 @@ class PerceptionTracker:
 
     def _handle(self, kind: str, value: Any) -> None:
         if kind == "catch_up":
-            if self.starting:
+            with self._lock:
+                due = not self._caught_up
+            if due:
                 self._catch_up()
         elif kind == "running":
             reason, t = value

@@ -71,7 +71,13 @@ class ServiceDirectory:
             session.listenStandalone(listen)
         except RuntimeError as exc:
             raise OSError(f"cannot serve NAOqi on {listen}: {exc}") from exc
-        services = [cls(self.core) for cls in SERVICES if cls.NAME not in omitted]
+        # ALMemory last: a client that waits for it (as the backend does) then meets the
+        # whole directory, so a test's timing does not depend on the registration order;
+        # `omit` and `register` reproduce a robot that loads a module late.
+        classes = sorted(
+            (cls for cls in SERVICES if cls.NAME not in omitted), key=lambda c: c.NAME == "ALMemory"
+        )
+        services = [cls(self.core) for cls in classes]
         ids = {svc.NAME: session.registerService(svc.NAME, svc) for svc in services}
         endpoints = [e for e in session.endpoints() if e.startswith("tcp://")]
         loopback = [e for e in endpoints if e.startswith("tcp://127.")]
