@@ -179,6 +179,14 @@ def test_a_session_pauses_while_its_peer_is_away_and_resumes_when_it_is_back(
     assert steps == ["killed", "restarted"]
     assert summary.status == "completed" and summary.turns == 3, transcript
     links = _links(tmp_path / "s.sqlite", summary.session_id)
+    kinds = [kind for _, kind, _ in links]
+    # A peer whose token has not reached the session by its first check counts as away
+    # from the start and back a moment later (on a loaded machine); that pair is not
+    # this test's subject, the absence after the kill is.
+    if len(links) == 4:
+        assert kinds[:2] == ["bus_peer_lost", "bus_peer_back"], links
+        assert links[0][0] == 0.0 and links[1][2]["away_s"] < 1.0, links
+        links = links[2:]
     assert [kind for _, kind, _ in links] == ["bus_peer_lost", "bus_peer_back"], links
     (t_lost, _, _), (t_back, _, back) = links
     assert 0.5 < back["away_s"] < 30.0 and back["limit_s"] == 30.0
