@@ -33,6 +33,12 @@ def _copy(tmp_path: Path) -> Path:
     return tmp_path
 
 
+def _add(root: Path, module: Path, line: str) -> subprocess.CompletedProcess[str]:
+    with (root / module).open("a", encoding="utf-8") as f:
+        f.write(f"\n{line}  # noqa: E402,F401\n")
+    return _lint(root)
+
+
 def test_the_layers_hold() -> None:
     result = _lint(ROOT)
     assert result.returncode == 0, result.stdout + result.stderr
@@ -40,27 +46,17 @@ def test_the_layers_hold() -> None:
 
 
 def test_a_policy_module_importing_a_leaf_breaks_the_layers(tmp_path: Path) -> None:
-    root = _copy(tmp_path)
-    with (root / "pepper_app" / "policy" / "rules.py").open("a", encoding="utf-8") as f:
-        f.write("\nfrom behaviours.learn import Learn  # noqa: E402,F401\n")
-    result = _lint(root)
+    result = _add(
+        _copy(tmp_path), Path("pepper_app/policy/rules.py"), "from behaviours.learn import Learn"
+    )
     assert result.returncode != 0
     assert "pepper_app.policy.rules -> behaviours.learn" in result.stdout
 
 
 def test_the_simulator_importing_the_naoqi_backend_is_refused(tmp_path: Path) -> None:
-    root = _copy(tmp_path)
-    with (root / "sim" / "world.py").open("a", encoding="utf-8") as f:
-        f.write("\nimport hardware.naoqi.robot  # noqa: E402,F401\n")
-    result = _lint(root)
+    result = _add(_copy(tmp_path), Path("sim/world.py"), "import hardware.naoqi.robot")
     assert result.returncode != 0
     assert "sim.world -> hardware.naoqi.robot" in result.stdout
-
-
-def _add(root: Path, module: Path, line: str) -> subprocess.CompletedProcess[str]:
-    with (root / module).open("a", encoding="utf-8") as f:
-        f.write(f"\n{line}  # noqa: E402,F401\n")
-    return _lint(root)
 
 
 def test_the_session_reaching_up_into_the_command_line_is_refused(tmp_path: Path) -> None:
