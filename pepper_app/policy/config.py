@@ -18,7 +18,12 @@ class PolicyConfig:
 
     kind: Literal["gpt", "rules", "remote"] = "gpt"
     lm: str | None = None
-    deadline_ms: float = 300.0
+    # Respond's two budgets, in real milliseconds from the request: past
+    # `filler_ms` the robot says a short filler while the policy goes on thinking
+    # (0, or a value >= deadline_ms, never fills); past `deadline_ms` the rule
+    # fallback answers instead.
+    filler_ms: float = 700.0
+    deadline_ms: float = 4000.0
     candidates: int = 4
     personalise: bool = True
     device: Literal["auto", "cpu", "cuda"] = "auto"
@@ -38,6 +43,7 @@ class PolicyConfig:
 
     def validate(self) -> None:
         check_range("[policy]", "deadline_ms", self.deadline_ms, 1.0, 60_000.0)
+        check_range("[policy]", "filler_ms", self.filler_ms, 0.0, 60_000.0)
         check_range("[policy]", "candidates", self.candidates, 1, 16)
         check_range("[policy]", "relevance_weight", self.relevance_weight, 0.0, 100.0)
         check_range("[policy]", "congruence_weight", self.congruence_weight, 0.0, 100.0)

@@ -55,7 +55,7 @@ def test_defaults_without_a_file() -> None:
     config = load_config(None)
     assert config == AppConfig()
     assert config.runtime.tree == "session" and config.runtime.tick_hz == 10.0
-    assert config.policy.deadline_ms == 300.0
+    assert config.policy.deadline_ms == 4000.0 and config.policy.filler_ms == 700.0
     assert isinstance(config.robot_config(), SimRobotConfig)
 
 
@@ -84,6 +84,8 @@ def test_a_full_file(tmp_path: Path) -> None:
         ("[reward]\nreaction = 'mood'\n", ("[reward]", "'reaction' = 'mood'", "'valence-change'")),
         ("[policy]\nkind = 'magic'\n", ("[policy]", "'kind' = 'magic'", "'gpt'", "'rules'")),
         ("[policy]\ndeadline_ms = 0\n", ("deadline_ms",)),
+        ("[policy]\nfiller_ms = -1\n", ("'filler_ms' = -1",)),
+        ("[policy]\nfiller_ms = 'soon'\n", ("filler_ms",)),
         ("[bus]\nlisten = ['nowhere']\n", ("listen[0]", "zenoh endpoint")),
         ("[robot]\nbackend = 'webots'\n", ("[robot]", "'backend' = 'webots'", "naoqi, sim")),
         ("[robot.sim]\npersona = 'ghost'\n", ("[robot.sim]", "'ghost'", "known persona")),
