@@ -92,12 +92,15 @@ def session_config(
     tls: TlsFiles | None = None,
     access_control: dict[str, Any] | None = None,
     lease_ms: int = LEASE_MS,
+    retry_forever: bool = True,
 ) -> zenoh.Config:
     """A zenoh config with every exposure-relevant key set (checks are `check_endpoints`').
 
     Built by `pepper_app.transport.zenoh_config.zenoh_config`, as the bus's is:
-    gossip scouting only for a router, the lease, and a connect that keeps
-    trying until the other side is up (a client's open blocks until then).
+    gossip scouting only for a router, the lease, and by default a connect that
+    keeps trying until the other side is up (a client's open blocks until then).
+    A one-shot query (`serve status`) passes `retry_forever=False`: its open then
+    fails at once when nothing answers at the endpoints.
     """
     return zenoh_config(
         mode=mode,
@@ -105,7 +108,7 @@ def session_config(
         connect=connect,
         gossip=mode == "router",
         lease_ms=lease_ms,
-        retry_forever=True,
+        retry_forever=retry_forever,
         tls=tls,
         access_control=access_control,
     )

@@ -5,7 +5,9 @@ model declares `pepper/<robot_id>/remote/<service>/<zid>` (and a robot bus joine
 to the same network `pepper/<robot_id>/buses/<zid>`). Under the fleet ACL the
 querying certificate needs liveliness-query and query rights on those keys.
 Each live server is then asked for `pepper/<service>/status` (its requests per
-second, the users it holds).
+second, the users it holds). The session tries each endpoint once: a status query
+against an address where nothing listens fails at once with `FleetUnreachable`
+rather than waiting for a server to appear.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ from typing import Any
 
 import zenoh
 
+from pepper_app.core.errors import PepperAppError
 from pepper_app.remote import wire
 from pepper_app.remote.link import session_config
 from pepper_app.serve.config import ServeConfig
@@ -22,12 +25,31 @@ from pepper_app.serve.config import ServeConfig
 TIMEOUT_S = 2.0
 
 
+class FleetUnreachable(PepperAppError):
+    """Nothing answered at any of the endpoints `serve status` was given."""
+
+    exit_code = 2
+
+
 def fleet_status(endpoints: tuple[str, ...], config: ServeConfig) -> dict[str, Any]:
-    """{"servers": [status...], "robots": [robot_id...]} seen through `endpoints`."""
+    """{"servers": [status...], "robots": [robot_id...]} seen through `endpoints`.
+
+    Raises:
+        FleetUnreachable: no router or server accepted the connection.
+        InsecureEndpoint: a non-loopback endpoint without TLS (and no --insecure).
+    """
     from pepper_app.remote.link import check_endpoints
 
     check_endpoints("[serve]", "connect", endpoints, tls=config.tls, insecure=config.serve.insecure)
-    session = zenoh.open(session_config(mode="client", connect=endpoints, tls=config.tls))
+    try:
+        session = zenoh.open(
+            session_config(mode="client", connect=endpoints, tls=config.tls, retry_forever=False)
+        )
+    except zenoh.ZError as exc:
+        raise FleetUnreachable(
+            f"serve status: nothing answered at {', '.join(endpoints)} ({exc}); start a server"
+            " (pepper-app serve policy) or a router there, or pass its endpoint with --connect"
+        ) from exc
     try:
         _wait_connected(session)
         servers: list[dict[str, Any]] = []
