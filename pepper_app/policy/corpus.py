@@ -11,11 +11,19 @@ questions, facts, cheers and comfort per style) and shipped as
 It is the pretraining text of the embedded model (`pepper-app policy pretrain`)
 and, through its held-out split, a source of contexts for PPO. Regenerate it with
 `python -m pepper_app.policy.corpus --out pepper_app/policy/data/dialogue.jsonl`.
+
+The split is by user line, not by generated exchange: a filled user line (before
+its "Honestly, "-style prefix) is held out or not as a whole (`is_held_out_line`,
+a seeded hash), an exchange is held out exactly when its user line is, and the
+earlier user turns in any history are training lines. So no held-out user line,
+with or without a prefix, and no held-out prompt occurs verbatim in the training
+split; `split_overlap` checks a corpus for it.
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import random
 import re
@@ -206,28 +214,72 @@ def write_corpus(path: Path, exchanges: Iterable[Exchange]) -> int:
     return count
 
 
+def is_held_out_line(core: str, seed: int = 0) -> bool:
+    """Whether the user line `core` (before any prefix) belongs to the held-out split.
+
+    A seeded hash of the line, so every exchange and history that uses the line
+    agrees, whatever the order of generation; about `HELD_OUT_FRACTION` of the
+    distinct lines are held out.
+    """
+    digest = hashlib.sha256(f"{seed}\n{core}".encode()).digest()
+    return int.from_bytes(digest[:8], "big") / 2**64 < HELD_OUT_FRACTION
+
+
+@dataclass(frozen=True)
+class SplitOverlap:
+    """Held-out user lines and prompts that also occur verbatim in the training split."""
+
+    user_lines: tuple[str, ...]
+    prompts: tuple[str, ...]
+
+    def __bool__(self) -> bool:
+        return bool(self.user_lines or self.prompts)
+
+
+def split_overlap(exchanges: Iterable[Exchange]) -> SplitOverlap:
+    """What of the held-out split occurs verbatim in the training split.
+
+    A held-out user line counts when a training exchange has it as its user line
+    or as a user turn of its history; a held-out prompt when it is a training
+    exchange's prompt.
+    """
+    items = list(exchanges)
+    train = [e for e in items if e.split == "train"]
+    held = [e for e in items if e.split == "held_out"]
+    train_lines = {e.user for e in train} | {
+        t.text for e in train for t in e.history if t.speaker == "user"
+    }
+    train_prompts = {e.prompt() for e in train}
+    lines = sorted({e.user for e in held} & train_lines)
+    prompts = sorted({e.prompt() for e in held} & train_prompts)
+    return SplitOverlap(user_lines=tuple(lines), prompts=tuple(prompts))
+
+
 class _Generator:
     """Fills the phrase banks; every choice goes through one seeded RNG."""
 
     def __init__(self, templates: dict[str, Any], seed: int) -> None:
         self.t = templates
+        self.seed = seed
         self.rng = random.Random(seed)
 
     def pick(self, options: Sequence[str]) -> str:
         return options[self.rng.randrange(len(options))]
 
-    def user_line(self, topic: str, emotion: str) -> tuple[str, str | None]:
+    def user_line(self, topic: str, emotion: str) -> tuple[str, str | None, str]:
+        """(the line, the thing it names or None, its core: the line before the prefix)."""
         bank = self.t["topics"][topic]
         template = self.pick(bank["user"][emotion])
         thing = self.pick(bank["things"]) if "{thing}" in template else None
         text = _CHOICE.sub(lambda m: self.pick(m.group(1).split("|")), template)
         text = text.replace("{thing}", thing or "")
+        core = text[:1].upper() + text[1:]
         prefix = self.pick(self.t["user_prefixes"])
         proper = thing is not None and template.startswith("{thing}") and thing[:1].isupper()
         if prefix and not text.startswith(_FIRST_PERSON) and not proper:
             text = text[:1].lower() + text[1:]
         text = prefix + text
-        return text[:1].upper() + text[1:], thing
+        return text[:1].upper() + text[1:], thing, core
 
     def fill(self, template: str, topic: str, thing: str | None) -> str:
         """Fill a robot line; the user's "my dog" becomes the robot's "your dog"."""
@@ -276,8 +328,10 @@ class _Generator:
         if roll < 0.7:
             return (opener,)
         emotion = self.emotion()
-        user, thing = self.user_line(topic, emotion)
+        user, thing, core = self.user_line(topic, emotion)
         robot = self.robot_line(topic, self.pick(STYLES), emotion, thing)
+        if is_held_out_line(core, self.seed):
+            return (opener,)  # a held-out line is never an earlier turn
         return (opener, DialogueTurn("user", user), DialogueTurn("robot", robot))
 
     def emotion(self) -> str:
@@ -289,9 +343,10 @@ class _Generator:
         style = STYLES[(index // len(TOPICS)) % len(STYLES)]
         emotion = self.emotion()
         history = self.history(topic)
-        user, thing = self.user_line(topic, emotion)
+        user, thing, core = self.user_line(topic, emotion)
         robot = self.robot_line(topic, style, emotion, thing)
-        split = "held_out" if self.rng.random() < HELD_OUT_FRACTION else "train"
+        self.rng.random()  # the per-exchange split roll of earlier versions: same stream
+        split = "held_out" if is_held_out_line(core, self.seed) else "train"
         return Exchange(topic, style, emotion, user, robot, history, split)
 
 

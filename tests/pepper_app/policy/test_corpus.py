@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from collections import Counter
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -13,7 +14,9 @@ from pepper_app.core.errors import DataError
 from pepper_app.policy.corpus import (
     default_corpus_path,
     generate_corpus,
+    is_held_out_line,
     load_corpus,
+    split_overlap,
     templates_path,
     write_corpus,
 )
@@ -46,6 +49,41 @@ def test_held_out_split_is_disjoint_and_small() -> None:
     assert held[0].prompt().endswith(ROBOT)
     sad = next(e for e in held if e.user_emotion == "sadness")
     assert prompt_for_context(sad.context()) == sad.prompt()
+
+
+def test_no_held_out_user_line_or_prompt_occurs_in_the_training_split() -> None:
+    exchanges = load_corpus()
+    overlap = split_overlap(exchanges)
+    assert not overlap, (overlap.user_lines[:5], overlap.prompts[:3])
+    held = [e for e in exchanges if e.split == "held_out"]
+    # held out by line: several hundred distinct held-out lines, none trained on
+    assert len({e.user for e in held}) > 200
+    train_users = {e.user.lower() for e in exchanges if e.split == "train"}
+    assert not {e.user.lower() for e in held} & train_users
+
+
+def test_the_overlap_check_catches_a_planted_line_and_prompt() -> None:
+    exchanges = load_corpus()
+    held = next(e for e in exchanges if e.split == "held_out" and e.history)
+    # the same user line in training, after another history: the line overlaps, not the prompt
+    planted = replace(held, split="train", history=(DialogueTurn("robot", "A planted turn."),))
+    overlap = split_overlap([*exchanges, planted])
+    assert overlap.user_lines == (held.user,) and overlap.prompts == ()
+    # the whole exchange in training: the prompt overlaps too
+    overlap = split_overlap([*exchanges, replace(held, split="train")])
+    assert overlap.user_lines == (held.user,) and overlap.prompts == (held.prompt(),)
+    # a held-out line as an earlier user turn of a training exchange
+    train = next(e for e in exchanges if e.split == "train")
+    turns = (DialogueTurn("robot", "Hello."), DialogueTurn("user", held.user))
+    assert split_overlap([*exchanges, replace(train, history=turns)]).user_lines == (held.user,)
+
+
+def test_the_split_is_by_line_and_seeded() -> None:
+    lines = [f"My cat number {i} sleeps all day." for i in range(2000)]
+    share = sum(is_held_out_line(line) for line in lines) / len(lines)
+    assert 0.07 < share < 0.13
+    assert [is_held_out_line(x, 1) for x in lines] != [is_held_out_line(x, 0) for x in lines]
+    assert not split_overlap(generate_corpus(1500, seed=2))
 
 
 def test_robot_lines_address_the_user() -> None:
