@@ -1,4 +1,10 @@
-"""Settings and a toy reward for the PPO tests (the tiny GPT-2s come from `tests/conftest.py`)."""
+"""Settings and a toy reward for the PPO tests (the tiny GPT-2s come from `tests/conftest.py`).
+
+`gemma_lm` is gemma-3-270m, the default base, loaded once per session from the
+user's model cache (`pepper_app.policy.gemma`): the first run on a machine
+converts it from the wheel, every later run (and CI on the same machine) reuses
+that conversion.
+"""
 
 from __future__ import annotations
 
@@ -6,6 +12,8 @@ from collections.abc import Sequence
 
 import pytest
 import torch
+
+from pepper_app.policy.lm import GEMMA3, LoadedLM, load_lm
 
 
 @pytest.fixture(scope="session", autouse=True)
@@ -26,3 +34,9 @@ class FractionOfA:
             letters = [c for c in t if c.isalpha()]
             out.append(letters.count("a") / len(letters) if letters else 0.0)
         return out
+
+
+@pytest.fixture(scope="session")
+def gemma_lm() -> LoadedLM:
+    """gemma-3-270m for torch use, shared by every test of the session."""
+    return load_lm(GEMMA3, device="cpu")
