@@ -16,6 +16,11 @@ from hypothesis import HealthCheck, settings
 
 from pepper_app.core.clock import VirtualClock
 
+# The suite runs the GPT policy on the embedded tiny model unless a test names
+# another LM (`[policy] lm`, `--lm`): the default base, gemma-3-270m, has its own
+# tests (tests/pepper_app/policy/test_gemma*.py). Subprocesses inherit this.
+os.environ.setdefault("PEPPER_APP_LM", "tiny")
+
 if TYPE_CHECKING:
     from transformers import GPT2LMHeadModel, PreTrainedTokenizerFast
 

@@ -12,7 +12,19 @@ coherence term (`pepper_app.policy.coherence`, `[policy]` weights) is added to
 that prediction for the ranking only: relevance to the utterance, congruence with
 the person's emotion, fluency under this LM. An LM whose tokenizer has a chat
 template is prompted in it (`pepper_app.policy.chat_format`), others in the
-corpus's plain format (`pepper_app.policy.prompting`).
+corpus's plain format (`pepper_app.policy.prompting`), and a pre-trained base
+(gemma-3-270m) few-shot, after a fixed prefix of example exchanges.
+
+Engines. With a `Ct2Engine` (`pepper_app.policy.ct2_engine`, CTranslate2 int8),
+live candidates are drawn there, with truncated sampling (`CT2_SAMPLING`), the
+few-shot prefix's state cached across turns, and each candidate's fluency
+coming with it. The torch model stays loaded beside it for what needs
+gradients or exact log-probabilities: a user's own adapter and PPO. Under the
+engine, online learning is the preference ranking (`PreferenceModel`, per
+user, fast): `learn` updates it and leaves the LM alone, so every user shares
+the engine. A user whose directory holds an adapter (tuned in torch, e.g. by an
+earlier `engine = "torch"` session) is sampled in torch with it. Without an
+engine, sampling is torch's and online learning also runs PPO on an adapter.
 
 Decoding is `pepper_app.policy.sampling.sample_tokens`, the loop PPO's rollouts
 and the policy server's batches use too. The per-user API the server builds on:
@@ -48,10 +60,20 @@ from pepper_app.core.dialogue import LearnStats, PolicyContext, PolicyResponse
 from pepper_app.policy.base import Policy
 from pepper_app.policy.chat_format import chat_prompt, uses_chat_template
 from pepper_app.policy.config import PolicyConfig
-from pepper_app.policy.lm import LoadedLM, default_lm_dir, load_lm, parameter_count
+from pepper_app.policy.ct2_engine import Ct2Engine, Sampled, SamplingSettings, stop_token_ids
+from pepper_app.policy.lm import (
+    GEMMA3,
+    LMLoadError,
+    LoadedLM,
+    default_lm_name,
+    load_lm,
+    parameter_count,
+)
 from pepper_app.policy.preference import Embedder, PreferenceModel
 from pepper_app.policy.prompting import (
+    FEWSHOT_PREFIX,
     MAX_TURNS,
+    fewshot_turn,
     prompt_for_context,
     truncate_response,
 )
@@ -63,6 +85,14 @@ if TYPE_CHECKING:
 
 Scorer = Callable[[Sequence[str]], Sequence[float]]
 MAX_NEW_TOKENS = 24
+# How the CTranslate2 engine draws live candidates (CHANGELOG.md has the measurements).
+CT2_SAMPLING = SamplingSettings(
+    max_new_tokens=MAX_NEW_TOKENS, temperature=0.8, top_k=40, top_p=0.95
+)
+# Model types that are pre-trained bases, prompted few-shot.
+FEWSHOT_MODEL_TYPES = frozenset({"gemma3_text"})
+# The largest seed drawn for one engine call.
+_SEED_SPAN = 2**31 - 1
 # Up to this size an LM is sampled with one CPU thread (see `_use_one_thread`).
 SINGLE_THREAD_PARAMS = 50_000_000
 # The share of the Respond deadline after which the coherence term skips its passes.
@@ -143,6 +173,54 @@ class Draw:
     ids: list[int]
     texts: list[str]
     generator_state: torch.Tensor
+    fluency: dict[str, float] | None = None
+
+
+def prompt_style(lm: LoadedLM) -> str:
+    """How `lm` is prompted: "chat" (its chat template), "fewshot" (a base LM) or "corpus"."""
+    if uses_chat_template(lm.tokenizer):
+        return "chat"
+    if getattr(lm.model.config, "model_type", None) in FEWSHOT_MODEL_TYPES:
+        return "fewshot"
+    return "corpus"
+
+
+def build_engine(lm: LoadedLM, config: PolicyConfig) -> Ct2Engine | None:
+    """The CTranslate2 engine `config.engine` asks for on `lm` (None: decode in torch).
+
+    "auto" gives one for gemma-3-270m on the CPU, "ctranslate2" insists on it.
+
+    Raises:
+        LMLoadError: "ctranslate2" for an LM without a converter, or a failed conversion.
+    """
+    wants = config.engine == "ctranslate2" or (
+        config.engine == "auto" and lm.name == GEMMA3 and lm.device.type == "cpu"
+    )
+    if not wants:
+        return None
+    if lm.name != GEMMA3:
+        raise LMLoadError(
+            f"[policy] engine = 'ctranslate2' is available for lm = {GEMMA3!r} only, not "
+            f"{lm.name!r}; use engine = 'torch' (or 'auto')"
+        )
+    from pepper_app.core.errors import PepperAppError
+    from pepper_app.policy.ct2_engine import gemma_ct2_dir
+
+    try:
+        directory = gemma_ct2_dir()
+        return Ct2Engine(
+            directory, lm.tokenizer, stop_token_ids(lm.tokenizer), threads=config.engine_threads
+        )
+    except PepperAppError as exc:
+        raise LMLoadError(f"LM {lm.name!r}: {exc}") from exc
+
+
+def batch_seed(seeds: Sequence[int]) -> int:
+    """One engine call's seed for requests that drew `seeds` (the seed itself for one)."""
+    if len(seeds) == 1:
+        return seeds[0]
+    digest = hashlib.sha256(",".join(str(s) for s in seeds).encode("ascii")).digest()
+    return int.from_bytes(digest[:4], "big") % _SEED_SPAN
 
 
 def user_slug(user_id: str) -> str:
@@ -169,6 +247,10 @@ class GptPolicy(Policy):
         users_dir: where per-user state is saved (None: a temporary directory).
         embed: sentence embeddings for the preference model.
         coherence: the coherence ranking term, if active.
+        coherence_budget_s: past this much of a turn the coherence term skips its
+            model passes (None: never).
+        engine: draws live candidates (None: torch's `sample_tokens`).
+        sampling: the engine's sampling settings.
 
     Raises:
         ValueError: `candidates` < 1.
@@ -189,6 +271,8 @@ class GptPolicy(Policy):
         embed: Embedder | None = None,
         coherence: CoherenceTerm | None = None,
         coherence_budget_s: float | None = None,
+        engine: Ct2Engine | None = None,
+        sampling: SamplingSettings = CT2_SAMPLING,
     ) -> None:
         if candidates < 1:
             raise ValueError(f"candidates must be >= 1, got {candidates}")
@@ -206,6 +290,15 @@ class GptPolicy(Policy):
         self._eos_id = tokenizer.eos_token_id
         self._stops = self._stop_table()
         self._context = self._context_length()
+        self.engine = engine
+        self.sampling = sampling
+        self.style = prompt_style(lm)
+        # The few-shot prefix's ids: the same every turn (the engine caches its state).
+        self._prefix_ids: list[int] = (
+            list(tokenizer(FEWSHOT_PREFIX)["input_ids"]) if self.style == "fewshot" else []
+        )
+        # Text -> fluency of the engine's latest draw, for the coherence term.
+        self._fluency: dict[str, float] = {}
         self._tmp: tempfile.TemporaryDirectory[str] | None = None
         self._users_dir = users_dir
         self._learner: Any = None
@@ -229,13 +322,17 @@ class GptPolicy(Policy):
         scorer: Scorer | None = None,
         text_model: TextAffectModel | None = None,
     ) -> GptPolicy:
-        """The policy for `[policy]`: config.lm (hub id or directory) or the embedded model.
+        """The policy for `[policy]`: config.lm, or the default LM (`default_lm_name`).
 
         With candidates, the MiniLM reward model ranks them and embeds them for the
         preference model: `text_model` (the affect estimator's, so the session holds
-        one copy) or the default one.
+        one copy) or the default one. The engine is `build_engine`'s.
+
+        Raises:
+            LMLoadError: the LM or its engine cannot be loaded.
         """
-        lm = load_lm(config.lm if config.lm else default_lm_dir(), device=config.device)
+        lm = load_lm(config.lm if config.lm else default_lm_name(), device=config.device)
+        engine = build_engine(lm, config)
         embed: Embedder | None = None
         reading: _SharedReading | None = None
         if scorer is None and config.candidates > 1:
@@ -254,6 +351,7 @@ class GptPolicy(Policy):
             embed=embed,
             coherence=_coherence_term(config, reading),
             coherence_budget_s=config.deadline_ms * COHERENCE_BUDGET_SHARE / 1000.0,
+            engine=engine,
         )
         if lm.device.type == "cpu" and parameter_count(lm.model) <= SINGLE_THREAD_PARAMS:
             _use_one_thread()
@@ -269,6 +367,16 @@ class GptPolicy(Policy):
         """
         ids = self.lm.tokenizer("Robot:")["input_ids"] or [self._pad_id]
         self.lm.model(input_ids=torch.tensor([ids], device=self.lm.device), use_cache=True)
+        if self.engine is not None:
+            self.engine.warm_up()
+            if self._prefix_ids:  # computes and caches the few-shot prefix's state
+                self.engine.sample(
+                    [ids],
+                    1,
+                    replace(self.sampling, max_new_tokens=1),
+                    seed=0,
+                    static_prefix=self._prefix_ids,
+                )
         if self.scorer is not None:
             self.scorer(["Hello there.", "Nice to meet you!"])
         if self.preference is not None:
@@ -280,13 +388,9 @@ class GptPolicy(Policy):
         """Tokens that end a response: eos and anything containing a line break."""
         vocab = self.lm.model.get_output_embeddings().weight.shape[0]
         table = torch.zeros(vocab, dtype=torch.bool)
-        n = min(vocab, len(self.lm.tokenizer))
-        pieces = self.lm.tokenizer.batch_decode([[i] for i in range(n)])
-        for i, piece in enumerate(pieces):
-            if "\n" in piece:
+        for i in stop_token_ids(self.lm.tokenizer):
+            if i < vocab:
                 table[i] = True
-        if self._eos_id is not None and self._eos_id < vocab:
-            table[self._eos_id] = True
         return table
 
     def _context_length(self) -> int:
@@ -300,9 +404,16 @@ class GptPolicy(Policy):
     def prompt_ids(self, ctx: PolicyContext) -> tuple[str, list[int]]:
         """The prompt with as many recent turns as fit before the response budget."""
         budget = self._context - self.max_new_tokens
-        chat = uses_chat_template(self.lm.tokenizer)
+        chat = self.style == "chat"
         for turns in range(MAX_TURNS, -1, -1):
-            if chat:
+            if self.style == "fewshot":
+                turn = fewshot_turn(ctx, max_turns=turns)
+                prompt = FEWSHOT_PREFIX + turn
+                ids = (
+                    self._prefix_ids
+                    + self.lm.tokenizer(turn, add_special_tokens=False)["input_ids"]
+                )
+            elif chat:
                 prompt = chat_prompt(self.lm.tokenizer, ctx, max_turns=turns)
                 ids = self.lm.tokenizer(prompt, add_special_tokens=False)["input_ids"]
             else:
@@ -317,13 +428,45 @@ class GptPolicy(Policy):
         """How responses are drawn: the full distribution, pad masked, ending at a stop token."""
         return Decoding(pad_id=self._pad_id, stops=self._stops, max_new_tokens=self.max_new_tokens)
 
-    def sample_ids(self, prompt_ids: Sequence[int], n: int) -> list[list[int]]:
-        """`n` continuations of one prompt, sampled together (pad masked, no top-k/top-p).
+    def uses_engine(self) -> bool:
+        """Whether live candidates come from the engine (it is set, and no adapter is on)."""
+        return self.engine is not None and self._learner is None
 
-        Each row ends at its first stop token (eos, line break), which is dropped. The
-        prompt is run once and its cache copied to the `n` rows, so no row repeats its
-        prefill.
+    def _next_seed(self, generator: torch.Generator | None = None) -> int:
+        """An engine call's seed, drawn from the turn's generator (reseed makes it repeat)."""
+        source = self._generator if generator is None else generator
+        return int(torch.randint(0, _SEED_SPAN, (1,), generator=source))
+
+    def _engine_draw(
+        self, prompts: Sequence[Sequence[int]], n: int, seed: int
+    ) -> list[list[Sampled]]:
+        """`n` engine candidates per prompt; a shared few-shot prefix is passed as static."""
+        assert self.engine is not None
+        prefix = self._prefix_ids
+        if prefix and all(list(p[: len(prefix)]) == prefix for p in prompts):
+            rests = [list(p[len(prefix) :]) for p in prompts]
+            return self.engine.sample(rests, n, self.sampling, seed=seed, static_prefix=prefix)
+        return self.engine.sample(prompts, n, self.sampling, seed=seed)
+
+    def _fluency_of(self, samples: Sequence[Sampled]) -> dict[str, float]:
+        """Each sample's response text -> its fluency (the best, for equal texts)."""
+        fluency: dict[str, float] = {}
+        for text, sample in zip(self.texts([s.ids for s in samples]), samples, strict=True):
+            fluency[text] = max(sample.logprob, fluency.get(text, sample.logprob))
+        return fluency
+
+    def sample_ids(self, prompt_ids: Sequence[int], n: int) -> list[list[int]]:
+        """`n` continuations of one prompt, sampled together.
+
+        Each row ends at its first stop token (eos, line break), which is dropped.
+        From the engine, rows are drawn with `sampling` and their fluency is kept
+        for the turn's ranking; in torch, from the full distribution (pad masked,
+        no top-k/top-p), the prompt run once and its cache copied to the `n` rows.
         """
+        if self.uses_engine():
+            samples = self._engine_draw([prompt_ids], n, self._next_seed())[0]
+            self._fluency = self._fluency_of(samples)
+            return [s.ids for s in samples]
         decoded = sample_tokens(
             self.lm.model,
             [prompt_ids],
@@ -408,6 +551,11 @@ class GptPolicy(Policy):
         alone (up to float rounding between batch shapes). Pass a draw to
         `respond(ctx, draw)` to finish the turn. A policy may appear more than once.
 
+        With the engine, all prompts go to one `generate_batch` call whose seed
+        is drawn from the requests' generators (one request: the seed it would
+        draw alone, so a batch of one is the unbatched turn); a request's
+        candidates then depend on its seed and on the batch it came in.
+
         Raises:
             ValueError: no requests, or policies that cannot share one decode.
         """
@@ -428,6 +576,9 @@ class GptPolicy(Policy):
                     and policy.max_new_tokens == first.max_new_tokens
                     and policy._pad_id == first._pad_id
                     and torch.equal(policy._stops, first._stops)
+                    and policy.uses_engine() == first.uses_engine()
+                    and policy.engine is first.engine
+                    and policy.sampling == first.sampling
                 )
                 if not same:
                     raise ValueError(
@@ -436,6 +587,23 @@ class GptPolicy(Policy):
                     )
             prompts = [policy.prompt_ids(ctx) for policy, ctx, _ in requests]
             generators = [torch.Generator().manual_seed(seed) for _, _, seed in requests]
+            if first.uses_engine():
+                seeds = [first._next_seed(g) for g in generators]
+                groups = first._engine_draw(
+                    [ids for _, ids in prompts], first.candidates, batch_seed(seeds)
+                )
+                return [
+                    Draw(
+                        prompt,
+                        list(ids),
+                        first.texts([s.ids for s in samples]),
+                        generator.get_state(),
+                        first._fluency_of(samples),
+                    )
+                    for (prompt, ids), samples, generator in zip(
+                        prompts, groups, generators, strict=True
+                    )
+                ]
             decoded = sample_tokens(
                 first.lm.model,
                 [ids for _, ids in prompts],
@@ -469,15 +637,18 @@ class GptPolicy(Policy):
         start = time.perf_counter()
         with self._lock:
             self._prepare(ctx)
+            self._fluency = {}
             if draw is None:
                 prompt, ids = self.prompt_ids(ctx)
                 texts = [t for t in self.sample(ids, self.candidates) if t]
             else:
                 prompt, ids = draw.prompt, draw.ids
                 self._generator.set_state(draw.generator_state)
+                self._fluency = dict(draw.fluency or {})
                 texts = [t for t in draw.texts if t]
             if not texts:
                 texts = [t for t in self.sample(ids, self.candidates) if t]
+            fluency = self._fluency
         if not texts:
             texts = [""]
         predicted: float | None = None
@@ -495,8 +666,12 @@ class GptPolicy(Policy):
         if self.coherence is not None and len(texts) > 1:
             budget = self.coherence_budget_s
             late = budget is not None and time.perf_counter() - start > budget
-            fluent = self.coherence.fluency_weight != 0.0 and not late
-            logprobs = self.candidate_logprobs(ids, texts) if fluent else None
+            logprobs: list[float] | None = None
+            if self.coherence.fluency_weight != 0.0:
+                if all(t in fluency for t in texts):  # the engine's, at no extra pass
+                    logprobs = [fluency[t] for t in texts]
+                elif not late:
+                    logprobs = self.candidate_logprobs(ids, texts)
             feeling = None if ctx.affect is None else ctx.affect.fused.probs
             bonus = self.coherence.bonus(
                 ctx.user_text, feeling, texts, logprobs, relevance=not late
@@ -602,7 +777,10 @@ class GptPolicy(Policy):
             self._learner.reset()
         if self.preference is not None:
             self.preference.load(path)
-        if path.exists():
+        from pepper_app.policy.online import META_FILE
+
+        # Under the engine only a saved adapter brings the learner (and torch) in.
+        if path.exists() and (self.engine is None or (path / META_FILE).is_file()):
             self._ensure_learner().load(path)
         self._sync_model()
 
@@ -612,6 +790,12 @@ class GptPolicy(Policy):
         self.lm.model.eval()
 
     def learn(self, ctx: PolicyContext, response: PolicyResponse, score: float) -> LearnStats:
+        """One online update from the person's reaction `score` to `response`.
+
+        The preference model observes it; PPO steps the user's adapter in torch
+        unless the engine samples for this user (no adapter of theirs), where the
+        update is the preference ranking alone (`updated` False: the LM is unchanged).
+        """
         if not self.personalise or response.source != "gpt" or not response.query:
             return LearnStats(updated=False, score=score)
         with self._lock:
@@ -619,6 +803,8 @@ class GptPolicy(Policy):
                 self._switch_user(ctx.user_id)
             if self.preference is not None:
                 self.preference.observe(response.text, score)
+            if self.uses_engine():
+                return LearnStats(updated=False, score=score)
             stats: LearnStats = self._ensure_learner().step(response.query, response.text, score)
             self._sync_model()
         return stats

@@ -42,6 +42,8 @@ DTYPES = {
     "float16": torch.float16,
 }
 _TRUE = {"1", "true", "yes", "on"}
+# The environment variable that overrides the default LM (the test suite sets "tiny").
+LM_ENV = "PEPPER_APP_LM"
 _LOAD_ERRORS = (OSError, ValueError, KeyError, RuntimeError)
 
 
@@ -84,6 +86,11 @@ def fuse_activations(model: Any) -> int:
                 setattr(module, name, ACT2FN["gelu_pytorch_tanh"])
                 swapped += 1
     return swapped
+
+
+def default_lm_name() -> str:
+    """The LM a `[policy]` table without `lm` uses: $PEPPER_APP_LM if set, else gemma3-270m."""
+    return os.environ.get(LM_ENV, "").strip() or GEMMA3
 
 
 def default_lm_dir() -> Path:
