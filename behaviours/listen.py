@@ -110,6 +110,7 @@ class Listen(SpeakingLeaf, register=False):
             draft.heard_confidence = sum(h.confidence for h in heard) / len(heard)
             draft.heard_engine = heard[-1].engine
             draft.listen_latency_s = heard[0].t - self._turn_started
+            draft.extras["heard_at_s"] = heard[-1].t
             conversation.say(heard[-1].t, "user", text)
             self.feedback_message = f"heard {text!r}"
             return Status.SUCCESS

@@ -1,16 +1,33 @@
-"""Respond: ask the policy for a response within the deadline; keep it safe.
+"""Respond: ask the policy for a response; fill a long wait; keep the answer safe.
 
-The policy runs on the policy worker. Past `deadline_ms` (`[policy]`, measured
-in real seconds: it bounds computing time), or when the policy fails, the
-rule-based fallback answers instead. Every answer then goes through
-`pepper_app.policy.safety.choose_safe` (the policy's next candidate the filter
-accepts, else the fallback's, else a fixed safe line). `policy="rules"` (the
-control condition) always uses the rule-based policy and never sees the person's
-affect.
+The policy runs on the policy worker, against two budgets in real seconds from
+the request (they bound computing time, whatever clock the session runs on):
+
+- past `[policy] filler_ms` the robot says a short filler or backchannel
+  ("Oh no.", "Hmm.") in the key of the person's emotion, with a gesture to
+  match, and goes on waiting: people tolerate a pause that is filled better
+  than a silent one;
+- past `[policy] deadline_ms` the rule-based fallback answers instead (also when
+  the policy fails, or is still busy with an earlier call).
+
+An answer that arrives while the filler is being said waits for it to end, so
+the reply follows the filler rather than cutting it off. Every answer then goes
+through `pepper_app.policy.safety.choose_safe` (the policy's next candidate the
+filter accepts, else the fallback's, else a fixed safe line). `policy="rules"`
+(the control condition) always uses the rule-based policy, at once, and never
+sees the person's affect.
+
+The turn's record (`TurnDraft.extras`) keeps what studies measure: `policy_s`
+(the policy's own computing time, when it answered), `filler_s` (when the
+filler started, after the request, when one was said) and, written by
+`SpeakingLeaf`, `first_word_s` (from the transcript's arrival to the robot's
+first word, filler or reply, on the session clock). The filler is in the
+transcript as the robot's line but not in the dialogue history the policy reads.
 """
 
 import logging
 import time
+from collections.abc import Callable
 from concurrent.futures import Future
 from dataclasses import replace
 from typing import Any
@@ -18,25 +35,41 @@ from typing import Any
 from py_trees.common import Status
 from py_trees.ports import PortInformation
 
-from behaviours.base import PepperLeaf, ports
+from behaviours.base import ports
+from behaviours.speech import SpeakingLeaf
 from behaviours.worker import wait_briefly
 from pepper_app.core.affect_types import FusedAffect
 from pepper_app.core.conversation import ResponseChosen
 from pepper_app.core.dialogue import PolicyContext, PolicyResponse
 from pepper_app.policy.base import Policy
+from pepper_app.policy.rules import filler, reply_kind
 from pepper_app.policy.safety import choose_safe
 
 log = logging.getLogger(__name__)
 
 POLICIES = ("configured", "rules")
 HISTORY_TURNS = 8
+FILLER_GESTURE: dict[str, str] = {
+    "sadness": "calm",
+    "fear": "calm",
+    "anger": "calm",
+    "disgust": "calm",
+    "joy": "yes",
+    "surprise": "think",
+}
+"""The gesture with a filler, by the person's emotion (else "think": the robot ponders)."""
+
+Outcome = tuple[PolicyResponse, list[str], bool]
+"""An answer waiting to be finished: the response, rejections so far, whether it fell back."""
 
 
-class Respond(PepperLeaf, register=False):
+class Respond(SpeakingLeaf, register=False):
     """Ask the policy for a response; RUNNING until it answers or the deadline passes.
 
-    Always SUCCESS with a safe response (module docstring: fallback, then
-    `choose_safe`).
+    Always SUCCESS with a safe response (module docstring: the filler, the
+    fallback, then `choose_safe`). Stopped (INVALID) mid-wait it stops a filler
+    being said and drops the policy's answer: a call still queued is cancelled,
+    one already running finishes on the worker unheard.
 
     Args:
         name: the node's name in the tree.
@@ -62,9 +95,13 @@ class Respond(PepperLeaf, register=False):
         if policy not in POLICIES:
             raise ValueError(f"policy={policy!r}: expected one of {', '.join(POLICIES)}")
         self.policy_choice = policy
-        self._future: Future[PolicyResponse] | None = None
+        self._future: Future[tuple[PolicyResponse, float]] | None = None
         self._context: PolicyContext | None = None
         self._started = 0.0
+        self._outcome: Outcome | None = None
+        self._answered_after = 0.0
+        self._policy_s: float | None = None
+        self._filler_after: float | None = None
 
     @property
     def _policy(self) -> Policy:
@@ -84,41 +121,80 @@ class Respond(PepperLeaf, register=False):
             turn_index=draft.index if draft is not None else conversation.completed,
         )
         self._started = time.perf_counter()
+        self._outcome = None
+        self._policy_s = None
+        self._filler_after = None
         if self._policy is self.services.fallback:
-            return self._finish(self.services.fallback.respond(self._context), [])
+            response = self.services.fallback.respond(self._context)
+            self._answered_after = time.perf_counter() - self._started
+            return self._finish((response, [], False))
         if self.services.worker.busy:
-            return self._fall_back("policy still busy with an earlier call")
-        self._future = self.services.worker.submit(self._policy.respond, self._context)
+            return self._finish(self._fall_back("policy still busy with an earlier call"))
+        self._future = self.services.worker.submit(_timed, self._policy.respond, self._context)
         self.feedback_message = f"asking {self._policy.name}"
         return None
 
     def step(self) -> Status:
+        if self._outcome is None:
+            self._outcome = self._poll()
+        if self.speaking and self.speech_step() == Status.RUNNING:
+            if self._outcome is not None:
+                self.feedback_message = "answer ready; finishing the filler"
+            return Status.RUNNING
+        if self._outcome is None:
+            return Status.RUNNING
+        return self._finish(self._outcome)
+
+    def _poll(self) -> Outcome | None:
+        """Wait up to one slice for the policy; say the filler or fall back when due.
+
+        Returns the outcome once there is one (the policy's answer, or the
+        fallback's after a failure or the deadline), else None.
+        """
         future = self._future
         assert future is not None and self._context is not None
-        deadline = self.services.settings.deadline_s
-        remaining = deadline - (time.perf_counter() - self._started)
-        if not wait_briefly(future, max(0.0, min(remaining, self.services.settings.wait_slice_s))):
-            if time.perf_counter() - self._started >= deadline:
-                self._future = None
-                return self._fall_back(f"deadline {deadline * 1000:.0f} ms passed")
-            self.feedback_message = f"waiting for {self._policy.name}"
-            return Status.RUNNING
-        self._future = None
-        error = future.exception()
-        if error is not None:
-            log.warning("%s: %s.respond failed: %s", self.name, self._policy.name, error)
-            return self._fall_back(f"policy failed: {error}")
-        return self._finish(future.result(), [])
+        settings = self.services.settings
+        fills = 0.0 < settings.filler_s < settings.deadline_s and self._filler_after is None
+        budget = settings.filler_s if fills else settings.deadline_s
+        elapsed = time.perf_counter() - self._started
+        if wait_briefly(future, max(0.0, min(budget - elapsed, settings.wait_slice_s))):
+            self._future = None
+            self._answered_after = time.perf_counter() - self._started
+            error = future.exception()
+            if error is not None:
+                log.warning("%s: %s.respond failed: %s", self.name, self._policy.name, error)
+                return self._fall_back(f"policy failed: {error}")
+            response, self._policy_s = future.result()
+            return (response, [], False)
+        elapsed = time.perf_counter() - self._started
+        if elapsed >= settings.deadline_s:
+            self._future = None
+            return self._fall_back(f"deadline {settings.deadline_s * 1000:.0f} ms passed")
+        if fills and elapsed >= settings.filler_s:
+            self._say_filler(self._context, elapsed)
+        else:
+            self.feedback_message = f"waiting for {self._policy.name} ({elapsed * 1000:.0f} ms)"
+        return None
 
-    def _fall_back(self, why: str) -> Status:
+    def _say_filler(self, context: PolicyContext, elapsed: float) -> None:
+        """Say a backchannel in the key of the person's emotion, with a gesture to match."""
+        kind = reply_kind(context)
+        text = filler(kind, context.turn_index)
+        gesture = (
+            FILLER_GESTURE.get(kind, "think") if self.services.robot.capabilities.motion else None
+        )
+        self.start_speech(text, gesture=gesture, animated=False, history=False)
+        self._filler_after = elapsed
+        self.feedback_message = f"filler {text!r} after {elapsed * 1000:.0f} ms; still waiting"
+
+    def _fall_back(self, why: str) -> Outcome:
         assert self._context is not None
+        self._answered_after = time.perf_counter() - self._started
         response = self.services.fallback.respond(self._context)
-        source = f"fallback({why})"
-        return self._finish(replace(response, source=source), [why], fell_back=True)
+        return (replace(response, source=f"fallback({why})"), [why], True)
 
-    def _finish(
-        self, response: PolicyResponse, rejected: list[str], *, fell_back: bool = False
-    ) -> Status:
+    def _finish(self, outcome: Outcome) -> Status:
+        response, rejected, fell_back = outcome
         context = self._context
         assert context is not None
         choice = choose_safe(
@@ -128,19 +204,37 @@ class Respond(PepperLeaf, register=False):
             rejected=rejected,
             fell_back=fell_back,
         )
-        latency = time.perf_counter() - self._started
+        latency = self._answered_after
         response = replace(choice.response, latency_s=latency)
+        self._outcome = None
         self._set_output("response", response)
-        self._set_output("context", self._context)
+        self._set_output("context", context)
         conversation = self.services.conversation
         draft = conversation.draft
         if draft is not None:
             draft.response_source = response.source
             draft.respond_latency_s = latency
+            if self._policy_s is not None:
+                draft.extras["policy_s"] = self._policy_s
+            if self._filler_after is not None:
+                draft.extras["filler_s"] = self._filler_after
         conversation.note(ResponseChosen(self.now(), response, choice.rejected, choice.fell_back))
         self.feedback_message = f"{response.source} answered in {latency * 1000:.0f} ms"
         return Status.SUCCESS
 
     def terminate(self, new_status: Status) -> None:
+        super().terminate(new_status)
         if new_status == Status.INVALID:
+            if self._future is not None:
+                self._future.cancel()
             self._future = None
+            self._outcome = None
+
+
+def _timed(
+    respond: Callable[[PolicyContext], PolicyResponse], ctx: PolicyContext
+) -> tuple[PolicyResponse, float]:
+    """`respond(ctx)` and the seconds it took (on the worker: the policy's own time)."""
+    started = time.perf_counter()
+    response = respond(ctx)
+    return response, time.perf_counter() - started

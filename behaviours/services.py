@@ -44,11 +44,14 @@ class LeafSettings(LeafTiming):
     """Everything the leaves share that comes from configuration.
 
     Attributes:
+        filler_s: when Respond says a filler while the policy thinks
+            (`[policy] filler_ms`, in seconds; 0 or >= deadline_s: never).
         deadline_s: Respond's deadline (`[policy] deadline_ms`, in seconds).
         wait_slice_s: how long a leaf blocks on a worker within one tick (a tick period).
         reward: `[reward]`, for Learn.
     """
 
+    filler_s: float = PolicyConfig().filler_ms / 1000.0
     deadline_s: float = PolicyConfig().deadline_ms / 1000.0
     wait_slice_s: float = 0.1
     reward: RewardConfig = field(default_factory=RewardConfig)

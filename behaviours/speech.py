@@ -2,6 +2,10 @@
 
 If the leaf is stopped mid-sentence (a guard pre-empted the turn), `terminate`
 stops the speech, so a robot never talks to someone who walked away.
+
+The first robot utterance after the person's words arrived in a turn (Listen
+writes `heard_at_s` into the turn's extras) records `first_word_s`, how long
+the person waited for the robot to start answering, on the session clock.
 """
 
 from __future__ import annotations
@@ -13,6 +17,7 @@ from py_trees.common import Status
 from behaviours.base import PepperLeaf
 from hardware.errors import RobotError
 from hardware.robot import BodyLanguage
+from pepper_app.core.conversation import Said
 from pepper_app.core.events import SpeechDone
 
 
@@ -32,7 +37,21 @@ class SpeakingLeaf(PepperLeaf):
         gesture: str | None = None,
         animated: bool = True,
         body_language: BodyLanguage = "contextual",
+        history: bool = True,
     ) -> None:
+        """Start saying `text` (after `gesture`, when given).
+
+        Args:
+            text: what to say.
+            gesture: one of `hardware.robot.GESTURES`, started just before.
+            animated: animated speech (the backend's own gestures while speaking).
+            body_language: the animated speech's mode.
+            history: whether the line joins the dialogue history the policy reads
+                (a filler does not); it is in the transcript either way.
+
+        Raises:
+            RobotError: the robot refused (the leaf fails, `PepperLeaf.update`).
+        """
         robot = self.services.robot
         self._speech_mark = self.perception.mark()
         self._speech_started = self.now()
@@ -40,7 +59,15 @@ class SpeakingLeaf(PepperLeaf):
         if gesture is not None:
             robot.gesture(gesture)
         robot.say(text, animated=animated, body_language=body_language)
-        self.services.conversation.say(self._speech_started, "robot", text)
+        conversation = self.services.conversation
+        if history:
+            conversation.say(self._speech_started, "robot", text)
+        else:
+            conversation.note(Said(self._speech_started, "robot", text))
+        draft = conversation.draft
+        if draft is not None and "heard_at_s" in draft.extras:
+            waited = self._speech_started - draft.extras["heard_at_s"]
+            draft.extras.setdefault("first_word_s", waited)
 
     @property
     def speaking(self) -> bool:

@@ -99,11 +99,12 @@ def default_record_path(config: AppConfig, tree: str, persona: str | None) -> Pa
 
 
 def leaf_settings(config: AppConfig) -> LeafSettings:
-    """The leaves' settings: the `[runtime]` timing, Respond's deadline and `[reward]`."""
+    """The leaves' settings: the `[runtime]` timing, Respond's budgets and `[reward]`."""
     rt = config.runtime
     timing = {f.name: getattr(rt, f.name) for f in dataclasses.fields(LeafTiming)}
     return LeafSettings(
         **timing,
+        filler_s=config.policy.filler_ms / 1000.0,
         deadline_s=config.policy.deadline_ms / 1000.0,
         wait_slice_s=1.0 / rt.tick_hz,
         reward=config.reward,

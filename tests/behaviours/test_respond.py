@@ -1,16 +1,21 @@
-"""Respond: deadline fallback, policy failure fallback, safety filter, affect only when wired."""
+"""Respond: filler, deadline fallback, policy failure, safety filter, affect only when wired."""
 
 from __future__ import annotations
 
 import threading
 import time
 from collections.abc import Callable
+from dataclasses import replace
 
+import pytest
 from py_trees.common import Status
 
 from behaviours.services import LeafSettings
+from pepper_app.core.affect_types import EMOTIONS, Affect
+from pepper_app.core.conversation import ResponseChosen, Said
 from pepper_app.core.dialogue import PolicyContext, PolicyResponse
 from pepper_app.policy.base import Policy
+from pepper_app.policy.rules import ECHO_ACKS, FILLERS, NEGATIVE_EMOTIONS, RulePolicy
 
 from .conftest import Harness, ScriptedRobot
 
@@ -148,3 +153,167 @@ def test_rules_choice_never_sees_affect_nor_the_configured_policy(harness, clock
     _, _, response = run_turn(harness, clock, policy, choice="rules")
     assert policy.contexts == []
     assert response.source == "rules"
+
+
+class DelayedRules(RulePolicy):
+    """The rule policy answering only after `delay_s` of real time (a slow model's stand-in).
+
+    `released` cuts the wait short, so a test never leaves a long sleep behind.
+    """
+
+    name = "delayed"
+
+    def __init__(self, delay_s: float) -> None:
+        super().__init__(seed=4)
+        self.delay_s = delay_s
+        self.released = threading.Event()
+        self.calls = 0
+
+    def respond(self, ctx: PolicyContext) -> PolicyResponse:
+        self.calls += 1
+        self.released.wait(self.delay_s)
+        return replace(super().respond(ctx), source=self.name)
+
+
+def timed_turn(
+    harness: Callable[..., Harness],
+    clock,
+    policy: Policy,
+    *,
+    filler_s: float,
+    deadline_s: float,
+    answer: str = "I like music a lot",
+    affect: Affect | None = None,
+    words_per_s: float = 5.0,
+):
+    robot = ScriptedRobot(clock, answers=[answer], affect=affect, words_per_s=words_per_s)
+    settings = LeafSettings(filler_s=filler_s, deadline_s=deadline_s, wait_slice_s=0.01)
+    h = harness(TURN.replace("POLICY", "configured"), robot=robot, policy=policy, settings=settings)
+    assert h.run() == Status.SUCCESS
+    response = h.node("respond").get_last_output("response")
+    return h, robot, response
+
+
+CALM_ANSWER = "We walked along the canal to the old mill."
+
+
+def robot_lines(h: Harness) -> list[Said]:
+    return [n for n in h.notes if isinstance(n, Said) and n.speaker == "robot"]
+
+
+def test_a_slow_policy_gets_a_filler_then_its_own_reply(harness, clock) -> None:
+    policy = DelayedRules(delay_s=0.4)
+    h, robot, response = timed_turn(
+        harness, clock, policy, filler_s=0.05, deadline_s=3.0, answer=CALM_ANSWER
+    )
+    prompt, fill, reply = robot.said
+    assert fill in FILLERS["neutral"]
+    assert reply == response.text and response.source == "delayed"
+    assert robot.calls.index("gesture:think") == robot.calls.index("say", 1) - 1
+    extras = h.services.conversation.draft.extras
+    assert 0.05 <= extras["filler_s"] < 0.4 <= extras["policy_s"] < 3.0
+    assert extras["first_word_s"] >= 0.0
+    assert response.latency_s >= extras["policy_s"]
+    assert [line.text for line in robot_lines(h)] == [prompt, fill, reply]
+    assert fill not in [t.text for t in h.services.conversation.history]
+    (chosen,) = [n for n in h.notes if isinstance(n, ResponseChosen)]
+    assert not chosen.fell_back and chosen.rejected == ()
+
+
+def test_an_answer_during_the_filler_waits_for_it_to_end(harness, clock) -> None:
+    # The filler lasts 1 s on the session clock (ten ticks, each blocking up to
+    # 10 ms of real time while the policy thinks); the policy answers some 30 ms
+    # of real time after the filler began.
+    policy = DelayedRules(delay_s=0.08)
+    h, robot, response = timed_turn(
+        harness, clock, policy, filler_s=0.05, deadline_s=3.0, words_per_s=1.0
+    )
+    _, fill, reply = robot_lines(h)
+    assert "stop" not in robot.calls
+    assert reply.t - fill.t >= 1.0 - 1e-9
+    assert response.source == "delayed"
+
+
+def test_a_fast_policy_speaks_without_a_filler(harness, clock) -> None:
+    policy = FixedPolicy("Jazz is wonderful. What do you play?")
+    h, robot, _ = timed_turn(harness, clock, policy, filler_s=0.5, deadline_s=3.0)
+    assert robot.said[1:] == ["Jazz is wonderful. What do you play?"]
+    assert not any(c.startswith("gesture") for c in robot.calls)
+    extras = h.services.conversation.draft.extras
+    assert "filler_s" not in extras and 0.0 <= extras["policy_s"] < 0.5
+    assert extras["first_word_s"] >= 0.0
+
+
+def test_past_the_deadline_the_rules_follow_the_filler(harness, clock) -> None:
+    policy = DelayedRules(delay_s=10.0)
+    started = time.perf_counter()
+    try:
+        h, robot, response = timed_turn(
+            harness, clock, policy, filler_s=0.05, deadline_s=0.3, answer="My dog died today."
+        )
+    finally:
+        policy.released.set()
+    assert time.perf_counter() - started < 5.0
+    _, fill, reply = robot.said
+    assert fill in FILLERS["sadness"]
+    assert response.source == "fallback(deadline 300 ms passed)" and reply == response.text
+    assert response.text.startswith(tuple(a.format(echo="your dog") for a in ECHO_ACKS["sadness"]))
+    extras = h.services.conversation.draft.extras
+    assert "policy_s" not in extras and extras["filler_s"] < 0.3
+
+
+def test_no_filler_when_it_is_switched_off(harness, clock) -> None:
+    policy = DelayedRules(delay_s=0.2)
+    _, robot, response = timed_turn(harness, clock, policy, filler_s=0.0, deadline_s=3.0)
+    assert robot.said[1:] == [response.text] and response.source == "delayed"
+
+
+@pytest.mark.parametrize(
+    ("answer", "affect", "emotion", "gesture"),
+    [
+        ("My grandmother's funeral was on Friday.", None, "sadness", "calm"),
+        ("I'm dreading the dentist tomorrow.", None, "fear", "calm"),
+        ("We won the pub quiz last night, I'm thrilled!", None, "joy", "yes"),
+        (CALM_ANSWER, None, "neutral", "think"),
+        (CALM_ANSWER, "sadness", "sadness", "calm"),
+    ],
+)
+def test_the_filler_is_in_the_key_of_the_persons_emotion(
+    harness, clock, answer: str, affect: str | None, emotion: str, gesture: str
+) -> None:
+    policy = DelayedRules(delay_s=0.2)
+    detected = None
+    if affect is not None:
+        probs = tuple(0.94 if e == affect else 0.01 for e in EMOTIONS)
+        detected = Affect(probs, -0.7, -0.2, 0.9, source="pepper")
+    _, robot, _ = timed_turn(
+        harness, clock, policy, filler_s=0.05, deadline_s=3.0, answer=answer, affect=detected
+    )
+    fill = robot.said[1]
+    assert fill in FILLERS[emotion]
+    assert f"gesture:{gesture}" in robot.calls
+    if emotion in NEGATIVE_EMOTIONS:
+        assert fill not in FILLERS["joy"] + FILLERS["surprise"]
+
+
+def test_stopped_mid_wait_it_stops_the_filler_and_drops_the_answer(harness, clock) -> None:
+    policy = DelayedRules(delay_s=10.0)
+    robot = ScriptedRobot(clock, answers=["I like music a lot"])
+    settings = LeafSettings(filler_s=0.05, deadline_s=5.0, wait_slice_s=0.01)
+    h = harness(TURN.replace("POLICY", "configured"), robot=robot, policy=policy, settings=settings)
+    respond = h.node("respond")
+    try:
+        h.run(until=lambda h: len(robot.said) == 2)
+        assert respond.status == Status.RUNNING and respond.speaking
+        h.root.stop(Status.INVALID)
+        assert respond.status == Status.INVALID and robot.calls[-1] == "stop"
+        assert not respond.speaking
+    finally:
+        policy.released.set()
+    deadline = time.monotonic() + 5.0
+    while h.services.worker.busy and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert not h.services.worker.busy
+    h.notes.extend(h.services.conversation.drain_notes())
+    assert not [n for n in h.notes if isinstance(n, ResponseChosen)]
+    assert h.services.conversation.draft.response_source == ""
