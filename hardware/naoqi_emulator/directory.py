@@ -5,11 +5,20 @@ standalone libqi session, serves one more (`register`) or one less
 (`unregister`) on the live session, keeps the ALMemory subscribers of that
 session, and hands the session over to be closed (`detach`) when the robot is
 killed. Thread-safe: every read and write of its state holds the core's lock.
+
+libqi (3.1.5) announces a service to the directory (`serviceReady`, so clients see
+it listed and get `serviceRegistered`) before its object is bound to the server's
+sockets: `registerService` only queues that binding on the server's strand. A call
+that overtakes it is answered "The call request could not be handled.". So `open`
+and `register` return only once a probe session has made a round trip through that
+strand and looked the service up (`_await_callable`): whatever a caller does next
+can call it.
 """
 
 from __future__ import annotations
 
 import logging
+import time
 from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Any
@@ -19,6 +28,9 @@ from hardware.naoqi_emulator.core import EmulatorCore
 from hardware.naoqi_emulator.services import SERVICES, MemorySubscriber, Service
 
 log = logging.getLogger(__name__)
+
+CALLABLE_WITHIN_S = 10.0
+"""How long `open` and `register` wait for a new service to answer calls (then RuntimeError)."""
 
 
 @dataclass(frozen=True)
@@ -49,6 +61,7 @@ class ServiceDirectory:
     def __init__(self, core: EmulatorCore) -> None:
         self.core = core
         self._session: Any = None
+        self._url: str | None = None
         self._service_ids: dict[str, int] = {}
         self._services: list[Service] = []
         self._subscribers: dict[str, MemorySubscriber] = {}
@@ -81,12 +94,15 @@ class ServiceDirectory:
         ids = {svc.NAME: session.registerService(svc.NAME, svc) for svc in services}
         endpoints = [e for e in session.endpoints() if e.startswith("tcp://")]
         loopback = [e for e in endpoints if e.startswith("tcp://127.")]
+        url = (loopback or endpoints)[0]
         with self.core.lock:
             self._session = session
+            self._url = url
             self._services = services
             self._service_ids = ids
             self._subscribers = {}
-        return (loopback or endpoints)[0]
+        self._await_callable(url, "ALMemory")  # registered last: every binding is done
+        return url
 
     def detach(self) -> Detached | None:
         """Stop serving: the session (None if there was none), for the caller to close."""
@@ -114,6 +130,41 @@ class ServiceDirectory:
         with self.core.lock:
             self._service_ids[service] = service_id
             self._services.append(instance)
+            url = self._url
+        if url is not None:
+            self._await_callable(url, service)
+
+    def _await_callable(self, url: str, service: str) -> None:
+        """Return once `service` answers calls on every client socket (module docstring).
+
+        A probe session connects (its socket and its authentication are handled on the
+        server's strand, after the bindings `registerService` queued there) and looks
+        `service` up (a call to the service object itself). The lookup is repeated
+        until it succeeds, for at most `CALLABLE_WITHIN_S`; with the strand's order it
+        succeeds at once.
+
+        Raises:
+            RuntimeError: the service did not answer within `CALLABLE_WITHIN_S`.
+        """
+        deadline = time.monotonic() + CALLABLE_WITHIN_S
+        probe = self.core.qi.Session()
+        try:
+            probe.connect(url, _async=True).value(round(CALLABLE_WITHIN_S * 1000))
+            while True:
+                left_ms = max(1, round((deadline - time.monotonic()) * 1000))
+                try:
+                    probe.service(service, _async=True).value(left_ms)
+                    return
+                except RuntimeError:
+                    if time.monotonic() >= deadline:
+                        raise
+                    time.sleep(0.005)
+        finally:
+            try:
+                probe.close()
+            except RuntimeError:
+                log.debug("closing the probe session", exc_info=True)
+            retire(probe)
 
     def unregister(self, service: str) -> None:
         """Remove one service from the directory.
