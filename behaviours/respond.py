@@ -1,14 +1,16 @@
 """Respond: ask the policy for a response; fill a long wait; keep the answer safe.
 
-The policy runs on the policy worker, against two budgets in real seconds from
-the request (they bound computing time, whatever clock the session runs on):
+The policy runs on the policy worker, against two budgets:
 
-- past `[policy] filler_ms` the robot says a short filler or backchannel
-  ("Oh no.", "Hmm.") in the key of the person's emotion, with a gesture to
-  match, and goes on waiting: people tolerate a pause that is filled better
-  than a silent one;
-- past `[policy] deadline_ms` the rule-based fallback answers instead (also when
-  the policy fails, or is still busy with an earlier call).
+- once the person has waited `[policy] filler_ms` for an answer (since their
+  words arrived, on the session clock: whatever came before Respond in the
+  turn counts) the robot says a short filler or backchannel ("Oh no.",
+  "Hmm.") in the key of the person's emotion, with a gesture to match, and
+  goes on waiting: a filled pause is easier to bear than a silent one;
+- past `[policy] deadline_ms` of real time from the request (it bounds
+  computing time, whatever clock the session runs on) the rule-based fallback
+  answers instead (also at once when the policy fails, or is still busy with
+  an earlier call).
 
 An answer that arrives while the filler is being said waits for it to end, so
 the reply follows the filler rather than cutting it off. Every answer then goes
@@ -18,11 +20,11 @@ filter accepts, else the fallback's, else a fixed safe line). `policy="rules"`
 sees the person's affect.
 
 The turn's record (`TurnDraft.extras`) keeps what studies measure: `policy_s`
-(the policy's own computing time, when it answered), `filler_s` (when the
-filler started, after the request, when one was said) and, written by
-`SpeakingLeaf`, `first_word_s` (from the transcript's arrival to the robot's
-first word, filler or reply, on the session clock). The filler is in the
-transcript as the robot's line but not in the dialogue history the policy reads.
+(the policy's own computing time, when it answered), `filler_s` (how long the
+person had waited when a filler began) and, written by `SpeakingLeaf`,
+`first_word_s` (how long they waited for the robot's first word, filler or
+reply). The filler is in the transcript as the robot's line but not in the
+dialogue history the policy reads.
 """
 
 import logging
@@ -149,15 +151,19 @@ class Respond(SpeakingLeaf, register=False):
         """Wait up to one slice for the policy; say the filler or fall back when due.
 
         Returns the outcome once there is one (the policy's answer, or the
-        fallback's after a failure or the deadline), else None.
+        fallback's after a failure or the deadline), else None. The filler waits
+        at least one slice of the request, so a policy that answers within a
+        tick is never preceded by one, however long the turn took before.
         """
         future = self._future
         assert future is not None and self._context is not None
         settings = self.services.settings
         fills = 0.0 < settings.filler_s < settings.deadline_s and self._filler_after is None
-        budget = settings.filler_s if fills else settings.deadline_s
-        elapsed = time.perf_counter() - self._started
-        if wait_briefly(future, max(0.0, min(budget - elapsed, settings.wait_slice_s))):
+        asked = time.perf_counter() - self._started
+        wait = settings.deadline_s - asked
+        if fills:
+            wait = min(wait, max(settings.filler_s - self._waited(), settings.wait_slice_s - asked))
+        if wait_briefly(future, max(0.0, min(wait, settings.wait_slice_s))):
             self._future = None
             self._answered_after = time.perf_counter() - self._started
             error = future.exception()
@@ -166,17 +172,31 @@ class Respond(SpeakingLeaf, register=False):
                 return self._fall_back(f"policy failed: {error}")
             response, self._policy_s = future.result()
             return (response, [], False)
-        elapsed = time.perf_counter() - self._started
-        if elapsed >= settings.deadline_s:
+        asked = time.perf_counter() - self._started
+        if asked >= settings.deadline_s:
             self._future = None
             return self._fall_back(f"deadline {settings.deadline_s * 1000:.0f} ms passed")
-        if fills and elapsed >= settings.filler_s:
-            self._say_filler(self._context, elapsed)
+        waited = self._waited()
+        if fills and asked >= settings.wait_slice_s and waited >= settings.filler_s:
+            self._say_filler(self._context, waited)
         else:
-            self.feedback_message = f"waiting for {self._policy.name} ({elapsed * 1000:.0f} ms)"
+            self.feedback_message = f"waiting for {self._policy.name} ({asked * 1000:.0f} ms)"
         return None
 
-    def _say_filler(self, context: PolicyContext, elapsed: float) -> None:
+    def _waited(self) -> float:
+        """How long the person has waited for an answer, in seconds.
+
+        Since their words arrived (`heard_at_s`, on the session clock: the
+        clock the person lives on), else, in a turn without a Listen, since the
+        request (real time).
+        """
+        draft = self.services.conversation.draft
+        heard_at = draft.extras.get("heard_at_s") if draft is not None else None
+        if heard_at is None:
+            return time.perf_counter() - self._started
+        return self.now() - heard_at
+
+    def _say_filler(self, context: PolicyContext, waited: float) -> None:
         """Say a backchannel in the key of the person's emotion, with a gesture to match."""
         kind = reply_kind(context)
         text = filler(kind, context.turn_index)
@@ -184,8 +204,8 @@ class Respond(SpeakingLeaf, register=False):
             FILLER_GESTURE.get(kind, "think") if self.services.robot.capabilities.motion else None
         )
         self.start_speech(text, gesture=gesture, animated=False, history=False)
-        self._filler_after = elapsed
-        self.feedback_message = f"filler {text!r} after {elapsed * 1000:.0f} ms; still waiting"
+        self._filler_after = waited
+        self.feedback_message = f"filler {text!r} after {waited * 1000:.0f} ms; still waiting"
 
     def _fall_back(self, why: str) -> Outcome:
         assert self._context is not None

@@ -31,10 +31,10 @@ class PolicyConfig:
     lm: str | None = None
     engine: Literal["auto", "ctranslate2", "torch"] = "auto"
     engine_threads: int = 2
-    # Respond's two budgets, in real milliseconds from the request: past
-    # `filler_ms` the robot says a short filler while the policy goes on thinking
-    # (0, or a value >= deadline_ms, never fills); past `deadline_ms` the rule
-    # fallback answers instead.
+    # Respond's two budgets (behaviours/respond.py): once the person has waited
+    # `filler_ms` since their words arrived, the robot says a short filler while
+    # the policy goes on thinking (0, or a value >= deadline_ms, never fills);
+    # past `deadline_ms` of real time from the request the rule fallback answers.
     filler_ms: float = 700.0
     deadline_ms: float = 4000.0
     candidates: int = 4

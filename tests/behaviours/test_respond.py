@@ -317,3 +317,15 @@ def test_stopped_mid_wait_it_stops_the_filler_and_drops_the_answer(harness, cloc
     h.notes.extend(h.services.conversation.drain_notes())
     assert not [n for n in h.notes if isinstance(n, ResponseChosen)]
     assert h.services.conversation.draft.response_source == ""
+
+
+def test_an_answer_within_the_first_slice_gets_no_filler_however_late(harness, clock) -> None:
+    # The person has waited past the filler budget before Respond asks (the
+    # budget counts from their words), but the policy answers within one slice.
+    policy = FixedPolicy("Jazz is wonderful. What do you play?")
+    robot = ScriptedRobot(clock, answers=["I like music a lot"])
+    settings = LeafSettings(filler_s=0.001, deadline_s=3.0, wait_slice_s=0.5)
+    h = harness(TURN.replace("POLICY", "configured"), robot=robot, policy=policy, settings=settings)
+    assert h.run() == Status.SUCCESS
+    assert robot.said[1:] == ["Jazz is wonderful. What do you play?"]
+    assert "filler_s" not in h.services.conversation.draft.extras
