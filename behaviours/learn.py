@@ -4,10 +4,12 @@ The score is `pepper_app.policy.reaction.score_reaction` with the `[reward]`
 settings; the leaf only finds the reaction (a new affect estimate, a SAM rating
 not used before), keeps the value the next reaction is measured against on the
 conversation, and runs the policy's update on the policy worker, RUNNING until
-it is done.
+it is done. The turn's record keeps how long that took (`extras["learn_s"]`, real
+seconds): the turn waits for it between the person's words and the answer.
 """
 
 import logging
+import time
 from concurrent.futures import Future
 from typing import Any
 
@@ -50,6 +52,7 @@ class Learn(PepperLeaf, register=False):
         super().__init__(name=name, **kwargs)
         self._future: Future[LearnStats] | None = None
         self._score = 0.0
+        self._submitted = 0.0
         self._used_sam: SamRating | None = None
 
     def begin(self) -> Status | None:
@@ -81,6 +84,7 @@ class Learn(PepperLeaf, register=False):
         draft = conversation.draft
         if draft is not None:
             draft.extras["learn_score"] = score
+        self._submitted = time.perf_counter()
         self._future = self.services.worker.submit(
             self.services.policy.learn, context, response, score
         )
@@ -104,6 +108,9 @@ class Learn(PepperLeaf, register=False):
             self.feedback_message = f"learning from score {self._score:+.2f} (policy busy)"
             return Status.RUNNING
         self._future = None
+        draft = self.services.conversation.draft
+        if draft is not None:
+            draft.extras["learn_s"] = time.perf_counter() - self._submitted
         error = future.exception()
         if error is not None:
             log.warning("%s: policy.learn failed: %s", self.name, error)
@@ -111,7 +118,6 @@ class Learn(PepperLeaf, register=False):
             return Status.SUCCESS
         stats = future.result()
         self.services.conversation.note(Learned(self.now(), self._score, stats))
-        draft = self.services.conversation.draft
         if draft is not None and stats.updated:
             draft.extras.update({"kl": stats.kl, "beta": stats.beta, "loss": stats.loss})
         state = "updated" if stats.updated else f"buffered ({stats.buffer_size})"
