@@ -7,6 +7,7 @@ can be asserted exactly without the simulator's randomness.
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -25,6 +26,7 @@ from pepper_app.bt.loader import load_tree
 from pepper_app.core.affect_types import Affect
 from pepper_app.core.clock import VirtualClock
 from pepper_app.core.conversation import Conversation, Note
+from pepper_app.core.dialogue import PolicyContext, PolicyResponse
 from pepper_app.core.events import (
     ConnectionChanged,
     Heard,
@@ -174,6 +176,26 @@ class ScriptedRobot(Robot):
             if isinstance(event, SpeechDone):
                 self._speech = None
             self._events.append(replace(event, t=t))
+
+
+class DelayedRules(RulePolicy):
+    """The rule policy answering only after `delay_s` of real time (a slow model's stand-in).
+
+    `released` cuts the wait short, so a test never leaves a long sleep behind.
+    """
+
+    name = "delayed"
+
+    def __init__(self, delay_s: float) -> None:
+        super().__init__(seed=4)
+        self.delay_s = delay_s
+        self.released = threading.Event()
+        self.calls = 0
+
+    def respond(self, ctx: PolicyContext) -> PolicyResponse:
+        self.calls += 1
+        self.released.wait(self.delay_s)
+        return replace(super().respond(ctx), source=self.name)
 
 
 @dataclass

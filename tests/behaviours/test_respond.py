@@ -5,7 +5,6 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import replace
 
 import pytest
 from py_trees.common import Status
@@ -15,9 +14,9 @@ from pepper_app.core.affect_types import EMOTIONS, Affect
 from pepper_app.core.conversation import ResponseChosen, Said
 from pepper_app.core.dialogue import PolicyContext, PolicyResponse
 from pepper_app.policy.base import Policy
-from pepper_app.policy.rules import ECHO_ACKS, FILLERS, NEGATIVE_EMOTIONS, RulePolicy
+from pepper_app.policy.rules import ECHO_ACKS, FILLERS, NEGATIVE_EMOTIONS
 
-from .conftest import Harness, ScriptedRobot
+from .conftest import DelayedRules, Harness, ScriptedRobot
 
 TURN = (
     '<Sequence name="s" memory="true">'
@@ -153,26 +152,6 @@ def test_rules_choice_never_sees_affect_nor_the_configured_policy(harness, clock
     _, _, response = run_turn(harness, clock, policy, choice="rules")
     assert policy.contexts == []
     assert response.source == "rules"
-
-
-class DelayedRules(RulePolicy):
-    """The rule policy answering only after `delay_s` of real time (a slow model's stand-in).
-
-    `released` cuts the wait short, so a test never leaves a long sleep behind.
-    """
-
-    name = "delayed"
-
-    def __init__(self, delay_s: float) -> None:
-        super().__init__(seed=4)
-        self.delay_s = delay_s
-        self.released = threading.Event()
-        self.calls = 0
-
-    def respond(self, ctx: PolicyContext) -> PolicyResponse:
-        self.calls += 1
-        self.released.wait(self.delay_s)
-        return replace(super().respond(ctx), source=self.name)
 
 
 def timed_turn(
