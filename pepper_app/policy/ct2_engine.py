@@ -7,6 +7,14 @@ converted once into ``<model root>/ctranslate2-int8/`` (same cache contract as
 `pepper_app.policy.gemma`: built in a temporary directory and renamed into place,
 a manifest checked on every load, a lock against concurrent builds).
 
+The export keeps an English subset of the 262,144-token vocabulary
+(`english_subset`; its ids are saved beside the model as `SUBSET_FILE`): the
+LM head over the whole vocabulary is most of each decoding step's work, and
+sampling from the subset is sampling from the model's distribution conditioned
+on an English token, which is where nearly all of its mass is on English
+dialogue (CHANGELOG.md has the measurement). Prompt tokens outside the subset
+are spelt with tokens inside it (`Ct2Engine.tokens`), never dropped.
+
 `Ct2Engine` samples `n` candidates for each of several prompts in one
 `ctranslate2.Generator.generate_batch` call (the policy server's batches use it
 too). A prompt is split into a static prefix, whose state CTranslate2 caches
@@ -25,6 +33,7 @@ serialised by the engine's lock.
 
 from __future__ import annotations
 
+import json
 import threading
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -35,8 +44,11 @@ from pepper_app.core.errors import PepperAppError
 from pepper_app.core.tables import check_range
 from pepper_app.policy import gemma
 
-CT2_FORMAT = "ctranslate2-int8"
+CT2_FORMAT = "ctranslate2-int8-en"
 COMPUTE_TYPE = "int8"
+SUBSET_FILE = "vocabulary-subset.json"
+# The casings and spacings in which each English word of the word list is tokenized.
+_WORD_FORMS = ("{w}", " {w}", "{c}", " {c}", " {u}")
 # The largest seed ctranslate2.set_random_seed takes (an unsigned 32-bit int).
 MAX_SEED = 2**32 - 1
 
@@ -86,13 +98,66 @@ class SamplingSettings:
         check_range(where, "top_p", self.top_p, 1e-6, 1.0)
 
 
+def _english_texts() -> list[str]:
+    """English text the app ships: MiniLM's word list in several forms, the dialogue corpus."""
+    from pepper_app.affect.text import packaged_encoder_dir
+    from pepper_app.policy.corpus import default_corpus_path
+    from pepper_app.policy.prompting import FEWSHOT_PREFIX
+
+    texts = [FEWSHOT_PREFIX]
+    for line in (packaged_encoder_dir() / "vocab.txt").read_text(encoding="utf-8").splitlines():
+        word = line.strip().removeprefix("##")
+        if not word or (word.startswith("[") and word.endswith("]")):
+            continue
+        forms = {"w": word, "c": word.capitalize(), "u": word.upper()}
+        texts += [form.format(**forms) for form in _WORD_FORMS]
+    texts += default_corpus_path().read_text(encoding="utf-8").splitlines()
+    return texts
+
+
+def english_subset(tokenizer: Any) -> list[int]:
+    """The ids the export keeps, sorted: what English needs, and what any text falls back on.
+
+    Every token of `_english_texts` tokenized, every single printable ASCII
+    character (with and without the word-start marker), the 256 byte tokens,
+    the special tokens and the stop tokens.
+    """
+    keep: set[int] = set()
+    for ids in tokenizer(_english_texts(), add_special_tokens=False)["input_ids"]:
+        keep.update(ids)
+    for token, i in tokenizer.get_vocab().items():
+        bare = token.replace("\u2581", "")
+        ascii_char = len(bare) <= 1 and all(32 <= ord(c) < 127 for c in bare)
+        if ascii_char or (token.startswith("<0x") and token.endswith(">") and len(token) == 6):
+            keep.add(i)
+    keep.update(int(i) for i in tokenizer.all_special_ids)
+    keep.update(stop_token_ids(tokenizer))
+    return sorted(keep)
+
+
 def _convert(source: Path, out: Path) -> None:
-    """Convert the transformers directory `source` to CTranslate2 int8 in `out`."""
-    import json
+    """Convert the transformers directory `source` to CTranslate2 int8 in `out`, vocabulary cut."""
     import shutil
     import tempfile
 
+    import torch
     from ctranslate2.converters import TransformersConverter
+    from transformers import AutoTokenizer
+
+    subset = english_subset(AutoTokenizer.from_pretrained(str(source)))
+
+    class SubsetConverter(TransformersConverter):
+        """The stock converter, then the embedding (tied to the LM head) cut to `subset`."""
+
+        def _load(self) -> Any:
+            spec = super()._load()
+            decoder = spec.decoder
+            rows = torch.as_tensor(subset)
+            kept = decoder.embeddings.weight.detach()[rows].clone()
+            decoder.embeddings.weight = kept
+            decoder.projection.weight = kept
+            spec._vocabulary = [spec._vocabulary[i] for i in subset]
+            return spec
 
     # The converter reads a GGUF `quantization_config` as its own and fails on it;
     # the de-quantized weights have none, so a copy of the config without it is used.
@@ -107,12 +172,13 @@ def _convert(source: Path, out: Path) -> None:
         config_path.unlink()
         config_path.write_text(json.dumps(config), encoding="utf-8")
         target = out / "model"
-        TransformersConverter(str(stage), low_cpu_mem_usage=True).convert(
+        SubsetConverter(str(stage), low_cpu_mem_usage=True).convert(
             str(target), quantization=COMPUTE_TYPE, force=True
         )
     for entry in target.iterdir():
         shutil.move(str(entry), out / entry.name)
     target.rmdir()
+    (out / SUBSET_FILE).write_text(json.dumps(subset), encoding="utf-8")
 
 
 def gemma_ct2_dir(*, progress: gemma.Progress | None = None) -> Path:
@@ -127,7 +193,7 @@ def gemma_ct2_dir(*, progress: gemma.Progress | None = None) -> Path:
     say = progress or gemma.log.info
 
     def build(out: Path) -> None:
-        say(f"{gemma.NAME}: converting to CTranslate2 int8")
+        say(f"{gemma.NAME}: converting to CTranslate2 int8 (English vocabulary)")
         try:
             _convert(source, out)
         except (ValueError, KeyError, RuntimeError, NotImplementedError) as exc:
@@ -196,11 +262,55 @@ class Ct2Engine:
         self.tokenizer = tokenizer
         self.stop_ids = list(stop_ids)
         self._lock = threading.Lock()
+        # The model's id -> the tokenizer's id (None: the whole vocabulary was kept).
+        self._kept: list[int] | None = None
+        self._known: set[str] = set()
+        subset = model_dir / SUBSET_FILE
+        if subset.is_file():
+            try:
+                self._kept = [int(i) for i in json.loads(subset.read_text(encoding="utf-8"))]
+            except (OSError, ValueError, TypeError) as exc:
+                raise EngineError(f"{subset}: not a list of token ids ({exc})") from exc
+            self._known = set(tokenizer.convert_ids_to_tokens(self._kept))
+        self._spelt: dict[int, list[str]] = {}
 
     def tokens(self, ids: Sequence[int]) -> list[str]:
-        """The model's token strings for `ids`."""
-        tokens: list[str] = self.tokenizer.convert_ids_to_tokens(list(ids))
-        return tokens
+        """The model's token strings for `ids`; a token outside the kept vocabulary is spelt.
+
+        It is spelt with the longest kept tokens that make up its text, and a
+        character none of them covers with its UTF-8 byte tokens (always kept).
+        """
+        out: list[str] = []
+        for token_id, token in zip(
+            ids, self.tokenizer.convert_ids_to_tokens(list(ids)), strict=True
+        ):
+            if self._kept is None or token in self._known:
+                out.append(token)
+            else:
+                out += self._spell(int(token_id), token)
+        return out
+
+    def _spell(self, token_id: int, token: str) -> list[str]:
+        if token_id not in self._spelt:
+            pieces: list[str] = []
+            start = 0
+            while start < len(token):
+                for end in range(len(token), start, -1):
+                    if token[start:end] in self._known:
+                        pieces.append(token[start:end])
+                        start = end
+                        break
+                else:
+                    pieces += [f"<0x{b:02X}>" for b in token[start].encode("utf-8")]
+                    start += 1
+            self._spelt[token_id] = pieces
+        return self._spelt[token_id]
+
+    def _ids(self, model_ids: Sequence[int]) -> list[int]:
+        """The tokenizer's ids for the model's."""
+        if self._kept is None:
+            return list(model_ids)
+        return [self._kept[i] for i in model_ids]
 
     def sample(
         self,
@@ -242,14 +352,14 @@ class Ct2Engine:
                 sampling_temperature=settings.temperature,
                 sampling_topk=settings.top_k,
                 sampling_topp=settings.top_p,
-                end_token=self.stop_ids,
+                end_token=self.tokens(self.stop_ids),
                 include_prompt_in_result=False,
                 return_end_token=False,
                 return_scores=True,
             )
         return [
             [
-                Sampled(list(ids), float(score))
+                Sampled(self._ids(ids), float(score))
                 for ids, score in zip(r.sequences_ids, r.scores, strict=True)
             ]
             for r in results
