@@ -37,6 +37,19 @@ horizon counts PPO updates (steps), not episodes; `--resume` converts a
 checkpoint saved with the old episode horizon (`kl_horizon`) to updates by its
 batch size, keeping that run's beta law.
 
+A pretrained base (`--lm gemma3-270m`, the default live base; `--lm smollm2`)
+is tuned through LoRA adapters (`--adapter auto` picks them above 50 M
+parameters; `full` or `lora` forces one): the KL reference is the same model
+with the adapters off, so memory holds one copy. OUT/adapter keeps the adapters
+(what `--resume` continues); OUT/policy is the base with them merged, an
+ordinary model directory that `--lm OUT/policy` or `[policy] lm =
+"OUT/policy"` loads and the CTranslate2 converter turns into the fast engine.
+Rollouts are sampled in torch from the policy being trained (on-policy), not by
+the CTranslate2 engine. Example (2 CPU cores)::
+
+    nice pepper-app policy train --lm gemma3-270m --steps 16 --batch 8 --epochs 2 \
+        --lr 3e-4 --out runs/ppo-gemma
+
 Rollouts stop at the first sentence end (lm-human-preferences' truncation);
 `--whole-reply` samples to the end of text or the first line break (the next
 turn) instead, so PPO trains every sentence the live policy says (give a
@@ -65,6 +78,13 @@ def add_parser(sub: Any) -> None:
     )
     parser.add_argument(
         "--lm", default=None, help="base LM: hub id or directory (default: embedded)"
+    )
+    parser.add_argument(
+        "--adapter",
+        choices=("auto", "full", "lora"),
+        default="auto",
+        help="how the policy learns: LoRA adapters ('auto': for a base above 50 M parameters) "
+        "or the whole model",
     )
     parser.add_argument(
         "--contexts", default="corpus", help="'corpus' (default) or 'meld:DIR' (MELD CSVs in DIR)"
@@ -235,6 +255,7 @@ def run(args: argparse.Namespace) -> int:
             congruence=args.coherence_congruence,
         ),
         pretrain_mix=PretrainMixConfig(coef=args.ptx_coef, batch_size=args.ptx_batch),
+        adapter=args.adapter,
     )
     command = " ".join(shlex.quote(a) for a in ["pepper-app", "policy", "train", *_argv(args)])
     out: Path = args.out
@@ -274,6 +295,8 @@ def _argv(args: argparse.Namespace) -> list[str]:
         parts += ["--coherence-congruence", str(args.coherence_congruence)]
     if args.ptx_coef != 0.0:
         parts += ["--ptx-coef", str(args.ptx_coef), "--ptx-batch", str(args.ptx_batch)]
+    if args.adapter != "auto":
+        parts += ["--adapter", args.adapter]
     if args.lm is not None:
         parts = ["--lm", str(args.lm), *parts]
     return parts

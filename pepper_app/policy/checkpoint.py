@@ -3,7 +3,12 @@
 Layout of a checkpoint directory::
 
     DIR/policy/         the policy as a Hugging Face model directory (+ tokenizer),
-                        loadable on its own by `load_lm(DIR/policy)`
+                        loadable on its own by `load_lm(DIR/policy)`; for a LoRA
+                        policy, the base with the adapters merged
+                        (`pepper_app.policy.adapters.save_merged`), which the
+                        CTranslate2 converter takes like any model directory
+    DIR/adapter/        a LoRA policy's adapters (peft's adapter_config.json and
+                        adapter_model.safetensors): what a resumed run trains on
     DIR/trainer.pt      value head, Adam state, KL controller, sampling RNG, step
     DIR/checkpoint.json version, step, base LM, PPO config, history of step stats
 
@@ -24,12 +29,14 @@ import torch
 
 from pepper_app.core.atomic import atomic_dir, atomic_path, recover_dir, write_text
 from pepper_app.core.errors import DataError
+from pepper_app.policy.adapters import is_lora, save_merged
 from pepper_app.policy.ppo import PPOTrainer
 
 CHECKPOINT_VERSION = 1
 META_FILE = "checkpoint.json"
 STATE_FILE = "trainer.pt"
 POLICY_DIR = "policy"
+ADAPTER_DIR = "adapter"
 
 
 @dataclass(frozen=True)
@@ -45,6 +52,11 @@ class Checkpoint:
         return self.path / POLICY_DIR
 
     @property
+    def adapter_dir(self) -> Path | None:
+        """The LoRA adapters of a LoRA run (None for a policy trained whole)."""
+        return self.path / ADAPTER_DIR if self.meta.get("adapter") == "lora" else None
+
+    @property
     def step(self) -> int:
         return int(self.meta["step"])
 
@@ -52,16 +64,24 @@ class Checkpoint:
 def save_checkpoint(trainer: PPOTrainer, path: Path, meta: dict[str, Any]) -> None:
     """Write `trainer`'s full state into `path`, leaving the directory's other files alone.
 
-    Each part is replaced whole (`pepper_app.core.atomic`): the policy directory,
-    then the trainer state, then the metadata last; a kill between two parts
-    leaves a state and metadata whose steps disagree, which `read_checkpoint`
-    refuses as an interrupted save instead of loading a mix.
+    Each part is replaced whole (`pepper_app.core.atomic`): a LoRA policy's
+    adapters, the policy directory, then the trainer state, then the metadata
+    last; a kill between two parts leaves a state and metadata whose steps
+    disagree, which `read_checkpoint` refuses as an interrupted save instead of
+    loading a mix. The metadata's "adapter" says which kind was saved.
     """
     path = Path(path)
     path.mkdir(parents=True, exist_ok=True)
+    lora = is_lora(trainer.model)
+    if lora:
+        with atomic_dir(path / ADAPTER_DIR, keep=False) as adapter_tmp:
+            trainer.model.save_pretrained(adapter_tmp)
     with atomic_dir(path / POLICY_DIR, keep=False) as policy_tmp:
-        trainer.model.save_pretrained(policy_tmp)
-        trainer.tokenizer.save_pretrained(policy_tmp)
+        if lora:
+            save_merged(trainer.model, trainer.tokenizer, policy_tmp)
+        else:
+            trainer.model.save_pretrained(policy_tmp)
+            trainer.tokenizer.save_pretrained(policy_tmp)
     with atomic_path(path / STATE_FILE) as tmp:
         torch.save(trainer.state_dict(), tmp)
     full_meta = {
@@ -69,6 +89,7 @@ def save_checkpoint(trainer: PPOTrainer, path: Path, meta: dict[str, Any]) -> No
         "version": CHECKPOINT_VERSION,
         "step": trainer.global_step,
         "config": trainer.config.to_dict(),
+        "adapter": "lora" if lora else "full",
     }
     write_text(path / META_FILE, json.dumps(full_meta, indent=1, sort_keys=True))
 
@@ -78,7 +99,8 @@ def read_checkpoint(path: Path) -> Checkpoint:
 
     Raises:
         DataError: no metadata, metadata that is not UTF-8 JSON (or nests too deep),
-            another version, no policy directory, a trainer state that does not
+            another version, no policy directory, a LoRA run without its adapter
+            directory, a trainer state that does not
             load (truncated, bit-flipped: any of torch's unpickling failures) or is
             not a dictionary, or a state and metadata at different steps.
     """
@@ -104,6 +126,12 @@ def read_checkpoint(path: Path) -> Checkpoint:
         )
     if not (path / POLICY_DIR).is_dir():
         raise DataError(f"{path}: checkpoint has no {POLICY_DIR}/ model directory")
+    recover_dir(path / ADAPTER_DIR)
+    if meta.get("adapter") == "lora" and not (path / ADAPTER_DIR / "adapter_config.json").is_file():
+        raise DataError(
+            f"{path}: a LoRA checkpoint without its {ADAPTER_DIR}/ directory "
+            "(adapter_config.json); expected the adapters `policy train` saves"
+        )
     try:
         state = torch.load(path / STATE_FILE, weights_only=True)
     except Exception as exc:  # a damaged file fails in any of torch's and pickle's ways

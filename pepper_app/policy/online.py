@@ -5,16 +5,27 @@ a small replay buffer of the user's recent turns and updates only once it holds
 at least `MIN_SAMPLES`; every update replays the whole buffer. The policy model
 the caller generates with is `learner.model`: for a tiny model it is the model
 itself, of which the top `top_blocks` transformer block(s) and the final norm learn
-(the user's adapter is those weights); above `lora_above_params` it is a peft
-LoRA wrapper, so a user's adapter is a few hundred kilobytes instead of a model
-copy. Training the top block of the embedded model (4 blocks) instead of all
-of it made a batch-1 update 0.53x as long (backward and Adam stop early; the top
-two blocks: 0.66x) for the same two epochs, and a user's adapter 3 MB.
+(the user's adapter is those weights); above `lora_above_params` (a pretrained
+base such as gemma-3-270m) it is a peft LoRA wrapper
+(`pepper_app.policy.adapters`), so a user's adapter is the LoRA matrices, not a
+model copy, and the KL reference is the same base with the adapters switched
+off: pass `ref_model=None` and no second copy of the base is held.
+Training only the top block of the embedded model made its update much shorter
+for the same two epochs (CHANGELOG.md has the figures).
+
+How the live policy samples a user who has an adapter is the engine's business
+(`pepper_app.policy.gpt`): the CTranslate2 engine serves the unadapted base, and
+a user's LoRA model is sampled in torch (`learner.model`), or merged
+(`export_merged`) and converted to CTranslate2 between sessions.
 
 Per-user state (trainable weights, value head, Adam moments, beta, the buffer) is
 saved to and restored from one directory per user id; `reset()` returns to the
 untouched base for a user seen for the first time, so one user's updates never
 leak into another's model.
+
+Threads: not thread-safe; the caller serialises `step`, `save`, `load`, `reset`
+and sampling from `model` (a LoRA reference pass switches the shared model's
+adapters off while it runs).
 """
 
 from __future__ import annotations
@@ -34,6 +45,14 @@ from torch import nn
 from pepper_app.core.atomic import atomic_path, write_text
 from pepper_app.core.dialogue import LearnStats
 from pepper_app.core.errors import ConfigError, DataError
+from pepper_app.policy.adapters import (
+    LORA_ABOVE_PARAMS,
+    AdapterDisabled,
+    AdapterMode,
+    resolve_mode,
+    save_merged,
+    wrap_lora,
+)
 from pepper_app.policy.lm import parameter_count
 from pepper_app.policy.ppo import PPOConfig, PPOTrainer, Rollout
 
@@ -48,9 +67,6 @@ _NORM_PATHS = ("transformer.ln_f", "model.norm", "gpt_neox.final_layer_norm")
 WEIGHTS_FILE = "weights.safetensors"
 STATE_FILE = "learner.pt"
 META_FILE = "adapter.json"
-LORA_ABOVE_PARAMS = 50_000_000
-
-AdapterMode = Literal["auto", "full", "lora"]
 
 
 def _submodule(model: nn.Module, paths: tuple[str, ...]) -> nn.Module | None:
@@ -80,33 +96,31 @@ def _train_top_blocks(model: nn.Module, top_blocks: int | None) -> nn.Module:
     return model
 
 
-def _wrap_lora(model: nn.Module) -> nn.Module:
-    from peft import LoraConfig, get_peft_model
-    from transformers.pytorch_utils import Conv1D
-
-    # GPT-2 stores its projections transposed (Conv1D); LoRA must know.
-    transposed = any(isinstance(m, Conv1D) for m in model.modules())
-    config = LoraConfig(
-        r=8, lora_alpha=16, lora_dropout=0.0, task_type="CAUSAL_LM", fan_in_fan_out=transposed
-    )
-    try:
-        return get_peft_model(model, config)
-    except ValueError as exc:
-        raise ConfigError(
-            "OnlineLearner",
-            "adapter",
-            "lora",
-            f"a model type peft knows LoRA target modules for ({exc}); or adapter='full'",
-        ) from exc
-
-
 class OnlineLearner:
-    """Replay-buffered PPO steps on one user's reactions."""
+    """Replay-buffered PPO steps on one user's reactions.
+
+    Args:
+        policy_model: the base LM; it becomes (or is wrapped into) `model`.
+        ref_model: the frozen reference in full mode (a copy of the base). In
+            LoRA mode it is not used: the reference is `policy_model` with its
+            adapters off, so pass None there to hold one copy of the base.
+        tokenizer: the LM's tokenizer.
+        config: the PPO settings (`PPOConfig.online()`).
+        buffer_size: turns kept for replay (>= `MIN_SAMPLES`).
+        adapter: 'full' (top blocks learn), 'lora', or 'auto' (LoRA above
+            `lora_above_params` parameters).
+        lora_above_params: the size above which 'auto' picks LoRA.
+        top_blocks: in full mode, how many top blocks learn (None: all).
+
+    Raises:
+        ConfigError: a setting out of range, full mode without a `ref_model`, or a
+            model type peft has no LoRA targets for.
+    """
 
     def __init__(
         self,
         policy_model: nn.Module,
-        ref_model: nn.Module,
+        ref_model: nn.Module | None,
         tokenizer: Any,
         *,
         config: PPOConfig,
@@ -119,21 +133,23 @@ class OnlineLearner:
             raise ConfigError(
                 "OnlineLearner", "buffer_size", buffer_size, f"an integer >= {MIN_SAMPLES}"
             )
-        if adapter not in ("auto", "full", "lora"):
-            raise ConfigError("OnlineLearner", "adapter", adapter, "'auto', 'full' or 'lora'")
         if top_blocks is not None and top_blocks < 1:
             raise ConfigError("OnlineLearner", "top_blocks", top_blocks, "an integer >= 1 or None")
-        if adapter == "auto":
-            adapter = "lora" if parameter_count(policy_model) > lora_above_params else "full"
-        self.mode: Literal["full", "lora"] = adapter
-        # In full mode the top blocks of the tiny model are the user's adapter (their
-        # gradients are switched on: a copy of a frozen reference arrives with them off).
-        model = (
-            _wrap_lora(policy_model)
-            if adapter == "lora"
-            else _train_top_blocks(policy_model, top_blocks)
-        )
-        self.trainer = PPOTrainer(model, ref_model, tokenizer, config)
+        mode = resolve_mode(adapter, parameter_count(policy_model), lora_above_params)
+        self.mode: Literal["full", "lora"] = "lora" if mode == "lora" else "full"
+        if self.mode == "lora":
+            model: nn.Module = wrap_lora(policy_model)
+            reference: nn.Module = AdapterDisabled(model)
+        elif ref_model is None:
+            raise ConfigError(
+                "OnlineLearner", "ref_model", None, "a frozen copy of the base in full mode"
+            )
+        else:
+            # The top blocks of the tiny model are the user's adapter (their gradients
+            # are switched on: a copy of a frozen reference arrives with them off).
+            model = _train_top_blocks(policy_model, top_blocks)
+            reference = ref_model
+        self.trainer = PPOTrainer(model, reference, tokenizer, config)
         self.buffer: deque[tuple[str, str, float]] = deque(maxlen=buffer_size)
         self._ref_cache: dict[tuple[str, str], torch.Tensor] = {}
         self._base = {name: p.detach().clone() for name, p in self._trainable().items()}
@@ -214,6 +230,20 @@ class OnlineLearner:
             "buffer": [list(t) for t in self.buffer],
         }
         write_text(path / META_FILE, json.dumps(meta))
+
+    def export_merged(self, path: Path) -> Path:
+        """Write this user's model, adapters merged, as a Hugging Face model directory.
+
+        What a fast engine converts between sessions (`pepper_app.policy.ct2_engine`)
+        so that the user's next session samples their tuned model without torch.
+
+        Raises:
+            ConfigError: the learner is in full mode (its model is the base itself:
+                save it with `save_pretrained`).
+        """
+        if self.mode != "lora":
+            raise ConfigError("OnlineLearner", "adapter", self.mode, "'lora' to export a merge")
+        return save_merged(self.trainer.model, self.trainer.tokenizer, Path(path))
 
     def load(self, path: Path) -> None:
         """Restore a user's adapter saved by `save`; DataError if absent, damaged or incompatible.

@@ -42,6 +42,7 @@ from pepper_app.policy.kl import (
     upgrade_state,
 )
 from pepper_app.policy.lm import fuse_activations
+from pepper_app.policy.logprobs import token_logprobs
 from pepper_app.policy.sampling import Decoding, Step, left_pad, process_logits, sample_tokens
 from pepper_app.policy.value_head import ValueHead
 
@@ -50,6 +51,12 @@ if TYPE_CHECKING:
     from pepper_app.policy.reward import RewardModel
 
 SENTENCE_ENDS: tuple[str, ...] = (".", "!", "?")
+EMPTY_RESPONSE_SCORE = -1.0
+"""The score of a rollout that said nothing (it ended on its first token).
+
+lm-human-preferences' `penalty_reward_value`: the bottom of the psychological
+reward's range, and no reward model is asked to read an empty text.
+"""
 
 
 @dataclass(frozen=True)
@@ -511,27 +518,25 @@ class Sampler:
         *,
         entropy: bool = True,
     ) -> Forward:
-        """Log-probabilities of the response tokens (and values from the trunk)."""
+        """Log-probabilities of the response tokens (and values from the trunk).
+
+        The LM head runs over the response positions in chunks
+        (`pepper_app.policy.logprobs`): only each sampled token's log-probability
+        is kept, never the (batch, tokens, vocabulary) logits.
+        """
         position = (rollout.attention_mask.cumsum(dim=1) - 1).clamp(min=0)
-        n_resp = rollout.response_ids.shape[1]
         out = model(
             input_ids=rollout.input_ids,
             attention_mask=rollout.attention_mask,
             position_ids=position,
-            output_hidden_states=value_head is not None,
-            logits_to_keep=n_resp + 1,
+            output_hidden_states=True,
+            logits_to_keep=1,
         )
-        logits = self.mask_logits(out.logits[:, :-1])
-        logp_all = torch.log_softmax(logits, dim=-1)
-        logprobs = torch.gather(logp_all, 2, rollout.response_ids.unsqueeze(-1)).squeeze(-1)
-        ent = None
-        if entropy:
-            with torch.no_grad():  # a statistic only: keep it out of the backward graph
-                ent = -(logp_all.exp() * logp_all).sum(dim=-1)
-        values = None
-        if value_head is not None:
-            hidden = out.hidden_states[-1][:, rollout.query_length - 1 : -1]
-            values = value_head(hidden)
+        hidden = out.hidden_states[-1][:, rollout.query_length - 1 : -1]
+        logprobs, ent = token_logprobs(
+            model, hidden, rollout.response_ids, self.mask_logits, entropy=entropy
+        )
+        values = None if value_head is None else value_head(hidden)
         return Forward(logprobs=logprobs, entropy=ent, values=values)
 
 
@@ -540,12 +545,36 @@ StepCallback = Callable[[int, dict[str, float], Rollout], None]
 ScoreBonus = Callable[[Sequence[str], Sequence[str]], Sequence[float]]
 
 
+def score_rollout(
+    rollout: Rollout, reward_model: RewardModel, bonus: ScoreBonus | None
+) -> tuple[list[float], list[float] | None]:
+    """(reward model scores, bonus terms or None) of a rollout's responses.
+
+    Only the responses with text are read; an empty one scores
+    `EMPTY_RESPONSE_SCORE` and a bonus of 0.
+    """
+    said = [i for i, text in enumerate(rollout.responses) if text.strip()]
+    scores = [EMPTY_RESPONSE_SCORE] * len(rollout.responses)
+    extra = None if bonus is None else [0.0] * len(rollout.responses)
+    if said:
+        texts = [rollout.responses[i] for i in said]
+        for i, value in zip(said, reward_model.score(texts), strict=True):
+            scores[i] = float(value)
+        if bonus is not None and extra is not None:
+            queries = [rollout.queries[i] for i in said]
+            for i, value in zip(said, bonus(queries, texts), strict=True):
+                extra[i] = float(value)
+    return scores, extra
+
+
 class PPOTrainer:
     """PPO on `model` (the policy) against a frozen `ref_model`.
 
     Args:
         model: the policy; its trainable parameters are updated.
-        ref_model: the frozen reference the KL penalty is measured against.
+        ref_model: the frozen reference the KL penalty is measured against: a
+            copy of the base, or, for a LoRA policy, `AdapterDisabled(model)`
+            (the same weights with the adapters off, no second copy).
         tokenizer: the policy's tokenizer.
         config: the hyper-parameters.
         pretrain_mix: adds its weighted pre-training loss to every update
@@ -572,8 +601,11 @@ class PPOTrainer:
         self.device = next(model.parameters()).device
         self.model.eval()
         self.ref_model.eval()
-        for p in self.ref_model.parameters():
-            p.requires_grad_(False)
+        # A LoRA policy's reference is a view of the policy itself: freezing it would
+        # freeze the adapters (`pepper_app.policy.adapters.AdapterDisabled`).
+        if not getattr(ref_model, "is_view", False):
+            for p in self.ref_model.parameters():
+                p.requires_grad_(False)
         hf: Any = model
         hidden = int(hf.config.hidden_size)
         self.value_head = ValueHead(hidden).to(self.device)
@@ -767,8 +799,7 @@ class PPOTrainer:
             )
             queries = [contexts[i] for i in picks.tolist()]
             rollout = self.rollout(queries)
-            scores = reward_model.score(rollout.responses)
-            extra = None if bonus is None else list(bonus(rollout.queries, rollout.responses))
+            scores, extra = score_rollout(rollout, reward_model, bonus)
             total = scores if extra is None else [s + b for s, b in zip(scores, extra, strict=True)]
             stats = self.update(rollout, total)
             if extra is not None:

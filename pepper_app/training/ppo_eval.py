@@ -2,8 +2,14 @@
 
 Both models answer the same held-out prompts (the corpus' held-out split, or
 MELD dev) with the same sampling (top_k=0, top_p=1, pad never sampled); the
-reward model scores every response. KL is k1 on the policy's own samples, sum
-over tokens of log p_policy - log p_ref, averaged over responses (nats).
+reward model scores every response (an empty one scores
+`pepper_app.policy.ppo.EMPTY_RESPONSE_SCORE`, as in training). KL is k1 on the
+policy's own samples, sum over tokens of log p_policy - log p_ref, averaged over
+responses (nats).
+
+A LoRA run's output is evaluated as it trained: the base loaded once, its
+saved adapters on it as the policy and the same model with them off as the
+reference (one copy of the base in memory).
 """
 
 from __future__ import annotations
@@ -16,9 +22,10 @@ from typing import Any
 import torch
 
 from pepper_app.core.errors import UsageError
+from pepper_app.policy.adapters import AdapterDisabled, load_lora
 from pepper_app.policy.contexts import load_contexts, parse_contexts
-from pepper_app.policy.lm import default_lm_dir, load_lm
-from pepper_app.policy.ppo import PPOConfig, Sampler, masked_mean
+from pepper_app.policy.lm import LoadedLM, default_lm_dir, load_lm
+from pepper_app.policy.ppo import PPOConfig, Sampler, masked_mean, score_rollout
 from pepper_app.policy.reward_spec import build_reward
 
 
@@ -84,6 +91,23 @@ def _sampling_config(trained: dict[str, Any], response_length: int | None) -> PP
     )
 
 
+def _models(
+    base: LoadedLM, policy_dir: Path, meta: dict[str, Any], device: str
+) -> tuple[Any, Any, Any]:
+    """(policy, reference, the policy's tokenizer) for a run's output.
+
+    A LoRA run: its adapters on `base` and `base` with them off (one copy);
+    otherwise the saved policy directory and `base`.
+    """
+    if meta.get("adapter") == "lora":
+        from pepper_app.policy.checkpoint import ADAPTER_DIR
+
+        policy = load_lora(base.model, policy_dir.parent / ADAPTER_DIR, trainable=False)
+        return policy, AdapterDisabled(policy), base.tokenizer
+    saved = load_lm(policy_dir, device=device)
+    return saved.model, base.model, saved.tokenizer
+
+
 def evaluate_policy(
     model: Path,
     *,
@@ -127,15 +151,15 @@ def evaluate_policy(
     prompts = [prompts[i] for i in order]
 
     ref = load_lm(lm_name, device=device)
-    policy = load_lm(policy_dir, device=device)
-    if len(policy.tokenizer) != len(ref.tokenizer):
+    policy_model, ref_model, tokenizer = _models(ref, policy_dir, meta, device)
+    if len(tokenizer) != len(ref.tokenizer):
         raise UsageError(
             f"--lm {lm_name}: its vocabulary ({len(ref.tokenizer)}) differs from the policy's "
-            f"({len(policy.tokenizer)}); expected the LM the policy was trained from"
+            f"({len(tokenizer)}); expected the LM the policy was trained from"
         )
-    scorer = build_reward(reward_spec, None, None, ref.model, ref.tokenizer, lm_name)
-    vocab = int(policy.model.get_output_embeddings().weight.shape[0])
-    sampler = Sampler(policy.tokenizer, config, vocab)
+    scorer = build_reward(reward_spec, None, None, ref_model, ref.tokenizer, lm_name)
+    vocab = int(policy_model.get_output_embeddings().weight.shape[0])
+    sampler = Sampler(tokenizer, config, vocab)
     gen_policy = torch.Generator().manual_seed(seed)
     gen_ref = torch.Generator().manual_seed(seed + 1)
     rows: list[dict[str, Any]] = []
@@ -143,17 +167,17 @@ def evaluate_policy(
     entropies: list[float] = []
     for start in range(0, len(prompts), batch):
         chunk = prompts[start : start + batch]
-        ours = sampler.generate(policy.model, chunk, gen_policy)
-        theirs = sampler.generate(ref.model, chunk, gen_ref)
+        ours = sampler.generate(policy_model, chunk, gen_policy)
+        theirs = sampler.generate(ref_model, chunk, gen_ref)
         with torch.no_grad():
-            fwd = sampler.forward(policy.model, ours)
-            lp_ref = sampler.forward(ref.model, ours).logprobs
+            fwd = sampler.forward(policy_model, ours)
+            lp_ref = sampler.forward(ref_model, ours, entropy=False).logprobs
         mask = ours.response_mask
         kls.extend(((fwd.logprobs - lp_ref) * mask).sum(dim=1).tolist())
         assert fwd.entropy is not None
         entropies.append(float(masked_mean(fwd.entropy, mask)))
-        r_ours = scorer.score(ours.responses)
-        r_theirs = scorer.score(theirs.responses)
+        r_ours, _ = score_rollout(ours, scorer, None)
+        r_theirs, _ = score_rollout(theirs, scorer, None)
         for i, prompt in enumerate(chunk):
             rows.append(
                 {

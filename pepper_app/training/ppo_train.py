@@ -5,6 +5,15 @@ continues the checkpoint there up to `steps` in all, taking exactly the steps an
 uninterrupted run would have), logs reward, KL, beta, entropy and value loss to
 OUT/train.rrd and OUT/train.png, checkpoints to OUT (the policy in OUT/policy)
 and writes OUT/MODEL_CARD.md saying what the run optimised.
+
+A large base (a pretrained LM such as gemma-3-270m: `run.adapter` 'auto' picks
+LoRA above `pepper_app.policy.adapters.LORA_ABOVE_PARAMS` parameters) is tuned
+through LoRA adapters on the loaded model itself: the frozen reference is the
+same model with its adapters off, so the run holds one copy of the base.
+OUT/adapter keeps the adapters (what `--resume` continues) and OUT/policy the
+merged model, an ordinary model directory for `--lm OUT/policy` and the
+CTranslate2 converter. A small base (the embedded GPT) is tuned whole on a
+copy, as before.
 """
 
 from __future__ import annotations
@@ -20,10 +29,17 @@ import torch
 
 from pepper_app.core.errors import UsageError
 from pepper_app.core.model_card import CardSection, bullets, write_model_card
-from pepper_app.policy.checkpoint import Checkpoint, read_checkpoint, restore, save_checkpoint
+from pepper_app.policy.adapters import AdapterDisabled, load_lora, resolve_mode, wrap_lora
+from pepper_app.policy.checkpoint import (
+    ADAPTER_DIR,
+    Checkpoint,
+    read_checkpoint,
+    restore,
+    save_checkpoint,
+)
 from pepper_app.policy.coherence_reward import CoherenceRewardConfig
 from pepper_app.policy.contexts import load_contexts
-from pepper_app.policy.lm import default_lm_dir, load_lm
+from pepper_app.policy.lm import LoadedLM, default_lm_dir, load_lm, parameter_count
 from pepper_app.policy.ppo import PPOConfig, PPOTrainer
 from pepper_app.policy.pretrain_mix import PretrainMix, PretrainMixConfig
 from pepper_app.policy.reward_spec import build_coherence, build_reward
@@ -36,9 +52,11 @@ PLOTTED = ("reward", "kl", "beta", "entropy", "value_loss")
 class PPORun:
     """What a run trains: base LM, contexts, reward, PPO settings, coherence term, mix.
 
-    `lm` None is the embedded LM. A resumed run takes all of these from its
-    checkpoint (`contexts` and `reward` from here only where an old checkpoint
-    lacks them).
+    `lm` None is the embedded LM. `adapter` is 'auto', 'full' (the whole model
+    learns, on a copy) or 'lora' (`pepper_app.policy.adapters`). A resumed run
+    takes all of these from its checkpoint (`contexts` and `reward` from here
+    only where an old checkpoint lacks them; a checkpoint without `adapter` was
+    trained whole).
     """
 
     lm: str | None
@@ -47,6 +65,7 @@ class PPORun:
     config: PPOConfig
     coherence: CoherenceRewardConfig
     pretrain_mix: PretrainMixConfig
+    adapter: str = "auto"
 
 
 def build_pretrain_mix(config: PretrainMixConfig, model: Any, tokenizer: Any) -> PretrainMix | None:
@@ -87,6 +106,18 @@ def _kl_line(cfg: dict[str, Any]) -> str:
     return f"fixed: beta {cfg['beta']:g}"
 
 
+def _adapter_line(meta: dict[str, Any]) -> str:
+    if meta.get("adapter") != "lora":
+        return "the whole model"
+    from pepper_app.policy.adapters import LORA_ALPHA, LORA_RANK
+
+    return (
+        f"LoRA adapters (rank {LORA_RANK}, alpha {LORA_ALPHA}, "
+        f"{meta.get('adapter_parameters', 0):,} parameters) in `adapter/`; `policy/` is the base "
+        "with them merged; the KL reference is the base with the adapters off"
+    )
+
+
 def write_card(out: Path, meta: dict[str, Any], summary: dict[str, Any]) -> Path:
     """OUT/MODEL_CARD.md: what the run optimised, how, and where its training ended."""
     ptx = meta["pretrain_mix"]
@@ -103,6 +134,7 @@ def write_card(out: Path, meta: dict[str, Any], summary: dict[str, Any]) -> Path
     )
     lines = [
         f"base LM: `{meta['lm']}`",
+        f"tuned: {_adapter_line(meta)}",
         f"contexts: `{meta['contexts']}` (train split)",
         f"reward: `{meta['reward']}` (the psychological reward r)",
         f"coherence term: {_coherence_line(meta['coherence_reward'])}",
@@ -124,7 +156,8 @@ def write_card(out: Path, meta: dict[str, Any], summary: dict[str, Any]) -> Path
     )
     reproduce = (
         f"    {meta['command']}\n\n"
-        "Load it with `--lm OUT/policy`; score it with "
+        'Load it with `--lm OUT/policy` (or `[policy] lm = "OUT/policy"`); score it with '
+        "`pepper-app policy eval --model OUT` and "
         "`python benchmarks/bench_dialogue.py --ppo OUT`."
     )
     return write_model_card(
@@ -175,6 +208,7 @@ def _resumed(
         config=config,
         coherence=CoherenceRewardConfig.from_dict(ckpt.meta.get("coherence_reward")),
         pretrain_mix=PretrainMixConfig.from_dict(ckpt.meta.get("pretrain_mix")),
+        adapter=str(ckpt.meta.get("adapter", "full")),
     )
     if ckpt.step >= steps:
         raise UsageError(
@@ -236,6 +270,27 @@ class _Logger:
                 self.viz.log_scalar(f"ppo/{key}", stats[key])
 
 
+def _policy_and_reference(
+    base: LoadedLM, mode: str, resume_from: Path | None, device: str
+) -> tuple[Any, Any]:
+    """(policy, frozen reference) for `mode`, fresh or as saved in `resume_from`.
+
+    LoRA: the adapters go onto the loaded base itself and the reference is that
+    model with them off. Full: the policy is a copy of the base (or the saved
+    policy), the reference the base.
+    """
+    if mode == "lora":
+        policy = (
+            wrap_lora(base.model)
+            if resume_from is None
+            else load_lora(base.model, resume_from / ADAPTER_DIR, trainable=True)
+        )
+        return policy, AdapterDisabled(policy)
+    if resume_from is None:
+        return copy.deepcopy(base.model), base.model
+    return load_lm(resume_from / "policy", device=device).model, base.model
+
+
 def train_ppo(
     out: Path,
     steps: int,
@@ -289,14 +344,13 @@ def train_ppo(
     torch.manual_seed(run.config.seed)
     contexts = load_contexts(run.contexts, held_out=False)
     base = load_lm(run.lm, device=device)
-    if ckpt is None:
-        policy = copy.deepcopy(base.model)
-    else:
-        policy = load_lm(out / "policy", device=device).model
-    reward = build_reward(run.reward, out, meld, base.model, base.tokenizer, run.lm, say=say)
+    mode = resolve_mode(run.adapter, parameter_count(base.model))
+    policy, ref = _policy_and_reference(base, mode, out if ckpt is not None else None, device)
+    reward = build_reward(run.reward, out, meld, ref, base.tokenizer, run.lm, say=say)
     coherence = build_coherence(run.coherence, reward)
     mix = build_pretrain_mix(run.pretrain_mix, policy, base.tokenizer)
-    trainer = PPOTrainer(policy, base.model, base.tokenizer, run.config, pretrain_mix=mix)
+    trainer = PPOTrainer(policy, ref, base.tokenizer, run.config, pretrain_mix=mix)
+    trained = sum(p.numel() for p in policy.parameters() if p.requires_grad)
     if ckpt is not None:
         restore(trainer, ckpt)
         say(f"resumed {out} at step {trainer.global_step}")
@@ -308,6 +362,8 @@ def train_ppo(
         "pretrain_mix": run.pretrain_mix.to_dict(),
         "config": run.config.to_dict(),
         "command": command,
+        "adapter": mode,
+        "adapter_parameters": trained if mode == "lora" else 0,
     }
     out.mkdir(parents=True, exist_ok=True)
     log = _Logger(out)

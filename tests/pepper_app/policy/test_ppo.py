@@ -233,3 +233,28 @@ def test_adaptive_beta_follows_the_measured_kl_in_a_short_run(
         assert betas[-1] >= 1.25 * betas[0], kls
     else:
         assert betas[-1] == pytest.approx(0.1 * 0.98**16, rel=1e-9)
+
+
+def test_an_empty_response_scores_the_penalty_and_is_never_read() -> None:
+    from pepper_app.policy.ppo import EMPTY_RESPONSE_SCORE, Rollout, score_rollout
+
+    read: list[list[str]] = []
+
+    class Recording(FractionOfA):
+        def score(self, texts):
+            read.append(list(texts))
+            return super().score(texts)
+
+    rollout = Rollout(
+        input_ids=torch.zeros((3, 2), dtype=torch.long),
+        attention_mask=torch.ones((3, 2), dtype=torch.long),
+        query_length=1,
+        response_mask=torch.ones((3, 1)),
+        queries=["q0", "q1", "q2"],
+        responses=["a cat.", "  ", "banana!"],
+    )
+    scores, bonus = score_rollout(rollout, Recording(), lambda q, r: [len(x) for x in q])
+    assert read == [["a cat.", "banana!"]]
+    assert scores == pytest.approx([0.5, EMPTY_RESPONSE_SCORE, 0.5])
+    assert bonus == [2.0, 0.0, 2.0]
+    assert score_rollout(rollout, Recording(), None)[1] is None
