@@ -126,6 +126,7 @@ class Respond(SpeakingLeaf, register=False):
         self._outcome = None
         self._policy_s = None
         self._filler_after = None
+        self.forget_speech()  # a filler of a start before a lost link ends no more
         if self._policy is self.services.fallback:
             response = self.services.fallback.respond(self._context)
             self._answered_after = time.perf_counter() - self._started

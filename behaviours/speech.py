@@ -73,6 +73,14 @@ class SpeakingLeaf(PepperLeaf):
     def speaking(self) -> bool:
         return self._speech_mark is not None
 
+    def forget_speech(self) -> None:
+        """Stop waiting for the speech in progress, without stopping it.
+
+        For a leaf starting over after a lost link: the robot dropped what it was
+        saying, and its SpeechDone may never come.
+        """
+        self._speech_mark = None
+
     def speech_step(self) -> Status:
         """RUNNING until SpeechDone (or the speech timeout); SUCCESS when finished."""
         if self._speech_mark is None:

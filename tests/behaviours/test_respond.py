@@ -308,3 +308,25 @@ def test_an_answer_within_the_first_slice_gets_no_filler_however_late(harness, c
     assert h.run() == Status.SUCCESS
     assert robot.said[1:] == ["Jazz is wonderful. What do you play?"]
     assert "filler_s" not in h.services.conversation.draft.extras
+
+
+def test_a_filler_the_lost_link_swallowed_is_not_waited_for_after_it(harness, clock) -> None:
+    policy = DelayedRules(delay_s=0.3)
+    robot = ScriptedRobot(clock, answers=[CALM_ANSWER])
+    settings = LeafSettings(filler_s=0.05, deadline_s=5.0, wait_slice_s=0.01)
+    h = harness(TURN.replace("POLICY", "configured"), robot=robot, policy=policy, settings=settings)
+    respond = h.node("respond")
+    h.run(until=lambda h: respond.status == Status.RUNNING)
+    robot.lose_link()  # the filler's gesture raises RobotNotConnected: Respond waits for the link
+    h.run(until=lambda h: "link lost" in respond.feedback_message)
+    assert len(robot.said) == 1
+    deadline = time.monotonic() + 5.0
+    while h.services.worker.busy and time.monotonic() < deadline:
+        time.sleep(0.01)
+    policy.delay_s = 0.0  # asked again, it answers at once: no filler this time
+    robot.connect()
+    ticks = h.ticks
+    h.run(until=lambda h: respond.status == Status.SUCCESS)
+    assert h.ticks - ticks <= 2
+    assert h.run() == Status.SUCCESS
+    assert robot.said[1:] == [respond.get_last_output("response").text]
