@@ -1,4 +1,4 @@
-"""`pepper-app policy pretrain|train|eval|respond`: build, tune, evaluate and try the policy.
+"""`pepper-app policy pretrain|train|eval|respond|prepare`: build, tune, evaluate, try the policy.
 
 Each sub-verb lives in its own module `pepper_app.cli.policy_<sub>` with
 `add_parser(subparsers)` and `run(args)`.
@@ -10,11 +10,11 @@ import argparse
 import importlib
 from typing import Any
 
-SUBVERBS: tuple[str, ...] = ("pretrain", "train", "eval", "respond")
+SUBVERBS: tuple[str, ...] = ("pretrain", "train", "eval", "respond", "prepare")
 
 
 def add_parser(sub: Any) -> None:
-    """Register `pepper-app policy pretrain|train|eval|respond` on the sub-parsers `sub`."""
+    """Register `pepper-app policy pretrain|train|eval|respond|prepare` on the sub-parsers."""
     parser = sub.add_parser(
         "policy",
         help="pretrain, PPO-train and evaluate the GPT response policy",

@@ -153,6 +153,12 @@ def manifest_problem(directory: Path, fmt: str) -> str | None:
     return None
 
 
+def invalidate(directory: Path) -> None:
+    """Mark `directory` incomplete, so the next build replaces it (whole, as any build)."""
+    with build_lock(directory):
+        (directory / MANIFEST).unlink(missing_ok=True)
+
+
 @contextlib.contextmanager
 def build_lock(directory: Path) -> Iterator[None]:
     """Hold an exclusive lock for building `directory` (a lock file beside it).

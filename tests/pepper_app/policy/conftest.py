@@ -13,6 +13,7 @@ from collections.abc import Sequence
 import pytest
 import torch
 
+from pepper_app.policy.ct2_engine import Ct2Engine, gemma_ct2_dir, stop_token_ids
 from pepper_app.policy.lm import GEMMA3, LoadedLM, load_lm
 
 
@@ -40,3 +41,9 @@ class FractionOfA:
 def gemma_lm() -> LoadedLM:
     """gemma-3-270m for torch use, shared by every test of the session."""
     return load_lm(GEMMA3, device="cpu")
+
+
+@pytest.fixture(scope="session")
+def gemma_engine(gemma_lm: LoadedLM) -> Ct2Engine:
+    """The CTranslate2 int8 export of gemma-3-270m (from the user cache), one per session."""
+    return Ct2Engine(gemma_ct2_dir(), gemma_lm.tokenizer, stop_token_ids(gemma_lm.tokenizer))
