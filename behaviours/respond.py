@@ -103,7 +103,7 @@ class Respond(SpeakingLeaf, register=False):
         self._outcome: Outcome | None = None
         self._answered_after = 0.0
         self._policy_s: float | None = None
-        self._filler_after: float | None = None
+        self._filler_waited: float | None = None
 
     @property
     def _policy(self) -> Policy:
@@ -125,8 +125,8 @@ class Respond(SpeakingLeaf, register=False):
         self._started = time.perf_counter()
         self._outcome = None
         self._policy_s = None
-        self._filler_after = None
-        self.forget_speech()  # a filler of a start before a lost link ends no more
+        self._filler_waited = None
+        self.forget_speech()  # a filler cut off by a lost link sends no SpeechDone
         if self._policy is self.services.fallback:
             response = self.services.fallback.respond(self._context)
             self._answered_after = time.perf_counter() - self._started
@@ -159,7 +159,7 @@ class Respond(SpeakingLeaf, register=False):
         future = self._future
         assert future is not None and self._context is not None
         settings = self.services.settings
-        fills = 0.0 < settings.filler_s < settings.deadline_s and self._filler_after is None
+        fills = 0.0 < settings.filler_s < settings.deadline_s and self._filler_waited is None
         asked = time.perf_counter() - self._started
         wait = settings.deadline_s - asked
         if fills:
@@ -205,7 +205,7 @@ class Respond(SpeakingLeaf, register=False):
             FILLER_GESTURE.get(kind, "think") if self.services.robot.capabilities.motion else None
         )
         self.start_speech(text, gesture=gesture, animated=False, history=False)
-        self._filler_after = waited
+        self._filler_waited = waited
         self.feedback_message = f"filler {text!r} after {waited * 1000:.0f} ms; still waiting"
 
     def _fall_back(self, why: str) -> Outcome:
@@ -237,8 +237,8 @@ class Respond(SpeakingLeaf, register=False):
             draft.respond_latency_s = latency
             if self._policy_s is not None:
                 draft.extras["policy_s"] = self._policy_s
-            if self._filler_after is not None:
-                draft.extras["filler_s"] = self._filler_after
+            if self._filler_waited is not None:
+                draft.extras["filler_s"] = self._filler_waited
         conversation.note(ResponseChosen(self.now(), response, choice.rejected, choice.fell_back))
         self.feedback_message = f"{response.source} answered in {latency * 1000:.0f} ms"
         return Status.SUCCESS
