@@ -1,9 +1,19 @@
-"""Our PPO step vs TRL 1.12's experimental PPOTrainer, side by side in one run; and the
-online batch-1 update and the Respond latency with the embedded model.
+"""Our PPO step vs TRL 1.12's experimental PPOTrainer, side by side in one run; the
+online batch-1 update and the Respond latency with the embedded model; and the paper's
+PPO and the online LoRA update on a pretrained base (gemma-3-270m).
 
     nice python benchmarks/bench_ppo.py            # installs TRL into benchmarks/.venv-trl
     nice python benchmarks/bench_ppo.py --online-only  # just the online update timings
     nice python benchmarks/bench_ppo.py --skip-trl --steps 4
+    OMP_NUM_THREADS=1 nice python benchmarks/bench_ppo.py --base-only --base-lm gemma3-270m \
+        --base-ppo-out runs/ppo-gemma --base-ppo-steps 12 --base-eval 48
+
+`--base-lm` runs the pretrained-base part (`--base-only`: nothing else): PPO through
+LoRA for `--base-ppo-steps` updates into `--base-ppo-out` (continued, or only read,
+when that directory already holds a run), its reward over the first and last steps
+with 95% CIs, KL and beta, then `policy eval` on `--base-eval` held-out contexts (the
+tuned policy vs its reference, the same base with the adapters off: the paired reward
+gain with its CI), and the online learner's LoRA update on that base, timed.
 
 Both trainers get the same tiny GPT-2 (2 layers, 128 wide, a BPE vocabulary trained
 here on the shipped corpus), the same prompts, batch 16, 16-token responses, 4 PPO
@@ -28,6 +38,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -152,7 +163,7 @@ class SeqClsReward:
         self.model = GPT2ForSequenceClassification.from_pretrained(reward_dir).eval()
 
     @torch.no_grad()
-    def score(self, texts: list[str]) -> list[float]:
+    def score(self, texts: Sequence[str]) -> list[float]:
         batch = self.tok([t or "." for t in texts], return_tensors="pt", padding=True)
         return self.model(**batch).logits[:, 0].tolist()
 
@@ -319,6 +330,125 @@ def bench_respond(n: int) -> dict[str, Any]:
     }
 
 
+BASE_BATCH, BASE_EPOCHS, BASE_RESPONSE, BASE_LR = 8, 2, 16, 5e-4
+
+
+def bench_base_ppo(lm: str, out: Path, steps: int, eval_n: int) -> dict[str, Any]:
+    """The paper's PPO (MiniLM psychological reward, adaptive KL) on `lm` through LoRA."""
+    from pepper_app.policy.checkpoint import read_checkpoint
+    from pepper_app.policy.coherence_reward import CoherenceRewardConfig
+    from pepper_app.policy.ppo import PPOConfig
+    from pepper_app.policy.pretrain_mix import PretrainMixConfig
+    from pepper_app.training.ppo_eval import evaluate_policy
+    from pepper_app.training.ppo_train import PPORun, train_ppo, window_ci95
+
+    config = PPOConfig(
+        batch_size=BASE_BATCH,
+        ppo_epochs=BASE_EPOCHS,
+        response_length=BASE_RESPONSE,
+        learning_rate=BASE_LR,
+    )
+    run = PPORun(
+        lm=lm,
+        contexts="corpus",
+        reward="minilm",
+        config=config,
+        coherence=CoherenceRewardConfig(),
+        pretrain_mix=PretrainMixConfig(),
+    )
+    started = (out / "checkpoint.json").is_file()
+    trained: dict[str, Any] | None = None
+    if not started or read_checkpoint(out).step < steps:
+        command = f"benchmarks/bench_ppo.py --base-lm {lm} --base-ppo-steps {steps}"
+        trained = train_ppo(out, steps, run, resume=started, command=command)
+    meta = read_checkpoint(out).meta
+    history: list[dict[str, float]] = meta["history"]
+    batch = int(meta["config"]["batch_size"])
+    window = max(1, min(5, len(history) // 4))
+    first, last = history[:window], history[-window:]
+    summary: dict[str, Any] = {
+        "base_lm": lm,
+        "base_ppo_out": str(out),
+        "base_ppo_steps": len(history),
+        "base_ppo_batch": batch,
+        "base_ppo_adapter": meta.get("adapter"),
+        "base_ppo_window_steps": window,
+        "base_reward_first": statistics.mean(h["reward"] for h in first),
+        "base_reward_first_ci95": window_ci95(first, batch),
+        "base_reward_last": statistics.mean(h["reward"] for h in last),
+        "base_reward_last_ci95": window_ci95(last, batch),
+        "base_kl_last": statistics.mean(h["kl"] for h in last),
+        "base_beta_last": history[-1]["beta"],
+        "base_seconds_per_update": (
+            None if trained is None else trained["seconds"] / max(1, trained["steps_this_run"])
+        ),
+    }
+    log(
+        f"PPO on {lm} ({meta.get('adapter')}, {len(history)} updates of {batch}): reward "
+        f"{summary['base_reward_first']:.3f} +- {summary['base_reward_first_ci95']:.3f} -> "
+        f"{summary['base_reward_last']:.3f} +- {summary['base_reward_last_ci95']:.3f} "
+        f"(first/last {window} steps), KL {summary['base_kl_last']:.2f} nats, "
+        f"beta {summary['base_beta_last']:.4f}"
+    )
+    if eval_n > 0:
+        result = evaluate_policy(out, n=eval_n, batch=16, seed=1, device="cpu")
+        summary.update(
+            {
+                "base_eval_n": len(result.rows),
+                "base_eval_reward": result.mean_reward,
+                "base_eval_ref_reward": result.ref_mean_reward,
+                "base_eval_gain": result.reward_gain,
+                "base_eval_gain_ci95": result.reward_gain_ci95,
+                "base_eval_kl": result.kl,
+            }
+        )
+        log(
+            f"held out ({len(result.rows)} contexts): reward {result.mean_reward:.3f} vs "
+            f"reference {result.ref_mean_reward:.3f}, gain {result.reward_gain:+.3f} +- "
+            f"{result.reward_gain_ci95:.3f}, KL {result.kl:.2f} nats"
+        )
+    return summary
+
+
+def bench_base_online(lm_name: str, repeats: int) -> dict[str, Any]:
+    """The online learner's LoRA update on a pretrained base: first (8) and full (16) buffers."""
+    from pepper_app.policy.corpus import load_corpus
+    from pepper_app.policy.lm import load_lm
+    from pepper_app.policy.online import MIN_SAMPLES, OnlineLearner
+    from pepper_app.policy.ppo import PPOConfig
+
+    lm = load_lm(lm_name, device="cpu")
+    learner = OnlineLearner(lm.model, None, lm.tokenizer, config=PPOConfig.online(), adapter="lora")
+    exchanges = load_corpus(split="held_out")[: 16 + repeats]
+    first: list[float] = []
+    full: list[float] = []
+    for i, e in enumerate(exchanges):
+        t = time.perf_counter()
+        stats = learner.step(e.prompt(), e.robot, 0.5 if i % 2 else -0.5)
+        elapsed = time.perf_counter() - t
+        if stats.updated and stats.buffer_size == MIN_SAMPLES:
+            first.append(elapsed)
+        elif stats.updated and stats.buffer_size == 16:
+            full.append(elapsed)
+    with tempfile.TemporaryDirectory(prefix="bench-ppo-user-") as tmp:
+        learner.save(Path(tmp))
+        size = sum(p.stat().st_size for p in Path(tmp).iterdir())
+    summary = {
+        "online_base_lm": lm_name,
+        "online_base_buffer8_s": first[0] if first else None,
+        "online_base_buffer16_s": statistics.median(full) if full else None,
+        "online_base_updates_timed": len(full),
+        "online_base_adapter_bytes": size,
+    }
+    log(
+        f"online LoRA update on {lm_name}: first (8 samples) "
+        f"{summary['online_base_buffer8_s']:.1f} s, full 16-sample buffer median "
+        f"{summary['online_base_buffer16_s']:.1f} s over "
+        f"{len(full)}; the user's saved adapter {size / 1e6:.2f} MB"
+    )
+    return summary
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--steps", type=int, default=6, help="PPO steps per trainer (1 warm-up)")
@@ -326,6 +456,14 @@ def main() -> int:
     parser.add_argument("--repeats", type=int, default=20, help="online updates timed")
     parser.add_argument("--online-only", action="store_true", help="only the online update timings")
     parser.add_argument("--respond", type=int, default=60, help="Respond calls timed")
+    parser.add_argument("--base-lm", default=None, help="pretrained base (e.g. gemma3-270m)")
+    parser.add_argument("--base-only", action="store_true", help="only the pretrained-base part")
+    parser.add_argument(
+        "--base-ppo-out", type=Path, default=Path("runs/ppo-base"), help="the base PPO run's dir"
+    )
+    parser.add_argument("--base-ppo-steps", type=int, default=12, help="PPO updates on the base")
+    parser.add_argument("--base-eval", type=int, default=48, help="held-out contexts (0: no eval)")
+    parser.add_argument("--base-online", type=int, default=3, help="full-buffer updates timed")
     parser.add_argument(
         "--threads",
         type=int,
@@ -338,6 +476,20 @@ def main() -> int:
     torch.set_num_threads(args.threads)
     threads = torch.get_num_threads()
     summary: dict[str, Any] = {"bench": "ppo", "threads": threads, "batch": BATCH}
+    summary["load_avg_start"] = os.getloadavg()[0]
+    if args.base_lm is not None:
+        if args.base_ppo_steps > 0:
+            summary.update(
+                bench_base_ppo(args.base_lm, args.base_ppo_out, args.base_ppo_steps, args.base_eval)
+            )
+        if args.base_online > 0:
+            summary.update(bench_base_online(args.base_lm, args.base_online))
+    if args.base_only:
+        if args.base_lm is None:
+            parser.error("--base-only needs --base-lm")
+        summary["load_avg_end"] = os.getloadavg()[0]
+        print(json.dumps(summary, sort_keys=True), flush=True)
+        return 0
     if not args.online_only:
         with tempfile.TemporaryDirectory(prefix="bench-ppo-") as tmp:
             workdir = Path(tmp)
@@ -373,6 +525,7 @@ def main() -> int:
             f"Respond with the embedded model: p50 {summary['respond_p50_ms']:.0f} ms, "
             f"p95 {summary['respond_p95_ms']:.0f} ms (target <= 250)"
         )
+    summary["load_avg_end"] = os.getloadavg()[0]
     print(json.dumps(summary, sort_keys=True), flush=True)
     return 0
 

@@ -272,7 +272,9 @@ def run(args: argparse.Namespace) -> int:
     )
     print(
         f"{summary['steps']} steps in {summary['seconds']:.0f} s: reward "
-        f"{summary['reward_first']:.3f} -> {summary['reward_last']:.3f}, KL "
+        f"{summary['reward_first']:.3f} +- {summary['reward_first_ci95']:.3f} -> "
+        f"{summary['reward_last']:.3f} +- {summary['reward_last_ci95']:.3f} (mean of the "
+        f"first/last {summary['window_steps']} steps, 95% CI), KL "
         f"{summary['kl_last']:.2f} nats, beta {summary['beta']:.4f}; checkpoint {out}, "
         f"plot {out / 'train.png'}"
     )

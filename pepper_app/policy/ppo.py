@@ -754,6 +754,7 @@ class PPOTrainer:
             {
                 "step": float(self.global_step),
                 "reward": float(score_t.mean()),
+                "reward_sd": float(score_t.std()) if len(scores) > 1 else 0.0,
                 "kl": mean_kl,
                 "beta": beta,
                 "entropy": float(masked_mean(old.entropy, mask)),

@@ -19,6 +19,7 @@ copy, as before.
 from __future__ import annotations
 
 import copy
+import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
@@ -143,8 +144,9 @@ def write_card(out: Path, meta: dict[str, Any], summary: dict[str, Any]) -> Path
         f"KL penalty: {_kl_line(cfg)}",
         f"steps: {summary['steps']} of batch {summary['batch']}, "
         f"{summary['seconds']:.0f} s this run",
-        f"score PPO maximised, first/last steps: {summary['reward_first']:.3f} -> "
-        f"{summary['reward_last']:.3f}",
+        f"score PPO maximised, mean of the first/last {summary['window_steps']} steps: "
+        f"{summary['reward_first']:.3f} +- {summary['reward_first_ci95']:.3f} -> "
+        f"{summary['reward_last']:.3f} +- {summary['reward_last_ci95']:.3f} (95% CI)",
     ]
     if summary.get("psych_reward_last") is not None:
         lines.append(
@@ -187,6 +189,23 @@ def plot_history(history: Sequence[dict[str, float]], path: Path) -> None:
 
 def _mean(values: Sequence[float]) -> float:
     return sum(values) / len(values) if values else float("nan")
+
+
+def window_ci95(steps: Sequence[dict[str, float]], batch: int) -> float:
+    """Half-width of the normal 95% interval of the mean reward over these steps' episodes.
+
+    Each step records its batch's mean and sample sd ("reward_sd"); the episodes of
+    the window pool both the spread within steps and between them. NaN when a
+    step lacks its sd (saved before it was recorded) or there are under 2 episodes.
+    """
+    n = batch * len(steps)
+    if n < 2 or any("reward_sd" not in h for h in steps):
+        return float("nan")
+    mean = _mean([h["reward"] for h in steps])
+    within = sum(h["reward_sd"] ** 2 * (batch - 1) for h in steps)
+    between = sum(batch * (h["reward"] - mean) ** 2 for h in steps)
+    variance = (within + between) / (n - 1)
+    return 1.96 * math.sqrt(variance / n)
 
 
 def _resumed(
@@ -238,7 +257,10 @@ def _summary(
         "steps_this_run": steps_this_run,
         "batch": run.config.batch_size,
         "reward_first": _mean([h["reward"] for h in history[:window]]),
+        "reward_first_ci95": window_ci95(history[:window], run.config.batch_size),
         "reward_last": _mean([h["reward"] for h in last]),
+        "reward_last_ci95": window_ci95(last, run.config.batch_size),
+        "window_steps": window,
         "kl_last": _mean([h["kl"] for h in last]),
         "psych_reward_last": _mean([h["psych_reward"] for h in last]) if split else None,
         "bonus_last": _mean([h["bonus"] for h in last]) if split else None,

@@ -258,3 +258,16 @@ def test_an_empty_response_scores_the_penalty_and_is_never_read() -> None:
     assert scores == pytest.approx([0.5, EMPTY_RESPONSE_SCORE, 0.5])
     assert bonus == [2.0, 0.0, 2.0]
     assert score_rollout(rollout, Recording(), None)[1] is None
+
+
+def test_window_ci_pools_the_episodes_of_the_steps() -> None:
+    from pepper_app.training.ppo_train import window_ci95
+
+    # Steps of scores [0, 2] and [1, 3]: the four episodes' sample variance is 5/3.
+    steps = [
+        {"reward": 1.0, "reward_sd": math.sqrt(2.0)},
+        {"reward": 2.0, "reward_sd": math.sqrt(2)},
+    ]
+    assert window_ci95(steps, batch=2) == pytest.approx(1.96 * math.sqrt(5.0 / 3.0 / 4.0))
+    assert math.isnan(window_ci95([{"reward": 1.0}], batch=8))
+    assert math.isnan(window_ci95(steps[:1], batch=1))
