@@ -179,6 +179,72 @@ def _convert(source: Path, out: Path) -> None:
         shutil.move(str(entry), out / entry.name)
     target.rmdir()
     (out / SUBSET_FILE).write_text(json.dumps(subset), encoding="utf-8")
+    _write_card(out, len(subset))
+
+
+def _write_card(out: Path, kept: int) -> None:
+    """The converted model's card: what it is, where it came from, its licence, its use."""
+    from pepper_app.core.model_card import CardSection, bullets, write_model_card
+
+    write_model_card(
+        out,
+        f"{gemma.NAME}, CTranslate2 int8 (English vocabulary)",
+        "google/gemma-3-270m, the pre-trained base model (not instruction-tuned), as the "
+        "GPT policy's live engine. Converted on this machine by `pepper-app policy prepare` "
+        "(or on first use); nothing was downloaded.",
+        [
+            CardSection(
+                "Source",
+                bullets(
+                    [
+                        f"The `{gemma.PACKAGE.replace('_', '-')}` wheel's Q4_K_M GGUF file "
+                        f"(sha256 {gemma.source_sha256()}), joined from its four chunk wheels.",
+                        "De-quantized to float32 by transformers' GGUF reader into "
+                        "`../transformers/` (the torch copy: PPO, per-user adapters).",
+                        "Converted by CTranslate2's TransformersConverter with int8 weights.",
+                    ]
+                ),
+            ),
+            CardSection(
+                "Vocabulary",
+                f"{kept} of the 262,144 tokens are kept (`{SUBSET_FILE}`, the tokenizer's "
+                "ids): every token of the app's own English text (MiniLM's word list in five "
+                "casings and spacings, the dialogue corpus, the few-shot prompt), single "
+                "ASCII characters, the 256 byte tokens, the special and the stop tokens. "
+                "Sampling is from the model's distribution conditioned on a kept token; "
+                "a prompt token outside the set is spelt with kept ones.",
+            ),
+            CardSection(
+                "Use",
+                "Live candidates of `pepper_app.policy.gpt.GptPolicy` (few-shot "
+                "`Person (mood): ... / Pepper:` prompt, truncated sampling, stop at a line "
+                "break), ranked by the reward, the coherence term and the person's "
+                "preference model. Latency and quality figures: CHANGELOG.md and "
+                "`benchmarks/bench_respond.py`.",
+            ),
+            CardSection(
+                "Licence",
+                "Gemma Terms of Use (https://ai.google.dev/gemma/terms), which the wheel "
+                "carries: not an OSI licence, with a prohibited-use policy. The Apache-2.0 "
+                'options are `[policy] lm = "smollm2"` and the embedded `lm = "tiny"`.',
+            ),
+        ],
+    )
+
+
+def _cached_conversion(
+    source: Path, target: Path, label: str, progress: gemma.Progress | None
+) -> Path:
+    say = progress or gemma.log.info
+
+    def build(out: Path) -> None:
+        say(f"{label}: converting to CTranslate2 int8 (English vocabulary)")
+        try:
+            _convert(source, out)
+        except (ValueError, KeyError, RuntimeError, NotImplementedError) as exc:
+            raise EngineError(f"{label}: the CTranslate2 conversion failed ({exc})") from exc
+
+    return gemma.cached_build(target, CT2_FORMAT, build, progress)
 
 
 def gemma_ct2_dir(*, progress: gemma.Progress | None = None) -> Path:
@@ -190,16 +256,30 @@ def gemma_ct2_dir(*, progress: gemma.Progress | None = None) -> Path:
         EngineError: the conversion failed.
     """
     source = gemma.model_dir(progress=progress)
-    say = progress or gemma.log.info
+    return _cached_conversion(source, gemma.model_root() / CT2_FORMAT, gemma.NAME, progress)
 
-    def build(out: Path) -> None:
-        say(f"{gemma.NAME}: converting to CTranslate2 int8 (English vocabulary)")
-        try:
-            _convert(source, out)
-        except (ValueError, KeyError, RuntimeError, NotImplementedError) as exc:
-            raise EngineError(f"{gemma.NAME}: the CTranslate2 conversion failed ({exc})") from exc
 
-    return gemma.cached_build(gemma.model_root() / CT2_FORMAT, CT2_FORMAT, build, progress)
+def local_ct2_dir(source: Path, *, progress: gemma.Progress | None = None) -> Path:
+    """A gemma-3 model directory of its own (a PPO output's merged `policy/`), converted.
+
+    The cache entry is named by the directory's path and its files' sizes and
+    modification times, so a directory written again is converted again.
+
+    Raises:
+        ModelCacheError: the cache cannot be written.
+        EngineError: the conversion failed.
+    """
+    import hashlib
+
+    resolved = source.resolve()
+    stamp = [str(resolved)] + [
+        f"{p.name}:{p.stat().st_size}:{p.stat().st_mtime_ns}"
+        for p in sorted(resolved.iterdir())
+        if p.is_file()
+    ]
+    digest = hashlib.sha256("\n".join(stamp).encode("utf-8")).hexdigest()[:12]
+    target = gemma.cache_root() / "models" / f"local-{digest}" / CT2_FORMAT
+    return _cached_conversion(resolved, target, str(source), progress)
 
 
 # How a line break can be spelt in a vocabulary: itself (SentencePiece), byte-level

@@ -188,26 +188,31 @@ def prompt_style(lm: LoadedLM) -> str:
 def build_engine(lm: LoadedLM, config: PolicyConfig) -> Ct2Engine | None:
     """The CTranslate2 engine `config.engine` asks for on `lm` (None: decode in torch).
 
-    "auto" gives one for gemma-3-270m on the CPU, "ctranslate2" insists on it.
+    "auto" gives one for gemma-3-270m, and for a gemma-3 model directory of its
+    own (a PPO output's merged `policy/`), on the CPU; "ctranslate2" insists on it.
 
     Raises:
         LMLoadError: "ctranslate2" for an LM without a converter, or a failed conversion.
     """
+    local = Path(lm.name).expanduser()
+    convertible = lm.name == GEMMA3 or (
+        getattr(lm.model.config, "model_type", None) in FEWSHOT_MODEL_TYPES and local.is_dir()
+    )
     wants = config.engine == "ctranslate2" or (
-        config.engine == "auto" and lm.name == GEMMA3 and lm.device.type == "cpu"
+        config.engine == "auto" and convertible and lm.device.type == "cpu"
     )
     if not wants:
         return None
-    if lm.name != GEMMA3:
+    if not convertible:
         raise LMLoadError(
-            f"[policy] engine = 'ctranslate2' is available for lm = {GEMMA3!r} only, not "
-            f"{lm.name!r}; use engine = 'torch' (or 'auto')"
+            f"[policy] engine = 'ctranslate2' is available for lm = {GEMMA3!r} and gemma-3 "
+            f"model directories, not {lm.name!r}; use engine = 'torch' (or 'auto')"
         )
     from pepper_app.core.errors import PepperAppError
-    from pepper_app.policy.ct2_engine import gemma_ct2_dir
+    from pepper_app.policy.ct2_engine import gemma_ct2_dir, local_ct2_dir
 
     try:
-        directory = gemma_ct2_dir()
+        directory = gemma_ct2_dir() if lm.name == GEMMA3 else local_ct2_dir(local)
         return Ct2Engine(
             directory, lm.tokenizer, stop_token_ids(lm.tokenizer), threads=config.engine_threads
         )

@@ -202,3 +202,41 @@ def test_policy_prepare_without_the_wheel_is_one_line_and_exit_3(
     assert main(["policy", "prepare"]) == 3
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "not installed" in err[0] and err[0].startswith("pepper-app")
+
+
+def test_the_policy_server_batches_concurrent_requests_into_one_engine_call(
+    policy: GptPolicy,
+) -> None:
+    import threading
+    from concurrent.futures import Future
+
+    from pepper_app.core.dialogue import PolicyResponse
+    from pepper_app.serve.batch import Batcher
+    from pepper_app.serve.policy import PolicyService, UserTable
+
+    service = PolicyService(UserTable(policy.for_user, 8), seed=5, shared_model=policy.base_model)
+    service.batcher = Batcher(service, max_batch=4, max_wait_ms=500.0)
+    contexts = [
+        PolicyContext(user_id=f"user{i}", topic="life", user_text=line, turn_index=i)
+        for i, line in enumerate(LINES)
+    ]
+    futures: list[Future[PolicyResponse]] = []
+    barrier = threading.Barrier(len(contexts))
+    lock = threading.Lock()
+
+    def submit(ctx: PolicyContext) -> None:
+        barrier.wait()
+        future = service.batcher.submit(ctx)  # type: ignore[union-attr]
+        with lock:
+            futures.append(future)
+
+    threads = [threading.Thread(target=submit, args=(c,)) for c in contexts]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join()
+    replies = [f.result(timeout=120) for f in futures]
+    stats = service.batcher.stats()
+    service.batcher.close()
+    assert stats["largest_batch"] > 1, stats
+    assert all(r.source == "gpt" and r.text for r in replies)
