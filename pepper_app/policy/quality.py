@@ -22,6 +22,11 @@ term (`pepper_app.policy.coherence`) uses `stance` and `congruent`.
   neutral remark, no sympathy and no mixed stance.
 - variety: distinct-n (unique n-grams / all n-grams over the set) and repetition
   (share of replies that repeat an earlier reply of the set word for word).
+- judge PMI: how much knowing the utterance makes a judge LM expect the reply,
+  per token: for each pair, [log P(reply | utterance) - log P(reply)] / the
+  reply's token count, averaged over pairs (`judge_scores`, `JudgeScores.pmi`).
+  `normalised` puts a figure on the scale where the human replies re-paired with
+  other utterances (`derangement`) score 0 and the human replies 1.
 """
 
 from __future__ import annotations
@@ -193,6 +198,30 @@ def _unit(rows: np.ndarray) -> np.ndarray:
     return np.asarray(rows / np.where(norms == 0.0, 1.0, norms), dtype=np.float64)
 
 
+def derangement(n: int, seed: int = 0) -> np.ndarray:
+    """A seeded re-pairing of n items in which none keeps its place (a random n-cycle).
+
+    `other[i]` is the item paired with i. Raises ValueError for n < 2.
+    """
+    if n < 2:
+        raise ValueError(f"derangement: at least two items are needed, got {n}")
+    order = np.random.default_rng(seed).permutation(n)
+    other = np.empty(n, dtype=np.int64)
+    other[order] = np.roll(order, -1)
+    return other
+
+
+def normalised(value: float, shuffled: float, human: float) -> float:
+    """`value` on the scale where `shuffled` is 0 and `human` is 1.
+
+    Raises:
+        ValueError: `human` equals `shuffled` (the scale has no length).
+    """
+    if human == shuffled:
+        raise ValueError(f"normalised: human and shuffled figures are equal ({human})")
+    return (value - shuffled) / (human - shuffled)
+
+
 def relevance(utterances: np.ndarray, replies: np.ndarray, *, seed: int = 0) -> Relevance:
     """Cosine of each utterance with its reply, and with a reply to another utterance.
 
@@ -212,9 +241,7 @@ def relevance(utterances: np.ndarray, replies: np.ndarray, *, seed: int = 0) -> 
     if n < 2:
         raise ValueError("relevance: at least two pairs are needed to re-pair them")
     u, r = _unit(utterances), _unit(replies)
-    order = np.random.default_rng(seed).permutation(n)
-    other = np.empty(n, dtype=np.int64)
-    other[order] = np.roll(order, -1)
+    other = derangement(n, seed)
     paired = float(np.mean(np.sum(u * r, axis=1)))
     shuffled = float(np.mean(np.sum(u * r[other], axis=1)))
     return Relevance(paired=paired, shuffled=shuffled)
@@ -298,6 +325,174 @@ def judge_perplexity(
         total_nll -= float(picked[keep].sum())
         total_tokens += int(keep.sum())
     return math.exp(total_nll / max(1, total_tokens))
+
+
+JUDGE_SYSTEM = "You are having a friendly conversation."
+JUDGE_SPEAKERS = ("Person A:", "Person B:")
+
+
+@dataclass(frozen=True)
+class JudgeScores:
+    """Per pair: the reply's total log-probability given the utterance and alone, in nats.
+
+    `tokens` counts the scored reply tokens (the end-of-turn marker included).
+    """
+
+    conditional: tuple[float, ...]
+    unconditional: tuple[float, ...]
+    tokens: tuple[int, ...]
+
+    def pmi(self) -> float:
+        """Mean over pairs of the per-token pointwise mutual information."""
+        return pmi(self.conditional, self.unconditional, self.tokens)
+
+    def perplexity(self) -> float:
+        """exp(total NLL of the reply tokens given the utterance / their count)."""
+        return math.exp(-sum(self.conditional) / max(1, sum(self.tokens)))
+
+    def repaired(self, conditional: Sequence[float]) -> JudgeScores:
+        """The same replies (so the same unconditional scores) under other utterances."""
+        return JudgeScores(tuple(conditional), self.unconditional, self.tokens)
+
+
+def pmi(
+    conditional: Sequence[float], unconditional: Sequence[float], tokens: Sequence[int]
+) -> float:
+    """mean_i (conditional_i - unconditional_i) / tokens_i.
+
+    Raises:
+        ValueError: the sequences differ in length, are empty, or a count is < 1.
+    """
+    if not (len(conditional) == len(unconditional) == len(tokens)) or not tokens:
+        raise ValueError(
+            f"pmi: {len(conditional)} conditional, {len(unconditional)} unconditional "
+            f"scores and {len(tokens)} token counts: expected as many, at least one"
+        )
+    if min(tokens) < 1:
+        raise ValueError("pmi: every reply needs at least one scored token")
+    return float(
+        np.mean([(c - u) / n for c, u, n in zip(conditional, unconditional, tokens, strict=True)])
+    )
+
+
+def judge_rows(
+    tokenizer: Any, user: str, reply: str, *, system: str = JUDGE_SYSTEM
+) -> tuple[list[int], list[int], list[int]]:
+    r"""(context ids with the utterance, context ids without it, reply ids) for PMI.
+
+    A tokenizer with a chat template gets `system` then `user` as chat turns, or
+    `system` alone, and the assistant's header; the reply and its end-of-turn text
+    are scored. One without gets 'Person A: {user}\nPerson B:' or 'Person B:' (after
+    its bos token, when it has one) and ' {reply}\n' is scored. The reply ids are the
+    same in both, so the two log-probabilities compare token for token.
+    """
+    template = getattr(tokenizer, "chat_template", None)
+    if template:
+        context_ids, reply_ids = judge_pairs(tokenizer, user, reply, system)
+        alone = tokenizer.apply_chat_template(
+            [{"role": "system", "content": system}], tokenize=False, add_generation_prompt=True
+        )
+        alone_ids = list(tokenizer(alone, add_special_tokens=False)["input_ids"])
+        return context_ids, alone_ids, reply_ids
+    bos = [tokenizer.bos_token_id] if getattr(tokenizer, "bos_token_id", None) is not None else []
+    first, second = JUDGE_SPEAKERS
+    encode = lambda text: list(tokenizer(text, add_special_tokens=False)["input_ids"])  # noqa: E731
+    context_ids = bos + encode(f"{first} {user}\n{second}")
+    alone_ids = bos + encode(second)
+    return context_ids, alone_ids, encode(f" {reply}\n")
+
+
+def reply_logprobs(
+    model: Any,
+    rows: Sequence[tuple[Sequence[int], Sequence[int]]],
+    *,
+    pad_id: int = 0,
+    batch_size: int = 8,
+) -> list[float]:
+    """Total log-probability of each row's reply ids after its context ids, under `model`.
+
+    Rows are batched by length, right-padded; where the model's forward takes
+    `logits_to_keep` (transformers causal LMs), only the positions that predict
+    reply tokens get logits, which matters for a 262k-token vocabulary.
+
+    Raises:
+        ValueError: a row with an empty context or an empty reply.
+    """
+    import inspect
+
+    import torch
+
+    for context, reply in rows:
+        if not context or not reply:
+            raise ValueError("reply_logprobs: every row needs context ids and reply ids")
+    device = next(model.parameters()).device
+    keeps = "logits_to_keep" in inspect.signature(model.forward).parameters
+    order = sorted(range(len(rows)), key=lambda i: (len(rows[i][0]) + len(rows[i][1]), i))
+    out = [0.0] * len(rows)
+    for start in range(0, len(order), batch_size):
+        batch = order[start : start + batch_size]
+        seqs = [list(rows[i][0]) + list(rows[i][1]) for i in batch]
+        width = max(len(s) for s in seqs)
+        ids = torch.full((len(batch), width), pad_id, dtype=torch.long)
+        mask = torch.zeros((len(batch), width), dtype=torch.long)
+        for j, seq in enumerate(seqs):
+            ids[j, : len(seq)] = torch.tensor(seq)
+            mask[j, : len(seq)] = 1
+        # logits at position t predict token t + 1; the first reply token is predicted
+        # by the last context position
+        first = min(len(rows[i][0]) for i in batch) - 1
+        kwargs: dict[str, Any] = {"logits_to_keep": width - first} if keeps else {}
+        with torch.no_grad():
+            logits = model(input_ids=ids.to(device), attention_mask=mask.to(device), **kwargs)
+            logits = logits.logits.float()
+        offset = width - logits.shape[1]
+        for j, i in enumerate(batch):
+            context, reply = rows[i]
+            where = torch.arange(len(context) - 1, len(context) - 1 + len(reply)) - offset
+            picked = logits[j, where.to(logits.device)]
+            target = torch.tensor(list(reply), device=picked.device)
+            chosen = picked.gather(-1, target.unsqueeze(-1)).squeeze(-1)
+            out[i] = float((chosen - torch.logsumexp(picked, dim=-1)).sum())
+    return out
+
+
+def judge_scores(
+    model: Any,
+    tokenizer: Any,
+    users: Sequence[str],
+    replies: Sequence[str],
+    *,
+    system: str = JUDGE_SYSTEM,
+    batch_size: int = 8,
+) -> JudgeScores:
+    """The judge's log-probabilities of each reply with and without its utterance.
+
+    Raises:
+        ValueError: the two lists differ in length or are empty.
+    """
+    if len(users) != len(replies) or not replies:
+        raise ValueError(f"judge_scores: {len(users)} utterances for {len(replies)} replies")
+    rows = [judge_rows(tokenizer, u, r, system=system) for u, r in zip(users, replies, strict=True)]
+    pad = tokenizer.pad_token_id if tokenizer.pad_token_id is not None else 0
+    both = [(c, r) for c, _, r in rows] + [(a, r) for _, a, r in rows]
+    scores = reply_logprobs(model, both, pad_id=pad, batch_size=batch_size)
+    n = len(rows)
+    return JudgeScores(tuple(scores[:n]), tuple(scores[n:]), tuple(len(r) for _, _, r in rows))
+
+
+def conditional_logprobs(
+    model: Any,
+    tokenizer: Any,
+    users: Sequence[str],
+    replies: Sequence[str],
+    *,
+    system: str = JUDGE_SYSTEM,
+    batch_size: int = 8,
+) -> list[float]:
+    """Only the with-utterance half of `judge_scores` (for re-paired replies)."""
+    rows = [judge_rows(tokenizer, u, r, system=system) for u, r in zip(users, replies, strict=True)]
+    pad = tokenizer.pad_token_id if tokenizer.pad_token_id is not None else 0
+    return reply_logprobs(model, [(c, r) for c, _, r in rows], pad_id=pad, batch_size=batch_size)
 
 
 def percentile(values: Sequence[float], q: float) -> float:
