@@ -25,6 +25,7 @@ from typing import TYPE_CHECKING, Any
 import torch
 
 from pepper_app.core.errors import ConfigError, DataError
+from pepper_app.policy.logprobs import token_logprobs
 
 if TYPE_CHECKING:
     from pepper_app.policy.corpus import Exchange
@@ -108,15 +109,34 @@ class PretrainMix:
         self.rows: list[list[int]] = rows
 
     def loss(self, model: Any, generator: torch.Generator) -> torch.Tensor:
-        """The mean next-token loss (nats) of `model` on a minibatch drawn with `generator`."""
+        """The mean next-token loss (nats) of `model` on a minibatch drawn with `generator`.
+
+        The mean over the real (non-pad) next tokens of -log p, computed from the
+        last hidden states a few positions at a time
+        (`pepper_app.policy.logprobs`), so a 262k-token vocabulary never
+        materialises the batch's full logits.
+        """
         picks = torch.randint(len(self.rows), (self.config.batch_size,), generator=generator)
         ids, mask, labels = lm_batch([self.rows[i] for i in picks.tolist()], self.pad_id)
         device = next(model.parameters()).device
         out = model(
-            input_ids=ids.to(device), attention_mask=mask.to(device), labels=labels.to(device)
+            input_ids=ids.to(device),
+            attention_mask=mask.to(device),
+            output_hidden_states=True,
+            logits_to_keep=1,
         )
-        loss: torch.Tensor = out.loss
+        targets = labels[:, 1:].to(device)
+        real = (targets != -100).to(torch.float32)
+        logp, _ = token_logprobs(
+            model, out.hidden_states[-1][:, :-1], targets.clamp(min=0), _as_float
+        )
+        loss: torch.Tensor = -(logp * real).sum() / real.sum().clamp(min=1.0)
         return loss
+
+
+def _as_float(logits: torch.Tensor) -> torch.Tensor:
+    """The LM's own distribution: the logits in float32, nothing masked."""
+    return logits.float()
 
 
 def example_texts(exchanges: Sequence[Exchange], eos: str) -> list[str]:

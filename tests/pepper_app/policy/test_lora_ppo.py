@@ -247,3 +247,22 @@ def test_online_learning_on_gemma_keeps_a_small_adapter_per_user(
         OnlineLearner(_gemma(tiny_tokenizer), None, tiny_tokenizer, config=config, adapter="full")
     with pytest.raises(ConfigError, match="'auto', 'full' or 'lora'"):
         resolve_mode("qlora", 10)
+
+
+def test_the_pretraining_loss_on_gemma_is_the_models_own(tiny_tokenizer) -> None:
+    from pepper_app.policy.ppo import resolve_pad_id
+    from pepper_app.policy.pretrain_mix import PretrainMix, PretrainMixConfig
+
+    model = _gemma(tiny_tokenizer, softcap=5.0)
+    mix = PretrainMix(
+        PretrainMixConfig(coef=1.0, batch_size=1),
+        ["User: hi\nRobot: a cat, a hat."],
+        tiny_tokenizer,
+        pad_id=resolve_pad_id(tiny_tokenizer),
+        max_tokens=64,
+    )
+    ids = torch.tensor([mix.rows[0]])
+    with torch.no_grad():
+        expected = float(model(input_ids=ids, labels=ids).loss)
+        got = float(mix.loss(model, torch.Generator().manual_seed(0)))
+    assert got == pytest.approx(expected, rel=1e-5)
