@@ -9,7 +9,12 @@ subscriber proxy is garbage-collected. This manager owns those problems:
   retries with exponential backoff, each time in a *new* session, fetches the
   services again and re-subscribes every ALMemory subscriber;
 - a heartbeat (`ALMemory.ping`) catches a robot that stops answering;
-- subscriber proxies stay referenced for as long as the subscription lives.
+- subscriber proxies stay referenced for as long as the subscription lives;
+- a service lookup waits (within its timeout) for a service the directory lists
+  but whose object is not bound yet (`_lookup`): libqi announces a service before
+  its server can take calls for it, so a client that looks up a service as soon
+  as `serviceRegistered` fires is otherwise told "The call request could not be
+  handled." (NAOqi loading a module late, or the emulator's `register`).
 
 It never uses `qi.Application`, a per-process singleton that cannot reconnect.
 """
@@ -38,6 +43,10 @@ HEARTBEAT_SERVICE = "ALMemory"
 REQUIRED_SERVICES: tuple[str, ...] = ("ALMemory",)
 LINK_LOST: tuple[str, ...] = ("not connected", "disconnected", "session closed")
 """What libqi's errors say when a call failed because its session went away."""
+NOT_BOUND = "the call request could not be handled"
+"""What libqi answers a call to a service whose object its server has not bound (yet)."""
+LOOKUP_RETRY_S = 0.01
+"""How long `_lookup` waits before asking again for a service that is not bound yet."""
 
 
 @dataclass
@@ -75,6 +84,34 @@ def _wait(future: Any, seconds: float, what: str) -> Any:
         if any(sign in text.lower() for sign in LINK_LOST):
             raise RobotNotConnected(f"{what}: the connection to the robot is lost") from exc
         raise RobotError(f"{what} failed: {text.splitlines()[0] if text else exc!r}") from exc
+
+
+def _lookup(session: Any, service: str, seconds: float) -> Any:
+    """The proxy of `service`, a listed service, waiting at most `seconds` for it to be bound.
+
+    libqi (3.1.5) lists a service and signals `serviceRegistered` before its server
+    has bound the service's object to its sockets; a lookup in between is refused
+    with `NOT_BOUND`. That answer is only repeated while the deadline lasts; every
+    other failure is raised at once.
+
+    Raises:
+        RobotTimeout: no answer within `seconds`.
+        RobotNotConnected: the session went away.
+        RobotError: the lookup failed (still `NOT_BOUND` at the deadline included).
+    """
+    deadline = time.monotonic() + seconds
+    what = f"looking up {service}"
+    while True:
+        left = max(0.01, deadline - time.monotonic())
+        try:
+            return _wait(session.service(service, _async=True), left, what)
+        except (RobotTimeout, RobotNotConnected):
+            raise
+        except RobotError as exc:
+            if NOT_BOUND not in str(exc).lower() or time.monotonic() + LOOKUP_RETRY_S >= deadline:
+                raise
+            log.debug("%s: not bound yet, asking again", what)
+        time.sleep(LOOKUP_RETRY_S)
 
 
 class Connection:
@@ -197,11 +234,7 @@ class Connection:
             return cached
         if service not in link.services:
             raise RobotServiceMissing(f"this robot offers no {service} service")
-        proxy = _wait(
-            link.session.service(service, _async=True),
-            self.config.call_timeout_s,
-            f"looking up {service}",
-        )
+        proxy = _lookup(link.session, service, self.config.call_timeout_s)
         with self._lock:
             link.proxies[service] = proxy
         return proxy
@@ -317,11 +350,7 @@ class Connection:
             if missing:
                 raise RobotServiceMissing(f"no {', '.join(missing)} service: is this NAOqi?")
             link = _Link(session, self._generation + 1, names)
-            memory = _wait(
-                session.service(HEARTBEAT_SERVICE, _async=True),
-                max(0.01, deadline - time.monotonic()),
-                "looking up ALMemory",
-            )
+            memory = _lookup(session, HEARTBEAT_SERVICE, max(0.01, deadline - time.monotonic()))
             link.proxies[HEARTBEAT_SERVICE] = memory
             _wait(
                 memory.ping(_async=True), max(0.01, deadline - time.monotonic()), "first heartbeat"

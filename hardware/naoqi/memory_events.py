@@ -44,6 +44,8 @@ JUST_ARRIVED = "PeoplePerception/JustArrived"
 JUST_LEFT = "PeoplePerception/JustLeft"
 VOICE_EMOTION = "ALVoiceEmotionAnalysis/EmotionRecognized"
 SUBSCRIBER = "PepperApp"
+CATCH_UP_RETRY_S = 0.2
+"""How soon a failed catch-up query is made again while the perception starts."""
 
 
 def person_key(person_id: int, leaf: str) -> str:
@@ -78,6 +80,8 @@ class PerceptionTracker:
         """Monotonic time the start-up wait ends (set once a session is up)."""
         self._caught_up = True
         """False from a lost link until the new session's visible people were queried."""
+        self._catch_up_retry_at: float | None = None
+        """Monotonic time a failed catch-up is queued again (while the perception starts)."""
         self._work: queue.Queue[tuple[str, Any]] = queue.Queue()
         self._present: dict[int, None] = {}
         self._lock = threading.Lock()
@@ -122,11 +126,16 @@ class PerceptionTracker:
         ALPeoplePerception, else when it appears, or when its first event arrives
         (queued before that event, so a person who left during the restart is seen
         gone even if the service appeared unnoticed while the session was set up).
+        It counts as made once the query answered: after a failed one the next
+        trigger (or `_retry_catch_up` while the perception is starting) makes it.
+
+        Raises:
+            RobotError: the query failed (nothing changed).
         """
-        with self._lock:
-            self._caught_up = True
         visible = {int(p) for p in self._conn.call("ALPeoplePerception", "getVisiblePeopleList")}
         with self._lock:
+            self._caught_up = True
+            self._catch_up_retry_at = None
             gone = [p for p in self._present if p not in visible]
         for person_id in gone:
             self._work.put(("gone", person_id))
@@ -137,6 +146,7 @@ class PerceptionTracker:
         """The link went down: the robot's people perception counts as stopped until it reports."""
         with self._lock:
             self._caught_up = False
+            self._catch_up_retry_at = None
             if self._starting:
                 self._start_deadline = None
                 return
@@ -217,6 +227,7 @@ class PerceptionTracker:
                 self._poll()
                 next_poll = now + (self._period or 0.0)
             self._check_start_up(now)
+            self._retry_catch_up(now)
             timeout = self._wait_s(now, next_poll)
             try:
                 kind, value = self._work.get(timeout=timeout)
@@ -228,10 +239,10 @@ class PerceptionTracker:
                 log.info("perception %s dropped: %s", kind, exc)
 
     def _wait_s(self, now: float, next_poll: float | None) -> float | None:
-        """How long the thread may wait for work: until the next poll or the start-up deadline."""
+        """How long the thread may wait for work: the next poll, start-up deadline or retry."""
         with self._lock:
-            deadline = self._start_deadline
-        ends = [t for t in (next_poll, deadline) if t is not None]
+            deadline, retry = self._start_deadline, self._catch_up_retry_at
+        ends = [t for t in (next_poll, deadline, retry) if t is not None]
         return max(0.0, min(ends) - now) if ends else None
 
     def _check_start_up(self, now: float) -> None:
@@ -251,12 +262,35 @@ class PerceptionTracker:
             reason = f"no people report within {self._start_max_s:g} s"
             self._emit(PerceptionChanged(self._clock.now(), True, reason))
 
+    def _retry_catch_up(self, now: float) -> None:
+        """Queue the catch-up again once a failed one's retry time came (a live link only).
+
+        A query that failed while the perception was starting decides how its start is
+        reported (someone in view, or nobody within `start_max_s`), so it is made again
+        every `CATCH_UP_RETRY_S` until it answers or the start-up ends; later, the next
+        people event queues it.
+        """
+        with self._lock:
+            retry = self._catch_up_retry_at
+            due = retry is not None and now >= retry
+            if due:
+                self._catch_up_retry_at = None
+                due = self._starting and not self._caught_up
+        if due and self._conn.is_connected and self._conn.has("ALPeoplePerception"):
+            self._work.put(("catch_up", None))
+
     def _handle(self, kind: str, value: Any) -> None:
         if kind == "catch_up":
             with self._lock:
                 due = not self._caught_up
             if due:
-                self._catch_up()
+                try:
+                    self._catch_up()
+                except RobotError:
+                    with self._lock:
+                        if self._starting and not self._caught_up:
+                            self._catch_up_retry_at = time.monotonic() + CATCH_UP_RETRY_S
+                    raise
         elif kind == "running":
             reason, t = value
             self._emit(PerceptionChanged(t, True, reason))

@@ -472,6 +472,14 @@ class NaoqiEmulator:
         """Whether the people perception reports (`people` module docstring)."""
         return self.people.perceiving
 
+    def perception_starts(self) -> None:
+        """End the people perception's start-up now (`People.start_now`).
+
+        A test that must see the robot while its perception still starts sets a long
+        `perception_startup_s` and ends it with this, instead of racing a timer.
+        """
+        self.people.start_now()
+
     def person_arrives(self, person_id: int, distance: float = 1.0) -> None:
         self.people.person_arrives(person_id, distance)
 

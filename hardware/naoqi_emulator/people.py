@@ -89,6 +89,19 @@ class People:
             self._timer = timer
         timer.start()
 
+    def start_now(self) -> None:
+        """End the start-up at once: the perception reports from now, everyone in view arriving.
+
+        A no-op while it reports already or while the robot is not serving.
+        """
+        with self.core.lock:
+            if self._perceiving:
+                return
+            generation, timer, self._timer = self._generation, self._timer, None
+        if timer is not None:
+            timer.cancel()
+        self._perception_started(generation)
+
     def _perception_started(self, generation: int) -> None:
         """Report from now on, starting with everyone already in view."""
         with self.core.lock:

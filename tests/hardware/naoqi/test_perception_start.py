@@ -26,6 +26,8 @@ from pepper_app.core.events import ConnectionChanged, PerceptionChanged, PersonA
 from .conftest import WAIT_S, EventLog, fast_config
 
 STARTUP_S = 0.5
+NEVER_S = 600.0
+"""A start-up that does not end by itself within a test: `perception_starts` ends it."""
 
 
 @pytest.fixture
@@ -46,12 +48,17 @@ def robot_and_emulator() -> Iterator[Callable[..., tuple[NaoqiRobot, NaoqiEmulat
         emulator.stop()
 
 
-def _restart(emulator: NaoqiEmulator, log: EventLog, startup_s: float) -> None:
-    """Kill the robot, wait for the loss to be seen, serve again with a perception start-up."""
+def _restart(emulator: NaoqiEmulator, log: EventLog, startup_s: float) -> float:
+    """Kill the robot, wait for the loss to be seen, serve again with a perception start-up.
+
+    Returns the robot clock's time just before the restart (no new session is older).
+    """
     emulator.kill()
     log.wait_for(lambda: [e.connected for e in log.of(ConnectionChanged)][-1] is False, "the loss")
     emulator.perception_startup_s = startup_s
+    restarted_at = log.robot.clock.now()
     emulator.restart()
+    return restarted_at
 
 
 def _reconnected(log: EventLog) -> ConnectionChanged:
@@ -67,8 +74,7 @@ def test_the_restarted_robot_reports_the_person_once_its_perception_runs(
     robot, emulator, log = robot_and_emulator(perception_start_max_s=WAIT_S)
     emulator.person_arrives(1, 1.5)
     log.wait_event(PersonArrived)
-    restarted_at = robot.clock.now()
-    _restart(emulator, log, STARTUP_S)
+    _restart(emulator, log, NEVER_S)  # its perception starts when the test says so
     assert not emulator.perceiving and emulator.visible_people() == []
     assert emulator.person_state()["valence"]["confidence"] == 0.0
     back = _reconnected(log)
@@ -77,12 +83,14 @@ def test_the_restarted_robot_reports_the_person_once_its_perception_runs(
     # The new robot sees nobody yet: the person counts as left, the perception as starting.
     log.wait_event(PersonLeft)
     assert robot._perception.starting
+    perceiving_from = robot.clock.now()
+    emulator.perception_starts()
     arrived = log.wait_event(PersonArrived, 2)[-1]
     (started,) = [e for e in log.of(PerceptionChanged) if e.running]
     assert started.reason == "the robot reports people again"
     assert stopped.t <= back.t <= started.t <= arrived.t
     assert arrived.person_id == "1" and arrived.distance_m == 1.5
-    assert arrived.t - restarted_at >= STARTUP_S
+    assert arrived.t >= perceiving_from
     assert emulator.perceiving and emulator.visible_people() == [1]
 
 
@@ -90,13 +98,15 @@ def test_a_robot_that_reports_nobody_counts_as_perceiving_after_the_bound(
     robot_and_emulator: Callable[..., tuple[NaoqiRobot, NaoqiEmulator, EventLog]],
 ) -> None:
     _robot, emulator, log = robot_and_emulator(perception_start_max_s=STARTUP_S)
-    _restart(emulator, log, 60.0)  # its perception would start long after the bound
+    restarted_at = _restart(emulator, log, NEVER_S)  # it would start long after the bound
+    lost = [e for e in log.of(ConnectionChanged) if not e.connected][-1]
     back = _reconnected(log)
     log.wait_for(lambda: any(e.running for e in log.of(PerceptionChanged)), "the bound")
     (started,) = [e for e in log.of(PerceptionChanged) if e.running]
     assert started.reason == f"no people report within {STARTUP_S:g} s"
-    # The wait starts as the session comes up, just before it counts as connected.
-    assert started.t - back.t >= STARTUP_S * 0.8
+    # The wait starts as the new session comes up (so after the restart), not at the loss.
+    assert lost.t <= restarted_at <= back.t
+    assert started.t - restarted_at >= STARTUP_S
     assert not emulator.perceiving
 
 
@@ -135,6 +145,37 @@ def test_a_perception_service_registered_after_the_reconnection_is_waited_for(
     (started,) = [e for e in log.of(PerceptionChanged) if e.running]
     assert started.reason == "people in view after the reconnection"
     assert not log.of(PersonLeft)
+
+
+def test_a_failed_query_of_the_late_perception_service_is_made_again(
+    robot_and_emulator: Callable[..., tuple[NaoqiRobot, NaoqiEmulator, EventLog]],
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """The first query after the late registration fails: the start is still seen."""
+    _robot, emulator, log = robot_and_emulator(perception_start_max_s=WAIT_S)
+    emulator.person_arrives(1)
+    log.wait_event(PersonArrived)
+    emulator.kill()
+    log.wait_for(lambda: [e.connected for e in log.of(ConnectionChanged)][-1] is False, "the loss")
+    emulator.omit = emulator.omit | {"ALPeoplePerception"}
+    emulator.restart()
+    _reconnected(log)
+    answers = [RuntimeError("The call request could not be handled.")]
+    visible = emulator.visible_people
+
+    def first_fails() -> list[int]:
+        if answers:
+            raise answers.pop()
+        return visible()
+
+    monkeypatch.setattr(emulator, "visible_people", first_fails)
+    registered_at = time.monotonic()
+    emulator.register("ALPeoplePerception")
+    log.wait_for(lambda: any(e.running for e in log.of(PerceptionChanged)), "the start")
+    (started,) = [e for e in log.of(PerceptionChanged) if e.running]
+    assert started.reason == "people in view after the reconnection"
+    assert not answers and time.monotonic() - registered_at < WAIT_S / 2
+    assert len(emulator.calls("ALPeoplePerception", "getVisiblePeopleList")) >= 2
 
 
 def test_the_first_connection_reports_no_perception_change(
