@@ -382,10 +382,18 @@ class Sampler:
         return table
 
     def query_rows(self, queries: Sequence[str]) -> list[list[int]]:
-        """Each query's last `query_length` token ids (bos for an empty one)."""
+        """Each query's last `query_length` token ids (bos for an empty one).
+
+        A tokenizer that starts every text with bos (Gemma, Llama) keeps it when
+        the query is cut on the left: such a base answers nonsense without it.
+        """
         rows = []
+        limit = self.config.query_length
         for q in queries:
-            ids = self.tokenizer(q)["input_ids"][-self.config.query_length :]
+            ids = self.tokenizer(q)["input_ids"]
+            if len(ids) > limit:
+                keep_bos = ids[0] == self.bos_id != self.pad_id
+                ids = [self.bos_id, *ids[len(ids) - limit + 1 :]] if keep_bos else ids[-limit:]
             rows.append(ids or [self.bos_id])
         return rows
 

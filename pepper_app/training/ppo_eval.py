@@ -78,8 +78,9 @@ def ci95(diffs: list[float]) -> float:
 
 
 def _user_line(prompt: str) -> str:
-    lines = [ln for ln in prompt.splitlines() if ln.startswith("User:")]
-    return lines[-1][5:].strip() if lines else prompt.splitlines()[-1]
+    """The person's last line of a prompt in the corpus ("User:") or few-shot ("Person") format."""
+    lines = [ln for ln in prompt.splitlines() if ln.startswith(("User:", "Person"))]
+    return lines[-1].split(":", 1)[1].strip() if lines else prompt.splitlines()[-1]
 
 
 def _sampling_config(trained: dict[str, Any], response_length: int | None) -> PPOConfig:
@@ -145,7 +146,9 @@ def evaluate_policy(
         reward_spec = f"lm:{model / 'reward_lm'}"
     lm_name = lm or str(meta.get("lm", default_lm_dir()))
     config = _sampling_config(dict(meta.get("config", {})), response_length)
-    prompts = load_contexts(contexts_spec, held_out=True)
+    prompts = load_contexts(
+        contexts_spec, held_out=True, style=str(meta.get("prompt_style", "corpus"))
+    )
     picker = torch.Generator().manual_seed(seed)
     order = torch.randperm(len(prompts), generator=picker)[:n].tolist()
     prompts = [prompts[i] for i in order]

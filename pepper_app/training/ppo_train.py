@@ -136,7 +136,8 @@ def write_card(out: Path, meta: dict[str, Any], summary: dict[str, Any]) -> Path
     lines = [
         f"base LM: `{meta['lm']}`",
         f"tuned: {_adapter_line(meta)}",
-        f"contexts: `{meta['contexts']}` (train split)",
+        f"contexts: `{meta['contexts']}` (train split), prompted "
+        f"{meta.get('prompt_style', 'corpus')} (as the live policy prompts this LM)",
         f"reward: `{meta['reward']}` (the psychological reward r)",
         f"coherence term: {_coherence_line(meta['coherence_reward'])}",
         f"pre-training mix: {mix}",
@@ -292,6 +293,17 @@ class _Logger:
                 self.viz.log_scalar(f"ppo/{key}", stats[key])
 
 
+def context_style(lm: LoadedLM) -> str:
+    """The prompt style PPO trains `lm` on: few-shot for a base the live policy prompts so.
+
+    The live policy's own choice (`pepper_app.policy.gpt.prompt_style`); a chat
+    model, which PPO has no chat contexts for, trains on the corpus format.
+    """
+    from pepper_app.policy.gpt import prompt_style
+
+    return "fewshot" if prompt_style(lm) == "fewshot" else "corpus"
+
+
 def _policy_and_reference(
     base: LoadedLM, mode: str, resume_from: Path | None, device: str
 ) -> tuple[Any, Any]:
@@ -364,8 +376,11 @@ def train_ppo(
     assert run.lm is not None
     run.config.validate()
     torch.manual_seed(run.config.seed)
-    contexts = load_contexts(run.contexts, held_out=False)
     base = load_lm(run.lm, device=device)
+    style = (
+        str(ckpt.meta.get("prompt_style", "corpus")) if ckpt is not None else context_style(base)
+    )
+    contexts = load_contexts(run.contexts, held_out=False, style=style)
     mode = resolve_mode(run.adapter, parameter_count(base.model))
     policy, ref = _policy_and_reference(base, mode, out if ckpt is not None else None, device)
     reward = build_reward(run.reward, out, meld, ref, base.tokenizer, run.lm, say=say)
@@ -385,6 +400,7 @@ def train_ppo(
         "config": run.config.to_dict(),
         "command": command,
         "adapter": mode,
+        "prompt_style": style,
         "adapter_parameters": trained if mode == "lora" else 0,
     }
     out.mkdir(parents=True, exist_ok=True)

@@ -266,3 +266,45 @@ def test_the_pretraining_loss_on_gemma_is_the_models_own(tiny_tokenizer) -> None
         expected = float(model(input_ids=ids, labels=ids).loss)
         got = float(mix.loss(model, torch.Generator().manual_seed(0)))
     assert got == pytest.approx(expected, rel=1e-5)
+
+
+def test_a_cut_query_keeps_its_bos_and_contexts_come_in_the_live_style(gemma_dir) -> None:
+    from pepper_app.core.errors import UsageError
+    from pepper_app.policy.contexts import load_contexts
+    from pepper_app.policy.ppo import Sampler
+    from pepper_app.policy.prompting import FEWSHOT_PREFIX
+    from pepper_app.training.ppo_eval import _user_line
+    from pepper_app.training.ppo_train import context_style
+
+    lm = load_lm(gemma_dir, device="cpu")
+    assert context_style(lm) == "fewshot"
+    prompts = load_contexts("corpus", held_out=True, style="fewshot")
+    assert all(p.startswith(FEWSHOT_PREFIX) and p.endswith("\nPepper:") for p in prompts)
+    assert (
+        _user_line(prompts[0])
+        == load_contexts("corpus", held_out=True)[0].split("User:")[-1].split("\n")[0].strip()
+    )
+
+    # A tokenizer that starts every text with bos (as Gemma's): the cut keeps bos.
+    class BosFirst:
+        def __init__(self, inner) -> None:
+            self.inner = inner
+
+        def __getattr__(self, name: str):
+            return getattr(self.inner, name)
+
+        def __len__(self) -> int:
+            return len(self.inner)
+
+        def __call__(self, text: str, **kwargs):
+            return {"input_ids": [self.inner.bos_token_id, *self.inner(text)["input_ids"]]}
+
+    tokenizer = BosFirst(lm.tokenizer)
+    sampler = Sampler(tokenizer, PPOConfig(query_length=12), vocab_size=len(tokenizer))
+    full = tokenizer(prompts[0])["input_ids"]
+    assert len(full) > 12
+    assert sampler.query_rows([prompts[0]]) == [[tokenizer.bos_token_id, *full[-11:]]]
+    plain = Sampler(lm.tokenizer, PPOConfig(query_length=12), vocab_size=len(tokenizer))
+    assert plain.query_rows([prompts[0]]) == [lm.tokenizer(prompts[0])["input_ids"][-12:]]
+    with pytest.raises(UsageError, match="prompt style 'chat'"):
+        load_contexts("corpus", held_out=True, style="chat")
