@@ -47,6 +47,7 @@ from pepper_app.policy.reward_spec import build_coherence, build_reward
 from pepper_app.record.recording import Viz
 
 PLOTTED = ("reward", "kl", "beta", "entropy", "value_loss")
+GEMMA_MODEL_TYPES = frozenset({"gemma3_text", "gemma3"})
 
 
 @dataclass(frozen=True)
@@ -157,6 +158,11 @@ def write_card(out: Path, meta: dict[str, Any], summary: dict[str, Any]) -> Path
     lines.append(
         f"KL to the reference, last: {summary['kl_last']:.2f} nats; beta {summary['beta']:.4f}"
     )
+    if meta.get("base_model_type") in GEMMA_MODEL_TYPES:
+        lines.append(
+            "licence: a derivative of google/gemma-3-270m, so the Gemma Terms of Use apply "
+            "(not an OSI licence); the embedded GPT or SmolLM2 (Apache-2.0) avoid them"
+        )
     reproduce = (
         f"    {meta['command']}\n\n"
         'Load it with `--lm OUT/policy` (or `[policy] lm = "OUT/policy"`); score it with '
@@ -401,6 +407,7 @@ def train_ppo(
         "command": command,
         "adapter": mode,
         "prompt_style": style,
+        "base_model_type": getattr(base.model.config, "model_type", None),
         "adapter_parameters": trained if mode == "lora" else 0,
     }
     out.mkdir(parents=True, exist_ok=True)

@@ -214,6 +214,7 @@ def test_train_and_eval_a_lora_policy_from_the_command_line(
     assert meta["adapter"] == "lora" and "--adapter lora" in meta["command"]
     card = (out / "MODEL_CARD.md").read_text()
     assert "LoRA adapters (rank 8" in card and "--lm OUT/policy" in card
+    assert "Gemma Terms of Use" in card and "prompted fewshot" in card
     live = load_lm(out / "policy", device="cpu")
     assert live.model.config.model_type == "gemma3_text"
 
