@@ -37,7 +37,7 @@ class PolicyConfig:
     # past `deadline_ms` of real time from the request the rule fallback answers.
     filler_ms: float = 700.0
     deadline_ms: float = 4000.0
-    candidates: int = 4
+    candidates: int = 3
     personalise: bool = True
     device: Literal["auto", "cpu", "cuda"] = "auto"
     # Where per-user adapters live; None keeps them for the process lifetime only.

@@ -86,9 +86,7 @@ if TYPE_CHECKING:
 Scorer = Callable[[Sequence[str]], Sequence[float]]
 MAX_NEW_TOKENS = 24
 # How the CTranslate2 engine draws live candidates (CHANGELOG.md has the measurements).
-CT2_SAMPLING = SamplingSettings(
-    max_new_tokens=MAX_NEW_TOKENS, temperature=0.8, top_k=40, top_p=0.95
-)
+CT2_SAMPLING = SamplingSettings(max_new_tokens=16, temperature=0.7, top_k=40, top_p=0.95)
 # Model types that are pre-trained bases, prompted few-shot.
 FEWSHOT_MODEL_TYPES = frozenset({"gemma3_text"})
 # The largest seed drawn for one engine call.
@@ -350,6 +348,7 @@ class GptPolicy(Policy):
             lm,
             seed=seed,
             candidates=config.candidates,
+            max_new_tokens=MAX_NEW_TOKENS if engine is None else CT2_SAMPLING.max_new_tokens,
             scorer=scorer,
             personalise=config.personalise,
             users_dir=config.users_dir,

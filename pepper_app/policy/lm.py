@@ -231,11 +231,7 @@ def _load_smollm2(device: torch.device) -> LoadedLM:
         model, tokenizer = smollm2.load("cpu")
     except smollm2.SmolLM2Missing as exc:
         raise LMLoadError(f"LM {SMOLLM2!r}: {exc}") from exc
-    _ensure_pad(model, tokenizer)
-    tokenizer.padding_side = "left"
-    model.to(device)
-    model.eval()
-    return LoadedLM(model=model, tokenizer=tokenizer, device=device, name=SMOLLM2)
+    return _ready(model, tokenizer, device, SMOLLM2)
 
 
 def _load_gemma(device: torch.device) -> LoadedLM:
@@ -246,11 +242,16 @@ def _load_gemma(device: torch.device) -> LoadedLM:
         model, tokenizer = gemma.load("cpu")
     except (gemma.GemmaMissing, gemma.ModelCacheError) as exc:
         raise LMLoadError(f"LM {GEMMA3!r}: {exc}") from exc
+    return _ready(model, tokenizer, device, GEMMA3)
+
+
+def _ready(model: Any, tokenizer: Any, device: torch.device, name: str) -> LoadedLM:
+    """A wheel's model as the policy takes it: pad set, left padding, on `device`, eval."""
     _ensure_pad(model, tokenizer)
     tokenizer.padding_side = "left"
     model.to(device)
     model.eval()
-    return LoadedLM(model=model, tokenizer=tokenizer, device=device, name=GEMMA3)
+    return LoadedLM(model=model, tokenizer=tokenizer, device=device, name=name)
 
 
 def load_lm(id_or_dir: str | Path, *, device: str = "auto", dtype: str = "auto") -> LoadedLM:

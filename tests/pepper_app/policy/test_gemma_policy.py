@@ -18,7 +18,7 @@ from pepper_app.core.affect_types import EMOTIONS, Affect, FusedAffect
 from pepper_app.core.dialogue import DialogueTurn, PolicyContext
 from pepper_app.core.errors import ConfigError
 from pepper_app.policy.config import PolicyConfig
-from pepper_app.policy.ct2_engine import Ct2Engine, SamplingSettings, english_subset
+from pepper_app.policy.ct2_engine import SUBSET_FILE, Ct2Engine, SamplingSettings
 from pepper_app.policy.gpt import GptPolicy, build_engine
 from pepper_app.policy.lm import LMLoadError, LoadedLM, load_lm
 from pepper_app.policy.prompting import FEWSHOT_PREFIX, fewshot_turn, person_label
@@ -105,7 +105,7 @@ def test_the_kept_vocabulary_is_english_and_spells_what_it_lacks(
     gemma_lm: LoadedLM, gemma_engine: Ct2Engine
 ) -> None:
     tokenizer = gemma_lm.tokenizer
-    kept = english_subset(tokenizer)
+    kept = json.loads((gemma_engine.model_dir / SUBSET_FILE).read_text(encoding="utf-8"))
     assert len(kept) < len(tokenizer) // 2
     assert set(gemma_engine.stop_ids) <= set(kept) and tokenizer.eos_token_id in kept
     english = _ids(gemma_lm, "I'm so nervous about my job interview tomorrow.")
