@@ -3,8 +3,8 @@
 The simulator and the tree must agree on time, so both read one `Clock`. A
 `VirtualClock` jumps instantly (fast, deterministic runs and tests); a `WallClock`
 really sleeps (`--realtime`, the real robot). Listeners registered with
-`on_advance` are called with the elapsed seconds after every sleep: that is how the
-simulator steps its physics in lock-step with the tree.
+`on_advance` are called after every sleep with the seconds that passed since the
+previous call: that is how the simulator steps its physics in lock-step with the tree.
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ class Clock(ABC):
 
     @abstractmethod
     def _sleep(self, seconds: float) -> float:
-        """Let `seconds` pass; return how many really passed on this clock."""
+        """Let `seconds` pass; return how many passed on this clock since the last return."""
 
     def sleep(self, seconds: float) -> None:
         """Let time pass, then tell every listener how much passed.
@@ -70,16 +70,33 @@ class VirtualClock(Clock):
 
 
 class WallClock(Clock):
-    """The real monotonic clock; `sleep` blocks."""
+    """The real monotonic clock; `sleep` blocks.
+
+    Listeners hear all the time that passed since they were last told, not only
+    the sleep: a tick loop sleeps what is left of its period after its work, and
+    a simulator advanced by the sleeps alone would fall behind `now()` by every
+    tick's work (and stand still while a leaf blocks a whole period).
+    """
 
     def __init__(self) -> None:
         super().__init__()
         self._start = time.monotonic()
+        self._told = self._start
+        self._lock = threading.Lock()
 
     def now(self) -> float:
         return time.monotonic() - self._start
 
+    def on_advance(self, listener: AdvanceListener) -> None:
+        """Register `listener`; the first one hears the time from now on, not since the start."""
+        with self._lock:
+            if not self._listeners:
+                self._told = time.monotonic()
+        super().on_advance(listener)
+
     def _sleep(self, seconds: float) -> float:
-        before = time.monotonic()
         time.sleep(seconds)
-        return time.monotonic() - before
+        with self._lock:
+            now = time.monotonic()
+            elapsed, self._told = now - self._told, now
+        return elapsed
