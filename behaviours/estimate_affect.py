@@ -3,9 +3,12 @@
 The window runs from the previous estimate to now, so it holds the person's
 reaction to the robot's last utterance (face and body while it spoke) and their
 answer (text and voice). The reward of the estimate (`affect_reward`, the
-circumplex) is this turn's reward and feeds the adaptive topic choice.
+circumplex) is this turn's reward and feeds the adaptive topic choice. The
+turn's record keeps how long the estimate took (`extras["affect_s"]`, real
+seconds): it runs on the tick thread, between the person's words and the answer.
 """
 
+import time
 from typing import Any
 
 from py_trees.common import Status
@@ -58,7 +61,9 @@ class EstimateAffect(PepperLeaf, register=False):
             pepper=tuple(e.affect for e in mine(perception.since(mark, RobotAffect))),
             user_id=conversation.user_id,
         )
+        started = time.perf_counter()
         fused = self.services.estimator.estimate(obs)
+        spent = time.perf_counter() - started
         reward = affect_reward(fused.fused)
         now = self.now()
         self._set_output("affect", fused)
@@ -66,6 +71,7 @@ class EstimateAffect(PepperLeaf, register=False):
         if draft is not None:
             draft.user_affect = fused
             draft.reward = reward
+            draft.extras["affect_s"] = spent
             if draft.topic:
                 conversation.topic_rewards.setdefault(draft.topic, []).append(reward)
         conversation.note(AffectEstimated(now, fused, reward))

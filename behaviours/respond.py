@@ -19,9 +19,10 @@ filter accepts, else the fallback's, else a fixed safe line). `policy="rules"`
 (the control condition) always uses the rule-based policy, at once, and never
 sees the person's affect.
 
-The turn's record (`TurnDraft.extras`) keeps what studies measure: `policy_s`
-(the policy's own computing time, when it answered), `filler_s` (how long the
-person had waited when a filler began) and, written by `SpeakingLeaf`,
+The turn's record (`TurnDraft.extras`) keeps what studies measure: `asked_s`
+(how long the person had waited when the policy was asked), `policy_s` (the
+policy's own computing time, when it answered), `filler_s` (how long they had
+waited when a filler began) and, written by `SpeakingLeaf`,
 `first_word_s` (how long they waited for the robot's first word, filler or
 reply). The filler is in the transcript as the robot's line but not in the
 dialogue history the policy reads.
@@ -134,6 +135,8 @@ class Respond(SpeakingLeaf, register=False):
         if self.services.worker.busy:
             return self._finish(self._fall_back("policy still busy with an earlier call"))
         self._future = self.services.worker.submit(_timed, self._policy.respond, self._context)
+        if draft is not None:
+            draft.extras["asked_s"] = self._waited()
         self.feedback_message = f"asking {self._policy.name}"
         return None
 

@@ -136,6 +136,9 @@ def summarise(turns: list[TurnRecord], asr: list[float]) -> dict[str, Any]:
     total = [a + (asr[i % len(asr)] if asr else 0.0) for i, a in enumerate(after)]
     policy = [t.extras["policy_s"] for t in turns if "policy_s" in t.extras]
     learn = [t.extras["learn_s"] for t in turns if "learn_s" in t.extras]
+    affect = [t.extras["affect_s"] for t in turns if "affect_s" in t.extras]
+    asked = [t.extras["asked_s"] for t in turns if "asked_s" in t.extras]
+    filled = [t.extras["filler_s"] for t in turns if "filler_s" in t.extras]
     n = len(turns)
     fillers = sum("filler_s" in t.extras for t in turns)
     fallbacks = sum(t.response_source.startswith("fallback") for t in turns)
@@ -156,6 +159,12 @@ def summarise(turns: list[TurnRecord], asr: list[float]) -> dict[str, Any]:
         "target_met": p95 is not None and p95 <= TARGET_P95_S,
         "policy_p50_ms": _ms(_percentile(policy, 50)),
         "policy_p95_ms": _ms(_percentile(policy, 95)),
+        "asked_p50_ms": _ms(_percentile(asked, 50)),
+        "asked_p95_ms": _ms(_percentile(asked, 95)),
+        "filler_at_p50_ms": _ms(_percentile(filled, 50)),
+        "filler_at_p95_ms": _ms(_percentile(filled, 95)),
+        "affect_p50_ms": _ms(_percentile(affect, 50)),
+        "affect_p95_ms": _ms(_percentile(affect, 95)),
         "learn_p50_ms": _ms(_percentile(learn, 50)),
         "learn_p95_ms": _ms(_percentile(learn, 95)),
         "filler_share": round(fillers / n, 3) if n else None,
@@ -222,10 +231,16 @@ def main(argv: list[str] | None = None) -> int:
         f"{figures['first_word_p95_ms']} ms (target p95 <= {TARGET_P95_S * 1000:.0f} ms: "
         f"{'met' if figures['target_met'] else 'NOT met'})"
     )
+    print(
+        f"the person's wait when the policy was asked p50/p95: "
+        f"{figures['asked_p50_ms']} / {figures['asked_p95_ms']} ms; "
+        f"when the filler began: {figures['filler_at_p50_ms']} / {figures['filler_at_p95_ms']} ms"
+    )
     print(f"policy p50/p95: {figures['policy_p50_ms']} / {figures['policy_p95_ms']} ms")
     print(
-        f"learning before the answer p50/p95: "
-        f"{figures['learn_p50_ms']} / {figures['learn_p95_ms']} ms"
+        f"before the answer: affect estimate p50/p95 {figures['affect_p50_ms']} / "
+        f"{figures['affect_p95_ms']} ms, learning {figures['learn_p50_ms']} / "
+        f"{figures['learn_p95_ms']} ms"
     )
     print(
         f"turns with a filler: {figures['filler_share']}, with a rule fallback: "
