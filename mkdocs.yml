@@ -34,6 +34,7 @@ nav:
   - Running a study: study.md
   - Several robots, one model server: fleet.md
   - What the robot says: dialogue.md
+  - Replies to plain lines: replies.md
   - "Live turns: filler, deadline, first word": live-turns.md
   - Results and benchmarks: results.md
   - Reliability: reliability.md
