@@ -35,7 +35,7 @@ class PolicyConfig:
     # `filler_ms` since their words arrived, the robot says a short filler while
     # the policy goes on thinking (0, or a value >= deadline_ms, never fills);
     # past `deadline_ms` of real time from the request the rule fallback answers.
-    filler_ms: float = 700.0
+    filler_ms: float = 500.0
     deadline_ms: float = 4000.0
     candidates: int = 3
     personalise: bool = True

@@ -55,7 +55,7 @@ def test_defaults_without_a_file() -> None:
     config = load_config(None)
     assert config == AppConfig()
     assert config.runtime.tree == "session" and config.runtime.tick_hz == 10.0
-    assert config.policy.deadline_ms == 4000.0 and config.policy.filler_ms == 700.0
+    assert config.policy.deadline_ms == 4000.0 and config.policy.filler_ms == 500.0
     assert isinstance(config.robot_config(), SimRobotConfig)
 
 
