@@ -9,9 +9,14 @@ never as a traceback.
 from __future__ import annotations
 
 import argparse
+import atexit
+import contextlib
 import importlib
+import os
 import sys
+import threading
 from collections.abc import Sequence
+from typing import NoReturn
 
 from pepper_app.core.errors import PepperAppError
 
@@ -93,5 +98,33 @@ def main(argv: Sequence[str] | None = None) -> int:
     return code
 
 
+def run() -> NoReturn:
+    """The `pepper-app` program (console script and `python -m`): `main`, then `_exit`."""
+    _exit(main())
+
+
+def _exit(code: int) -> NoReturn:
+    """End the process with `code` without the interpreter's finalization.
+
+    A last resort, kept because the cause lies in the native libraries: zenoh's
+    runtime threads and libqi's call their Python callbacks from threads Python
+    does not own. One that takes the GIL while the interpreter finalizes is ended
+    with `pthread_exit`, whose forced unwind is caught by the library's catch-all
+    (pyo3's `catch_unwind`, libqi's `catch (...)`): glibc prints `FATAL: exception
+    not rethrown` and aborts, so a run that ended correctly exits with SIGABRT
+    (-6). Every verb closes its sessions before it returns; this ends the process
+    the way finalization would, minus that phase: `threading._shutdown` (what
+    finalization calls: executors' exit hooks, then a join of the non-daemon
+    threads), the `atexit` handlers (libqi's retired sessions are released there), output
+    is flushed, then `os._exit`.
+    """
+    threading._shutdown()  # type: ignore[attr-defined]  # as finalization: hooks, then joins
+    atexit._run_exitfuncs()
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(OSError, ValueError):  # a closed pipe: nothing more to write
+            stream.flush()
+    os._exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    run()
