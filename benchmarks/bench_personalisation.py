@@ -1,50 +1,53 @@
-"""Online personalisation on the simulator: personalised vs non-personalised GPT policy.
+"""Online personalisation on the simulator, with controls that can fail.
 
-    nice python benchmarks/bench_personalisation.py --seeds 10 --persona introvert --jobs 2
-    python benchmarks/bench_personalisation.py --combine seed-*.txt  # runs made apart
+    nice python benchmarks/bench_personalisation.py --jobs 2            # held-out seeds
+    nice python benchmarks/bench_personalisation.py --first-seed 0 --seeds 10 --jobs 2  # dev
+    python benchmarks/bench_personalisation.py --combine a.txt b.txt   # runs made apart
 
-For each seed, two whole sessions run through the public runtime
-(`pepper_app.session.assembly.run_session`, the session tree, the sim backend, the embedded
-model) with the same persona and seed: one with `[policy] personalise = true`
-(the Learn leaf's online PPO steps on the user's reactions), one with it off.
-The outcome is the simulated person's mean valence over turns 31-40 (the sim's
-own state, read after every turn, so estimator errors cannot flatter either
-side); the fused valence the robot estimated is reported alongside, and so is
-the simulator's appraisal (dV) of the responses spoken in the window: how well
-they suit the person, free of where the conversation's topics wandered. Every
-appraisal figure is the person's own (`AppraisalTap`): their appraisal, with
-the relevance and congruence terms the sim robot's person has (`[robot.sim]
-notice_sense`), in their context at the moment they hear the response (their
-last line, their emotion, the topic as they hear it), before noise. Printed:
-per-seed values, the mean paired difference with a 95% t confidence interval,
+Each seed is one simulated person: the persona cycles through `sim.personas`
+(seed index modulo five) and the person's hidden taste (`sim.taste`) is drawn
+around the persona's means from the seed. The robot never sees the taste: only
+what a robot sees (the person's words, face, voice, body, the perceived affect).
+Per seed, whole sessions run through the public runtime
+(`pepper_app.session.assembly.run_session`, the session tree, the sim backend):
+
+- personalised     `[policy] personalise = true`: the Learn leaf's online PPO step
+                   and the user's preference model (ridge regression on the MiniLM
+                   embedding of each reply; it ranks the candidates once ready).
+- unpersonalised   personalise off: the global MiniLM reward model ranks.
+- first sample     personalise off, one candidate: no ranking at all.
+- shuffled         as personalised, but each reaction score the learner is handed
+                   is the personalised session's score of another turn (that
+                   session's scores, permuted): what the learner gets has the same
+                   distribution and no relation to what it said. The gain over
+                   unpersonalised must vanish (within +-0.03).
+- swapped          the person with every preference negated (`[robot.sim] taste =
+                   "opposite"`), spoken to with the personalised session's learner
+                   (its adapter and preference model, frozen); against
+                   `swapped base`, the same person unpersonalised, it must do worse.
+
+The outcome is the simulated person's own valence (their state, read after every
+turn, so estimator errors cannot flatter any side) averaged over the window
+(turns 31-40 of 40). The robot's estimate of it is printed beside. The person's
+own appraisal (dV before noise, `AppraisalTap`) of the spoken replies and of
+every candidate gives the ranking's share of the gain: spoken dV = mean candidate
+dV (what the generator offers, PPO's part) + chosen minus mean (the ranking's
+part), so (ranking part personalised - unpersonalised) / (spoken dV personalised -
+unpersonalised) is the ranking's share.
+
+Seeds: 0-9 were used to develop the taste model, the preference model's settings
+and this benchmark; the default scores seeds 1000-1019, never run before the
+figures in README.md were taken. Do not tune on them.
+
+The generator is pinned to the embedded tiny GPT (`pepper_app.policy.lm.default_lm_dir`),
+whatever `[policy] lm` defaults to, so the benchmark stays fast; `--lm` picks
+another. The Respond deadline and the tick's wait slice are raised to DEADLINE_MS
+so a tick waits for the policy worker and every session is a function of its seed
+alone (on a busy CPU the wall clock otherwise turned GPT turns into fallbacks and
+charged compute as simulated decay). `--jobs` runs seeds in parallel processes.
+Printed: one progress line per session, per-seed rows, the differences with 95%
+t confidence intervals over seeds, figures per persona, a PNG plot (`--plot`),
 and a one-line JSON summary last.
-
-Both conditions sample `--candidates` responses per turn (the `[policy]`
-default): the personalised one ranks them by the user's preference model once it
-is ready, the other always by the global MiniLM reward model.
-`--baseline-candidates 1` compares against a policy that speaks its first sample
-(no ranking at all) instead.
-
-The ranking itself is measured directly too: on every turn where a condition
-ranked its candidates (the personalised one: by the user's preference model), the
-simulator's appraisal dV of the response it chose minus the mean dV of the
-distinct candidates it chose from, i.e. the gain over a random pick among the very
-same responses. This paired figure is free of the topic wandering that makes
-session valence vary by +-0.3 between seeds, so it shows whether a ranking has
-learnt the person's taste long before the valence difference can.
-
-The runtime runs on a virtual clock, but two things in it follow the wall
-clock, so on a busy CPU the same seed gave different sessions: the Respond
-deadline (300 ms turned some GPT turns into rule-based fallbacks at random), and
-the tick's wait slice (while the policy worker runs, the tree ticks every
-1/tick_hz wall seconds and each tick advances the virtual clock, so the simulated
-person's valence decays toward baseline for as long as the CPU takes; an online
-PPO update of ~1 s thus cost the personalised condition ~1 s of decay per turn).
-The benchmark raises the deadline to DEADLINE_MS and the wait slice to the same
-(both printed), so a tick waits for the worker and every session is a function
-of its seed alone: the pairs are comparable and personalisation's compute is
-not charged as simulated time.
-`--jobs` runs seeds in parallel processes (each on one torch thread).
 """
 
 from __future__ import annotations
@@ -52,70 +55,112 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import shutil
 import statistics
 import sys
 import tempfile
-from concurrent.futures import ProcessPoolExecutor
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, replace
-from functools import partial
 from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from scipy import stats as scipy_stats
 
 from pepper_app.affect.config import AffectConfig
-from pepper_app.core.dialogue import PolicyContext, PolicyResponse
+from pepper_app.core.dialogue import LearnStats, PolicyContext, PolicyResponse
 from pepper_app.policy.config import PolicyConfig
 from pepper_app.session.app_config import RewardConfig
 from sim.human import SimHuman
+from sim.personas import PERSONAS
 
 DEADLINE_MS = 60_000.0
+HELD_OUT_FIRST_SEED = 1000
+DEV_SEEDS = (0, 9)
+CONDITIONS = ("on", "off", "first", "shuffled", "swapped", "swapped_base")
+LABELS = {
+    "on": "personalised",
+    "off": "unpersonalised",
+    "first": "first sample",
+    "shuffled": "shuffled rewards",
+    "swapped": "swapped user",
+    "swapped_base": "swapped base",
+}
+SHUFFLED_BAND = 0.03
+TARGET = 0.10
+
+
+def persona_of(index: int) -> str:
+    """The persona of the `index`-th seed of a run: all five in turn."""
+    names = sorted(PERSONAS)
+    return names[index % len(names)]
+
+
+@dataclass(frozen=True)
+class Settings:
+    turns: int
+    window: tuple[int, int]
+    lm: str
+    candidates: int
+    fusion: str
+    reaction: str
+    controls: bool
+    control_seeds: int | None = None
 
 
 def run_one(
     persona: str,
     seed: int,
-    personalise: bool,
-    turns: int,
+    condition: str,
+    settings: Settings,
     workdir: Path,
-    lm: str | None,
-    candidates: int,
-    fusion: str = "decision",
-    reaction: str = "change",
-) -> dict:
+    scores_in: list[float] | None = None,
+) -> dict[str, Any]:
+    """One session of `condition` (module docstring); its per-turn records."""
     from pepper_app.session.app_config import AppConfig
     from pepper_app.session.assembly import NO_RECORD, LaunchOptions, run_session
     from pepper_app.session.runtime import Runtime
 
+    personalise = condition in ("on", "shuffled", "swapped")
+    candidates = 1 if condition == "first" else settings.candidates
+    user_dir = workdir / f"users-{condition}"
+    if condition == "swapped":  # the personalised session's learner, in a copy
+        shutil.copytree(workdir / "users-on", user_dir)
     base = AppConfig()
-    tag = "on" if personalise else "off"
     config = replace(
         base,
-        affect=replace(base.affect, fusion=fusion),
-        reward=replace(base.reward, reaction=reaction),
+        affect=replace(base.affect, fusion=settings.fusion),
+        reward=replace(base.reward, reaction=settings.reaction),
         runtime=replace(
-            base.runtime, turns=turns, seed=seed, user_id=f"{persona}-{seed}", max_session_s=1e5
+            base.runtime,
+            turns=settings.turns,
+            seed=seed,
+            user_id=f"{persona}-{seed}",
+            max_session_s=1e5,
         ),
         policy=replace(
             base.policy,
             kind="gpt",
-            lm=lm,
+            lm=settings.lm,
             personalise=personalise,
             candidates=candidates,
             deadline_ms=DEADLINE_MS,
-            users_dir=workdir / f"users-{tag}-{seed}",
+            users_dir=user_dir,
         ),
     )
+    taste = "opposite" if condition.startswith("swapped") else "drawn"
     options = LaunchOptions(
         backend="sim",
-        robot_overrides={"persona": persona, "seed": seed},
+        robot_overrides={"persona": persona, "seed": seed, "taste": taste},
         record=NO_RECORD,
-        db=workdir / f"sessions-{tag}.sqlite",
+        db=workdir / f"sessions-{condition}.sqlite",
     )
     true_valence: list[float] = []
     choices: list[dict[str, Any]] = []
     taps: list[AppraisalTap] = []
+    scores: list[float] = []
 
     def after_tick(rt: Runtime) -> None:
         humans = getattr(rt.robot, "humans", [])
@@ -127,7 +172,7 @@ def run_one(
         rt.on_tick(after_tick)
         taps.extend(AppraisalTap(h) for h in getattr(rt.robot, "humans", []))
         policy = rt.services.policy
-        respond = policy.respond
+        respond, learn = policy.respond, policy.learn
 
         def recording_respond(ctx: PolicyContext) -> PolicyResponse:
             response = respond(ctx)
@@ -143,7 +188,16 @@ def run_one(
                 tap.offer(choice)
             return response
 
+        def recording_learn(ctx: PolicyContext, response: PolicyResponse, score: float) -> Any:
+            scores.append(score)
+            if condition == "swapped":  # frozen: A's learner as it was
+                return LearnStats(updated=False, score=score)
+            if condition == "shuffled" and scores_in:
+                score = scores_in[(len(scores) - 1) % len(scores_in)]
+            return learn(ctx, response, score)
+
         policy.respond = recording_respond  # type: ignore[method-assign]
+        policy.learn = recording_learn  # type: ignore[method-assign]
 
     summary = run_session(config, options, out=None, prepare=prepare)
     from pepper_app.record.store import SessionStore
@@ -155,12 +209,15 @@ def run_one(
         for r in records
         if r.user_affect is not None
     ]
+    heard = heard_turns([r.robot_text for r in records], taps[0].heard if taps else [])
     return {
         "turns": summary.turns,
         "fallbacks": summary.fallbacks,
         "true_valence": true_valence,
         "estimated_valence": estimated,
-        "spoken": heard_turns([r.robot_text for r in records], taps[0].heard if taps else []),
+        "spoken": heard,
+        "choices": choices,
+        "scores": scores,
         "ranking_gain": ranking_gain(choices, personalise),
     }
 
@@ -215,6 +272,16 @@ def ranking_gain(choices: list[dict[str, Any]], personalised: bool) -> list[floa
     return out
 
 
+def window_parts(
+    choices: list[dict[str, Any]], first: int, last: int
+) -> tuple[float | None, float | None]:
+    """(mean spoken dV, mean candidate dV) over the heard turns first..last (1-based)."""
+    rows = [c["dvs"] for c in choices if c["dvs"] and first <= c["turn"] + 1 <= last]
+    if not rows:
+        return None, None
+    return statistics.fmean(r[0] for r in rows), statistics.fmean(statistics.fmean(r) for r in rows)
+
+
 @dataclass(frozen=True)
 class Heard:
     """One utterance as the person heard it: its dV before noise, their last line, emotion."""
@@ -231,10 +298,7 @@ def heard_turns(spoken: list[str], heard: list[Heard]) -> list[Heard | None]:
     `spoken` is the turns' robot texts in order, `heard` what an `AppraisalTap`
     recorded in order (greetings and other lines included); a turn's response is
     matched to the next heard utterance with its text, and is None when the
-    person did not hear it (they had left, it was interrupted). The dV is a
-    direct reading of how well the responses suit the person: the valence a
-    session reaches also depends on where the topics wandered, which differs
-    between two sessions as soon as they say different things.
+    person did not hear it (they had left, it was interrupted).
     """
     out: list[Heard | None] = []
     at = 0
@@ -243,77 +307,6 @@ def heard_turns(spoken: list[str], heard: list[Heard]) -> list[Heard | None]:
         out.append(None if match is None else heard[match])
         at = at if match is None else match + 1
     return out
-
-
-def coherence(turns: list[Heard | None], seed: int) -> tuple[float | None, float | None]:
-    """(congruence share, relevance margin) of the heard responses among `turns`.
-
-    Congruence: `quality.congruent` of the person's emotion and the response's
-    stance read from phrases (`quality.stance`, as the appraisal reads it).
-    Relevance: `quality.relevance` of the person's last line and the response
-    under plain MiniLM (`coherence.embed`, the appraisal's encoder), paired minus
-    seeded re-paired cosine; None with fewer than two such pairs.
-    """
-    from pepper_app.policy.coherence import embed
-    from pepper_app.policy.quality import congruent, relevance, stance
-
-    heard = [h for h in turns if h is not None]
-    if not heard:
-        return None, None
-    share = statistics.fmean(float(congruent(h.emotion, stance(h.utterance))) for h in heard)
-    pairs = [(h.said, h.utterance) for h in heard if h.said]
-    if len(pairs) < 2:
-        return share, None
-    said, replies = embed([p[0] for p in pairs]), embed([p[1] for p in pairs])
-    return share, relevance(said, replies, seed=seed).margin
-
-
-def run_pair(
-    persona: str,
-    turns: int,
-    window: tuple[int, int],
-    lm: str | None,
-    candidates: tuple[int, int],
-    fusion: str,
-    reaction: str,
-    seed: int,
-) -> dict[str, Any]:
-    """The personalised and the non-personalised session of one seed, side by side."""
-    first, last = window
-    with tempfile.TemporaryDirectory(prefix="bench-personalisation-") as tmp:
-        on = run_one(persona, seed, True, turns, Path(tmp), lm, candidates[0], fusion, reaction)
-        off = run_one(persona, seed, False, turns, Path(tmp), lm, candidates[1], fusion, reaction)
-    on_coherence = coherence(on["spoken"][first - 1 : last], seed)
-    off_coherence = coherence(off["spoken"][first - 1 : last], seed)
-    row = {
-        "seed": seed,
-        "on": window_mean(on["true_valence"], first, last),
-        "off": window_mean(off["true_valence"], first, last),
-        "on_est": window_mean(on["estimated_valence"], first, last),
-        "off_est": window_mean(off["estimated_valence"], first, last),
-        "on_dv": heard_mean(on["spoken"], first, last),
-        "off_dv": heard_mean(off["spoken"], first, last),
-        "on_gain": statistics.fmean(on["ranking_gain"]) if on["ranking_gain"] else None,
-        "off_gain": statistics.fmean(off["ranking_gain"]) if off["ranking_gain"] else None,
-        "ranked_turns": (len(on["ranking_gain"]), len(off["ranking_gain"])),
-        "on_congruence": on_coherence[0],
-        "off_congruence": off_coherence[0],
-        "on_margin": on_coherence[1],
-        "off_margin": off_coherence[1],
-        "turns": (on["turns"], off["turns"]),
-        "fallbacks": (on["fallbacks"], off["fallbacks"]),
-    }
-    print(
-        f"seed {seed}: valence turns {first}-{last} personalised {row['on']}, "
-        f"not {row['off']} (estimated {row['on_est']} vs {row['off_est']}; "
-        f"appraisal dV of the responses {row['on_dv']} vs {row['off_dv']}); "
-        f"ranking gain {row['on_gain']} vs {row['off_gain']} over {row['ranked_turns']} "
-        f"ranked turns; congruence {row['on_congruence']} vs {row['off_congruence']}, relevance "
-        f"margin {row['on_margin']} vs {row['off_margin']}; turns {row['turns']}, "
-        f"fallbacks {row['fallbacks']}",
-        flush=True,
-    )
-    return row
 
 
 def window_mean(values: list[float], first: int, last: int) -> float | None:
@@ -328,97 +321,248 @@ def heard_mean(turns: list[Heard | None], first: int, last: int) -> float | None
     return statistics.fmean(heard) if heard else None
 
 
-def mean_ci(diffs: list[float]) -> tuple[float, float]:
-    n = len(diffs)
-    mean = statistics.fmean(diffs)
+def mean_ci(values: list[float]) -> tuple[float, float]:
+    """(mean, half-width of the 95% t interval); nan half-width for fewer than two."""
+    values = [v for v in values if v is not None and math.isfinite(v)]
+    if not values:
+        return math.nan, math.nan
+    n = len(values)
+    mean = statistics.fmean(values)
     if n < 2:
         return mean, math.nan
-    half = scipy_stats.t.ppf(0.975, n - 1) * statistics.stdev(diffs) / math.sqrt(n)
+    half = scipy_stats.t.ppf(0.975, n - 1) * statistics.stdev(values) / math.sqrt(n)
     return mean, float(half)
 
 
-def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--seeds", type=int, default=10)
-    parser.add_argument("--first-seed", type=int, default=0)
-    parser.add_argument("--turns", type=int, default=40)
-    parser.add_argument("--window", type=int, nargs=2, default=(31, 40), metavar=("FIRST", "LAST"))
-    parser.add_argument("--persona", default="introvert")
-    parser.add_argument("--jobs", type=int, default=1, help="seeds run in parallel")
-    parser.add_argument("--lm", default=None, help="LM directory or id (default: embedded)")
-    default_candidates = PolicyConfig().candidates
-    parser.add_argument(
-        "--candidates",
-        type=int,
-        default=default_candidates,
-        help=f"responses sampled per turn (default: [policy] candidates, {default_candidates})",
+def run_seed(settings: Settings, index_seed: tuple[int, int]) -> dict[str, Any]:
+    """Every condition's session for one seed; the row of window figures."""
+    index, seed = index_seed
+    persona = persona_of(index)
+    first, last = settings.window
+    controls = settings.controls and (
+        settings.control_seeds is None or index < settings.control_seeds
     )
-    parser.add_argument(
-        "--baseline-candidates",
-        type=int,
-        default=None,
-        help="the non-personalised policy's candidates (default: --candidates); with 1 it "
-        "speaks its first sample instead of the global reward model's pick",
-    )
-    parser.add_argument(
-        "--fusion",
-        choices=("decision", "feature", "model"),
-        default=AffectConfig().fusion,
-        help="[affect] fusion for both conditions (what the Learn score is read from)",
-    )
-    parser.add_argument(
-        "--reaction",
-        choices=("change", "level", "valence-change"),
-        default=RewardConfig().reaction,
-        help="[reward] reaction for both conditions (how Learn scores a reaction)",
-    )
-    parser.add_argument(
-        "--combine",
-        nargs="+",
-        metavar="FILE",
-        help="summarise the per-seed rows of earlier runs' output files (their JSON lines) "
-        "instead of running, e.g. two halves of the seeds run apart",
-    )
-    args = parser.parse_args()
-    first, last = args.window
-    if not 1 <= first <= last <= args.turns:
-        parser.error(f"--window {first} {last}: expected 1 <= FIRST <= LAST <= --turns")
-    if args.jobs < 1:
-        parser.error(f"--jobs {args.jobs}: expected an integer >= 1")
-    baseline = args.candidates if args.baseline_candidates is None else args.baseline_candidates
-    for flag, value in (("--candidates", args.candidates), ("--baseline-candidates", baseline)):
-        if not 1 <= value <= 16:
-            parser.error(f"{flag} {value}: expected an integer in 1..16")
-    if args.combine:
-        try:
-            rows, settings = combine(args.combine)
-        except ValueError as e:
-            parser.error(str(e))
-        print(f"combined {len(rows)} seeds from {', '.join(args.combine)}: {settings}", flush=True)
-    else:
+    conditions = CONDITIONS if controls else ("on", "off", "first")
+    row: dict[str, Any] = {"seed": seed, "persona": persona}
+    curves: dict[str, list[float]] = {}
+    with tempfile.TemporaryDirectory(prefix="bench-personalisation-") as tmp:
+        on_scores: list[float] | None = None
+        for k, condition in enumerate(conditions):
+            start = time.perf_counter()
+            scores_in = None
+            if condition == "shuffled" and on_scores:
+                scores_in = [float(s) for s in np.random.default_rng(seed).permutation(on_scores)]
+            out = run_one(persona, seed, condition, settings, Path(tmp), scores_in)
+            if condition == "on":
+                on_scores = out["scores"]
+            spoken_dv, cand_dv = window_parts(out["choices"], first, last)
+            row[condition] = window_mean(out["true_valence"], first, last)
+            row[f"{condition}_est"] = window_mean(out["estimated_valence"], first, last)
+            row[f"{condition}_dv"] = spoken_dv
+            row[f"{condition}_cand_dv"] = cand_dv
+            gains = out["ranking_gain"]
+            row[f"{condition}_gain"] = statistics.fmean(gains) if gains else None
+            row[f"{condition}_fallbacks"] = out["fallbacks"]
+            row[f"{condition}_turns"] = out["turns"]
+            row[f"{condition}_learn_calls"] = len(out["scores"])
+            curves[condition] = out["true_valence"]
+            print(
+                f"  seed {seed} ({persona}) {LABELS[condition]} [{k + 1}/{len(conditions)}]: "
+                f"valence turns {first}-{last} {_fmt(row[condition])}, spoken dV "
+                f"{_fmt(spoken_dv)}, turns {out['turns']}, fallbacks {out['fallbacks']}, "
+                f"{time.perf_counter() - start:.0f} s",
+                flush=True,
+            )
+    row["curves"] = curves
+    return row
+
+
+def _fmt(x: float | None) -> str:
+    return "n/a" if x is None or not math.isfinite(x) else f"{x:+.3f}"
+
+
+def _diff(rows: list[dict[str, Any]], a: str, b: str) -> list[float]:
+    return [r[a] - r[b] for r in rows if r.get(a) is not None and r.get(b) is not None]
+
+
+COMPARISONS: tuple[tuple[str, str, str], ...] = (
+    ("personalised - unpersonalised", "on", "off"),
+    ("personalised - first sample", "on", "first"),
+    ("unpersonalised - first sample", "off", "first"),
+    ("shuffled - unpersonalised", "shuffled", "off"),
+    ("shuffled - first sample", "shuffled", "first"),
+    ("swapped - swapped base", "swapped", "swapped_base"),
+)
+
+
+def summarise(rows: list[dict[str, Any]], settings: dict[str, Any], plot: Path | None) -> None:
+    """Print the paired differences with 95% CIs and per persona, plot, then the JSON line."""
+    first, last = settings["window"]
+    rows = sorted(rows, key=lambda r: r["seed"])
+    summary: dict[str, Any] = {"bench": "personalisation", **settings, "seeds": len(rows)}
+    print(f"\ntrue valence over turns {first}-{last}, paired over seeds (95% t CI):")
+    diffs: dict[str, Any] = {}
+    for name, a, b in COMPARISONS:
+        values = _diff(rows, a, b)
+        if not values:
+            continue
+        mean, half = mean_ci(values)
+        diffs[name] = {"mean": mean, "ci95": half, "n": len(values)}
+        est = mean_ci(_diff(rows, f"{a}_est", f"{b}_est"))
         print(
-            f"persona {args.persona}, seeds {args.first_seed}..{args.first_seed + args.seeds - 1}, "
-            f"{args.turns} turns, Respond deadline and tick wait slice {DEADLINE_MS:.0f} ms "
-            "(deterministic per seed), "
-            f"candidates personalised {args.candidates} / not {baseline}, fusion {args.fusion}, "
-            f"reaction {args.reaction}, "
-            f"{args.jobs} jobs",
-            flush=True,
+            f"  {name:32s} {mean:+.3f} +- {half:.3f} ({len(values)} seeds; robot's estimate "
+            f"{est[0]:+.3f} +- {est[1]:.3f})"
         )
-        rows = run_seeds(args, (first, last), baseline)
-        settings = {
-            "persona": args.persona,
-            "window": [first, last],
-            "candidates": args.candidates,
-            "baseline_candidates": baseline,
-            "fusion": args.fusion,
-            "reaction": args.reaction,
+    for condition in CONDITIONS:
+        values = [r[condition] for r in rows if r.get(condition) is not None]
+        if values:
+            summary[f"{condition}_valence"] = statistics.fmean(values)
+    summary["diffs"] = diffs
+    # the ranking's share: spoken dV = candidates' mean dV + (chosen - mean)
+    parts = [
+        r
+        for r in rows
+        if all(r.get(k) is not None for k in ("on_dv", "off_dv", "on_cand_dv", "off_cand_dv"))
+    ]
+    if parts:
+        spoken = mean_ci([r["on_dv"] - r["off_dv"] for r in parts])
+        generator = mean_ci([r["on_cand_dv"] - r["off_cand_dv"] for r in parts])
+        ranking = mean_ci(
+            [(r["on_dv"] - r["on_cand_dv"]) - (r["off_dv"] - r["off_cand_dv"]) for r in parts]
+        )
+        share = ranking[0] / spoken[0] if spoken[0] else math.nan
+        summary.update(
+            {
+                "spoken_dv_diff": spoken[0],
+                "spoken_dv_diff_ci95": spoken[1],
+                "generator_dv_diff": generator[0],
+                "generator_dv_diff_ci95": generator[1],
+                "ranking_dv_diff": ranking[0],
+                "ranking_dv_diff_ci95": ranking[1],
+                "ranking_share": share,
+            }
+        )
+        print(
+            f"appraisal dV of the replies spoken over turns {first}-{last}, personalised - "
+            f"unpersonalised: {spoken[0]:+.4f} +- {spoken[1]:.4f} = generator (mean candidate) "
+            f"{generator[0]:+.4f} +- {generator[1]:.4f} + ranking (chosen - mean) "
+            f"{ranking[0]:+.4f} +- {ranking[1]:.4f}: the ranking's share {share:.2f}"
+        )
+    for key, label in (("on_gain", "preference model"), ("off_gain", "global reward model")):
+        gain = mean_ci([r[key] for r in rows if r.get(key) is not None])
+        summary[f"ranking_gain_{key[:-5]}"] = gain[0]
+        summary[f"ranking_gain_{key[:-5]}_ci95"] = gain[1]
+        print(
+            f"ranking gain over a random pick among the same candidates, all ranked turns "
+            f"({label}): {gain[0]:+.4f} +- {gain[1]:.4f}"
+        )
+    per_persona: dict[str, Any] = {}
+    print("per persona (personalised - unpersonalised; shuffled - unpersonalised; swapped - base):")
+    for persona in sorted({r["persona"] for r in rows}):
+        mine = [r for r in rows if r["persona"] == persona]
+        figures = {name: mean_ci(_diff(mine, a, b)) for name, a, b in COMPARISONS}
+        per_persona[persona] = {
+            name: {"mean": m, "ci95": h} for name, (m, h) in figures.items() if math.isfinite(m)
         }
-    summarise(rows, settings)
-    return 0
+        cells = "; ".join(
+            f"{_fmt(figures[name][0])} +- {figures[name][1]:.3f}"
+            for name in (
+                "personalised - unpersonalised",
+                "shuffled - unpersonalised",
+                "swapped - swapped base",
+            )
+        )
+        print(f"  {persona:11s} ({len(mine)} seeds): {cells}")
+    summary["per_persona"] = per_persona
+    main_diff = diffs.get("personalised - unpersonalised")
+    shuffled = diffs.get("shuffled - unpersonalised")
+    swapped = diffs.get("swapped - swapped base")
+    summary["target_met"] = bool(
+        main_diff and main_diff["mean"] >= TARGET and main_diff["mean"] - main_diff["ci95"] > 0
+    )
+    summary["shuffled_control_met"] = (
+        None if not shuffled else bool(abs(shuffled["mean"]) <= SHUFFLED_BAND)
+    )
+    summary["swapped_control_met"] = None if not swapped else bool(swapped["mean"] < 0)
+    print(
+        f"targets: personalised - unpersonalised >= +{TARGET:.2f} with CI above 0: "
+        f"{summary['target_met']}; shuffled within +-{SHUFFLED_BAND}: "
+        f"{summary['shuffled_control_met']}; swapped below its base: "
+        f"{summary['swapped_control_met']}"
+    )
+    if plot is not None and rows:
+        draw(rows, settings, plot)
+        summary["plot"] = str(plot)
+        print(f"plot: {plot}")
+    summary["per_seed"] = [{k: v for k, v in r.items() if k != "curves"} for r in rows]
+    print(json.dumps(_clean(summary), sort_keys=True), flush=True)
 
 
-SETTINGS = ("persona", "window", "candidates", "baseline_candidates", "fusion", "reaction")
+def _clean(x: Any) -> Any:
+    if isinstance(x, float):
+        return None if not math.isfinite(x) else x
+    if isinstance(x, dict):
+        return {k: _clean(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_clean(v) for v in x]
+    return x
+
+
+def draw(rows: list[dict[str, Any]], settings: dict[str, Any], path: Path) -> None:
+    """Per persona and overall: the differences with CIs; and mean valence per turn."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    first, last = settings["window"]
+    personas = sorted({r["persona"] for r in rows})
+    groups = [*personas, "all"]
+    shown = [c for c in COMPARISONS if c[0] != "shuffled - first sample"]
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(14, 5))
+    width = 0.8 / len(shown)
+    for k, (name, a, b) in enumerate(shown):
+        means, halves = [], []
+        for g in groups:
+            mine = rows if g == "all" else [r for r in rows if r["persona"] == g]
+            m, h = mean_ci(_diff(mine, a, b))
+            means.append(m)
+            halves.append(0.0 if not math.isfinite(h) else h)
+        xs = np.arange(len(groups)) + (k - (len(shown) - 1) / 2) * width
+        ax.bar(xs, means, width, yerr=halves, capsize=2, label=name)
+    ax.axhline(0.0, color="black", linewidth=0.8)
+    ax.axhline(TARGET, color="grey", linestyle="--", linewidth=0.8)
+    ax.set_xticks(
+        np.arange(len(groups)),
+        [
+            f"{g}\n({sum(r['persona'] == g for r in rows) if g != 'all' else len(rows)})"
+            for g in groups
+        ],
+    )
+    ax.set_ylabel(f"true valence, turns {first}-{last} (difference)")
+    ax.set_title("paired differences, 95% CI over seeds")
+    ax.legend(fontsize=7)
+    for condition in CONDITIONS:
+        curves = [r["curves"][condition] for r in rows if condition in r.get("curves", {})]
+        n = min((len(c) for c in curves), default=0)
+        if not n:
+            continue
+        bx.plot(
+            np.arange(1, n + 1), np.mean([c[:n] for c in curves], axis=0), label=LABELS[condition]
+        )
+    bx.axvspan(first, last, color="grey", alpha=0.15)
+    bx.set_xlabel("turn")
+    bx.set_ylabel("mean true valence")
+    bx.set_title(f"{len(rows)} seeds")
+    bx.legend(fontsize=7)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+ROW_PREFIX = "row "
+SETTINGS = ("window", "candidates", "fusion", "reaction", "lm", "controls", "turns")
 
 
 def combine(paths: list[str]) -> tuple[list[dict[str, Any]], dict[str, Any]]:
@@ -433,6 +577,10 @@ def combine(paths: list[str]) -> tuple[list[dict[str, Any]], dict[str, Any]]:
     for path in paths:
         try:
             lines = Path(path).read_text().strip().splitlines()
+            partial = [json.loads(x[len(ROW_PREFIX) :]) for x in lines if x.startswith(ROW_PREFIX)]
+            if partial and not lines[-1].startswith("{"):  # a run still going, or cut off
+                rows.extend(partial)
+                continue
             summary = json.loads(lines[-1])
         except (OSError, IndexError, json.JSONDecodeError) as e:
             raise ValueError(f"--combine {path}: no JSON summary line ({e})") from None
@@ -447,109 +595,160 @@ def combine(paths: list[str]) -> tuple[list[dict[str, Any]], dict[str, Any]]:
     if len(set(seeds)) != len(seeds):
         raise ValueError(f"--combine: a seed occurs twice ({sorted(seeds)})")
     if settings is None:
-        raise ValueError("--combine: no file given")
+        if not rows:
+            raise ValueError("--combine: no file given")
+        settings = {"window": [31, 40]}  # rows of unfinished runs only: the default window
     return rows, settings
 
 
-def run_seeds(args: argparse.Namespace, window: tuple[int, int], baseline: int) -> list[dict]:
-    """Each seed's `run_pair` row, in `--jobs` processes."""
-    seeds = list(range(args.first_seed, args.first_seed + args.seeds))
-    work = partial(
-        run_pair,
-        args.persona,
-        args.turns,
-        window,
-        args.lm,
-        (args.candidates, baseline),
-        args.fusion,
-        args.reaction,
-    )
+def run_seeds(args: argparse.Namespace, settings: Settings) -> list[dict[str, Any]]:
+    """Each seed's `run_seed` row, in `--jobs` processes (progress printed as they finish)."""
+    seeds = [(i, args.first_seed + i) for i in range(args.seeds)]
+    rows: list[dict[str, Any]] = []
+    start = time.perf_counter()
+
+    def done(row: dict[str, Any]) -> None:
+        rows.append(row)
+        print(
+            f"seed {row['seed']} ({row['persona']}) done [{len(rows)}/{len(seeds)}, "
+            f"{time.perf_counter() - start:.0f} s]: personalised {_fmt(row['on'])}, "
+            f"unpersonalised {_fmt(row['off'])}, first sample {_fmt(row['first'])}"
+            + (
+                f", shuffled {_fmt(row['shuffled'])}, swapped {_fmt(row['swapped'])} vs "
+                f"{_fmt(row['swapped_base'])}"
+                if "swapped" in row
+                else ""
+            ),
+            flush=True,
+        )
+        print(ROW_PREFIX + json.dumps(_clean({k: v for k, v in row.items() if k != "curves"})))
+
     if args.jobs > 1:
         with ProcessPoolExecutor(args.jobs, mp_context=get_context("spawn")) as pool:
-            return list(pool.map(work, seeds))
-    return [work(seed) for seed in seeds]
+            futures = [pool.submit(run_seed, settings, s) for s in seeds]
+            for future in as_completed(futures):
+                done(future.result())
+    else:
+        for s in seeds:
+            done(run_seed(settings, s))
+    return rows
 
 
-def summarise(rows: list[dict[str, Any]], settings: dict[str, Any]) -> None:
-    """Print the paired differences with 95% CIs, then the one-line JSON summary."""
-    first, last = settings["window"]
-    paired = [r for r in rows if r["on"] is not None and r["off"] is not None]
-    summary: dict[str, Any] = {
-        "bench": "personalisation",
-        **settings,
-        "seeds": len(rows),
-        "complete_pairs": len(paired),
-        "deadline_ms": DEADLINE_MS,
-        "wait_slice_ms": DEADLINE_MS,
-        "per_seed": rows,
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--seeds", type=int, default=20)
+    parser.add_argument(
+        "--first-seed",
+        type=int,
+        default=HELD_OUT_FIRST_SEED,
+        help=f"first seed (default {HELD_OUT_FIRST_SEED}, held out; seeds "
+        f"{DEV_SEEDS[0]}-{DEV_SEEDS[1]} were used for development)",
+    )
+    parser.add_argument("--turns", type=int, default=40)
+    parser.add_argument("--window", type=int, nargs=2, default=(31, 40), metavar=("FIRST", "LAST"))
+    parser.add_argument("--jobs", type=int, default=1, help="seeds run in parallel")
+    parser.add_argument(
+        "--lm", default=None, help="LM directory or id (default: the embedded tiny GPT, pinned)"
+    )
+    default_candidates = PolicyConfig().candidates
+    parser.add_argument(
+        "--candidates",
+        type=int,
+        default=default_candidates,
+        help=f"responses sampled per turn (default: [policy] candidates, {default_candidates})",
+    )
+    parser.add_argument(
+        "--fusion",
+        choices=("decision", "feature", "model"),
+        default=AffectConfig().fusion,
+        help="[affect] fusion for every condition (what the Learn score is read from)",
+    )
+    parser.add_argument(
+        "--reaction",
+        choices=("change", "level", "valence-change"),
+        default=RewardConfig().reaction,
+        help="[reward] reaction for every condition (how Learn scores a reaction)",
+    )
+    parser.add_argument(
+        "--no-controls",
+        action="store_true",
+        help="run only personalised, unpersonalised and first sample (half the time)",
+    )
+    parser.add_argument(
+        "--control-seeds",
+        type=int,
+        default=None,
+        help="run the shuffled and swapped controls on the first K seeds only (default: all)",
+    )
+    parser.add_argument(
+        "--plot",
+        type=Path,
+        default=Path("runs/bench_personalisation.png"),
+        help="where the PNG plot goes (default runs/bench_personalisation.png)",
+    )
+    parser.add_argument(
+        "--combine",
+        nargs="+",
+        metavar="FILE",
+        help="summarise the per-seed rows of earlier runs' output files (their JSON lines) "
+        "instead of running, e.g. two halves of the seeds run apart",
+    )
+    args = parser.parse_args()
+    first, last = args.window
+    if not 1 <= first <= last <= args.turns:
+        parser.error(f"--window {first} {last}: expected 1 <= FIRST <= LAST <= --turns")
+    if args.jobs < 1:
+        parser.error(f"--jobs {args.jobs}: expected an integer >= 1")
+    if not 2 <= args.candidates <= 16:
+        parser.error(f"--candidates {args.candidates}: expected an integer in 2..16")
+    if args.combine:
+        try:
+            rows, settings = combine(args.combine)
+        except ValueError as e:
+            parser.error(str(e))
+        print(f"combined {len(rows)} seeds from {', '.join(args.combine)}: {settings}", flush=True)
+        summarise(rows, settings, args.plot)
+        return 0
+    from pepper_app.policy.lm import default_lm_dir
+
+    lm = args.lm or str(default_lm_dir())
+    settings_run = Settings(
+        turns=args.turns,
+        window=(first, last),
+        lm=lm,
+        candidates=args.candidates,
+        fusion=args.fusion,
+        reaction=args.reaction,
+        controls=not args.no_controls,
+        control_seeds=args.control_seeds,
+    )
+    held_out = args.first_seed > DEV_SEEDS[1]
+    print(
+        f"seeds {args.first_seed}..{args.first_seed + args.seeds - 1} "
+        f"({'held out' if held_out else 'development'}), personas in turn "
+        f"({', '.join(sorted(PERSONAS))}), {args.turns} turns, window {first}-{last}, "
+        f"generator {lm}{' (the embedded tiny GPT, pinned)' if not args.lm else ''}, "
+        f"{args.candidates} candidates, fusion {args.fusion}, reaction {args.reaction}, "
+        f"conditions {', '.join(LABELS[c] for c in CONDITIONS[: 3 if args.no_controls else 6])}, "
+        f"controls on {'all' if args.control_seeds is None else args.control_seeds} seeds, "
+        f"Respond deadline and tick wait slice {DEADLINE_MS:.0f} ms, {args.jobs} jobs",
+        flush=True,
+    )
+    rows = run_seeds(args, settings_run)
+    settings = {
+        "window": [first, last],
+        "candidates": args.candidates,
+        "fusion": args.fusion,
+        "reaction": args.reaction,
+        "lm": "embedded" if not args.lm else args.lm,
+        "controls": not args.no_controls,
+        "control_seeds": args.control_seeds,
+        "turns": args.turns,
+        "first_seed": args.first_seed,
+        "held_out": held_out,
     }
-    if paired:
-        diff, half = mean_ci([r["on"] - r["off"] for r in paired])
-        est_pairs = [r for r in paired if r["on_est"] is not None and r["off_est"] is not None]
-        est_diff, est_half = mean_ci([r["on_est"] - r["off_est"] for r in est_pairs] or [math.nan])
-        dv_pairs = [r for r in paired if r["on_dv"] is not None and r["off_dv"] is not None]
-        dv_diff, dv_half = mean_ci([r["on_dv"] - r["off_dv"] for r in dv_pairs] or [math.nan])
-        gains = {
-            side: mean_ci([r[side] for r in rows if r[side] is not None] or [math.nan])
-            for side in ("on_gain", "off_gain")
-        }
-        sense = {}
-        for name in ("congruence", "margin"):
-            both = [
-                r for r in paired if r[f"on_{name}"] is not None and r[f"off_{name}"] is not None
-            ]
-            sense[name] = (
-                statistics.fmean(r[f"on_{name}"] for r in both) if both else math.nan,
-                statistics.fmean(r[f"off_{name}"] for r in both) if both else math.nan,
-                *mean_ci([r[f"on_{name}"] - r[f"off_{name}"] for r in both] or [math.nan]),
-            )
-        summary.update(
-            {
-                "ranking_gain": gains["on_gain"][0],
-                "ranking_gain_ci95": gains["on_gain"][1],
-                "baseline_ranking_gain": gains["off_gain"][0],
-                "baseline_ranking_gain_ci95": gains["off_gain"][1],
-                "personalised_valence": statistics.fmean(r["on"] for r in paired),
-                "baseline_valence": statistics.fmean(r["off"] for r in paired),
-                "diff": diff,
-                "diff_ci95": half,
-                "estimated_diff": est_diff,
-                "estimated_diff_ci95": est_half,
-                "spoken_dv_diff": dv_diff,
-                "spoken_dv_diff_ci95": dv_half,
-                "target_met": bool(diff - half > 0.0),
-                **{
-                    f"{key}{name}": sense[name][i]
-                    for name in ("congruence", "margin")
-                    for i, key in enumerate(("personalised_", "baseline_", "diff_"))
-                },
-                **{f"diff_{name}_ci95": sense[name][3] for name in ("congruence", "margin")},
-            }
-        )
-        print(
-            f"personalised - not personalised, true valence over turns {first}-{last}: "
-            f"{diff:+.3f} +- {half:.3f} (95% CI, {len(paired)} seeds); "
-            f"estimated valence {est_diff:+.3f} +- {est_half:.3f}; "
-            f"appraisal dV of the responses {dv_diff:+.4f} +- {dv_half:.4f}"
-        )
-        print(
-            "ranking gain over a random pick among the same candidates (appraisal dV, mean of "
-            f"per-seed means): personalised (preference model) {gains['on_gain'][0]:+.4f} +- "
-            f"{gains['on_gain'][1]:.4f}, not personalised (global reward model) "
-            f"{gains['off_gain'][0]:+.4f} +- {gains['off_gain'][1]:.4f}"
-        )
-        print(
-            f"coherence of the responses heard over turns {first}-{last} (person's emotion and "
-            f"last line): congruence personalised {sense['congruence'][0]:.3f}, not "
-            f"{sense['congruence'][1]:.3f}, diff {sense['congruence'][2]:+.3f} +- "
-            f"{sense['congruence'][3]:.3f}; relevance margin personalised "
-            f"{sense['margin'][0]:.3f}, not {sense['margin'][1]:.3f}, diff "
-            f"{sense['margin'][2]:+.3f} +- {sense['margin'][3]:.3f}"
-        )
-    clean = {
-        k: None if isinstance(v, float) and not math.isfinite(v) else v for k, v in summary.items()
-    }
-    print(json.dumps(clean, sort_keys=True), flush=True)
+    summarise(rows, settings, args.plot)
+    return 0
 
 
 if __name__ == "__main__":

@@ -49,8 +49,9 @@ from pepper_app.policy.coherence import embed
 from pepper_app.policy.config import PolicyConfig
 from pepper_app.policy.factory import build_policy
 from pepper_app.policy.reward import MiniLMRewardModel
-from sim.appraisal import appraise, semantic_relate
+from sim.appraisal import appraise
 from sim.personas import PERSONAS
+from sim.sense import semantic_relate
 
 BOOTSTRAP = 2000
 

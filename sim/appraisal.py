@@ -1,148 +1,83 @@
 """How a simulated person judges what the robot just said, from its text alone.
 
-The appraisal reads surface features of the utterance (it never sees a style or
-emotion label), so it judges GPT output and scripted lines the same way:
+The appraisal is the simulator's own: it reads the utterance with `sim.taste.read`
+(word lists and patterns, documented there with the guesses they embody) and
+with the topic, repetition, relevance and stance readers below. It imports
+nothing from the robot's side that reads a reply (`pepper_app.policy.quality`,
+`pepper_app.policy.coherence`, any sentence encoder), so a learner on the robot
+cannot win by sharing the simulator's scoring rule (tests/sim/test_taste.py
+checks the imports). It judges GPT output and scripted lines the same way.
 
-- question      1 if the utterance asks something ("?"), else 0.
-- enthusiastic  0.35 per "!" plus 0.25 per positive word (great, amazing, love ...),
-                capped at 1.
-- brief         1 for <= 6 words, falling linearly to 0 at 16 words.
-- empathetic    0.6 per empathy phrase ("I understand", "that sounds", "I'm sorry",
-                "how do you feel" ...), capped at 1.
-- informative   0.35 per informative marker (a number, "because", "in fact",
-                "for example", "did you know" ...) plus 0.03 per word beyond 12,
-                capped at 1.
+Read off each utterance (`features`):
+
+- reading       the eight taste dimensions of `sim.taste.read` (length, asking,
+                humour, formality, disclosure, sympathy, cheer, facts).
 - topic         the topic whose words occur most; when several tie (the robot
-                offers a choice), the one the persona likes best; with none,
+                offers a choice), the one the person likes best; with none,
                 the conversation's current topic carries on.
 - repetition    word-set Jaccard overlap with the robot's previous utterance.
+- relevance     how much the utterance takes up the person's last line
+                (`lexical_relate`: shared content words and a shared topic, in
+                [0, 1]); None when no line or no `relate` was given.
+- incongruent   1 when the utterance's stance (`stance`: sympathy or cheer words
+                from `sim.taste`'s lists, or both) does not suit the person's
+                current emotion (`congruent`: sympathy to joy, cheer to sadness,
+                a mixed stance to anyone), else 0; None without an emotion.
 
-Two terms read what a person notices about sense, where the hearer supplies what
-they last said and how they feel (`features(..., said=, emotion=, relate=)`):
+With the person's taste (`sim.taste.Taste`: preferences p_d over the dimensions
+and p_t over topics, all in [-1, 1]):
 
-- relevance     cosine similarity of the utterance to the person's last line under
-                plain all-MiniLM-L6-v2 (`pepper_app.policy.coherence.embed`, the
-                encoder files the text model is built on: no new weights); None
-                when no line or no encoder was given.
-- incongruent   1 when the utterance's stance (sympathy, cheer, mixed; read from
-                phrases by `pepper_app.policy.quality.stance`) does not suit the
-                person's current emotion by `quality.congruent` (sympathy to joy,
-                cheer to sadness ...), else 0; None without an emotion.
-
-With the persona's style preferences p_s and topic preference p_t (all in [-1, 1]):
-
-    dV = 0.12 * sum_s p_s * f_s  +  0.10 * p_t  -  0.40 * max(0, repetition - 0.3)
-         + 0.30 * (relevance - 0.20)  -  0.15 * incongruent
-    dA = 0.08 * enthusiastic + 0.03 * question - 0.05 * empathetic - 0.04 * brief
+    dV = 0.10 * sum_d p_d * r_d  +  0.10 * p_t  -  0.40 * max(0, repetition - 0.3)
+         + 0.30 * (relevance - 0.15)  -  0.15 * incongruent
+    dA = 0.08 * cheer + 0.03 * asking - 0.05 * sympathy - 0.04 * max(0, -length)
          + 0.15 * |dV|
 
-so liked styles and topics please, disliked ones displease, an answer about what
-they said pleases and one about anything else (below 0.20, about where replies
-re-paired with other lines sit) displeases, sympathy for their joy or cheering at
-their sadness displeases, gushing and questions excite, calm short or empathic
-remarks soothe, and any strong reaction arouses (absent terms count 0).
-Decay toward the baseline and noise (scaled by volatility) are the person's own
-dynamics, in `sim.human`.
+so liked styles and topics please, disliked ones displease, taking up what they
+said pleases and ignoring it displeases a little, sympathy for their joy or
+cheering at their sadness displeases, gushing and questions excite, short or
+sympathetic remarks soothe, and any strong reaction arouses (absent terms count
+0). The gains are guesses, set so one reply's taste term moves valence by about
+as much as one reply's topic (a tenth of the scale); decay toward the baseline
+and noise (scaled by volatility) are the person's own dynamics, in `sim.human`.
 """
 
 from __future__ import annotations
 
 import re
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
-from pepper_app.policy.quality import congruent, stance
-from pepper_app.policy.vocabulary import STYLES, TOPICS
+from pepper_app.policy.vocabulary import TOPICS
+from sim import taste as taste_model
 from sim.personas import Persona
+from sim.taste import Taste
 
 Relate = Callable[[str, str], float]
 
-STYLE_GAIN = 0.12
+TASTE_GAIN = 0.10
 TOPIC_GAIN = 0.10
 REPETITION_GAIN = 0.40
 REPETITION_FREE = 0.3
 RELEVANCE_GAIN = 0.30
-RELEVANCE_PIVOT = 0.20
+RELEVANCE_PIVOT = 0.15
 CONGRUENCE_GAIN = 0.15
-
-POSITIVE_WORDS: frozenset[str] = frozenset(
-    [
-        "great",
-        "wonderful",
-        "amazing",
-        "awesome",
-        "fantastic",
-        "love",
-        "lovely",
-        "exciting",
-        "excited",
-        "brilliant",
-        "fun",
-        "delightful",
-        "incredible",
-        "wow",
-        "yay",
-        "super",
-        "perfect",
-        "beautiful",
-        "best",
-        "marvellous",
-        "marvelous",
-        "terrific",
-        "cool",
-        "fabulous",
-        "thrilled",
-        "thrilling",
-        "glad",
-        "happy",
-        "nice",
-        "excellent",
-        "superb",
-        "splendid",
-        "adore",
-    ]
-)
-
-EMPATHY_PHRASES: tuple[str, ...] = (
-    "i understand",
-    "i see how",
-    "that sounds",
-    "sounds like",
-    "i'm sorry",
-    "i am sorry",
-    "how do you feel",
-    "how are you feeling",
-    "that must",
-    "must be",
-    "i hear you",
-    "it's okay",
-    "it is okay",
-    "that's okay",
-    "that makes sense",
-    "i can imagine",
-    "you feel",
-    "take your time",
-    "thank you for sharing",
-    "i know what you mean",
-)
-
-INFORMATIVE_MARKERS: tuple[str, ...] = (
-    "because",
-    "in fact",
-    "actually",
-    "for example",
-    "for instance",
-    "did you know",
-    "research",
-    "studies",
-    "percent",
-    "according to",
-    "which means",
-    "the reason",
-    "on average",
-    "typically",
-    "usually",
-    "historically",
+NEGATIVE_EMOTIONS: frozenset[str] = frozenset(["anger", "sadness", "disgust", "fear"])
+STOPWORDS: frozenset[str] = frozenset(
+    " ".join(
+        (
+            "a an the and or but so to of in",
+            "on at for with about from by as is are",
+            "was were be been am i me my you your",
+            "yours it its it's this that these those there here",
+            "what how why when where which who do did does",
+            "have has had not no yes just really very too",
+            "so much more some any all can could would will",
+            "should shall may might must i'm you're that's i've we",
+            "us our they them their he she him her his",
+            "hers oh well like get got go going one today",
+            "now then than also",
+        )
+    ).split()
 )
 
 TOPIC_WORDS: dict[str, frozenset[str]] = {
@@ -375,37 +310,33 @@ TOPIC_WORDS: dict[str, frozenset[str]] = {
 }
 
 _WORD = re.compile(r"[a-z0-9']+")
-_NUMBER = re.compile(r"\d")
 
 
 @dataclass(frozen=True)
 class UtteranceFeatures:
-    """What the appraisal read off one utterance; every style value is in [0, 1]."""
+    """What the appraisal read off one utterance (`reading` is `sim.taste.read`'s)."""
 
     words: int
-    style: dict[str, float]
+    reading: dict[str, float]
     topics: tuple[str, ...]
     current_topic: str | None
     repetition: float
     relevance: float | None = None
     incongruent: float | None = None
 
-    def topic_for(self, persona: Persona) -> str | None:
-        """The topic this persona hears.
+    def topic_for(self, who: Taste | Persona) -> str | None:
+        """The topic this person hears.
 
         Their favourite of the topics mentioned most, else the current one.
         """
         if not self.topics:
             return self.current_topic
-        return max(self.topics, key=persona.topic_pref)
+        return max(self.topics, key=who.topic_pref)
 
 
-def _clip01(x: float) -> float:
-    return max(0.0, min(1.0, x))
-
-
-def _count_phrases(text: str, phrases: tuple[str, ...]) -> int:
-    return sum(text.count(p) for p in phrases)
+def taste_of(who: Taste | Persona) -> Taste:
+    """`who`'s taste: a Taste as it is, a persona's typical member's."""
+    return who if isinstance(who, Taste) else who.typical_taste()
 
 
 def detect_topics(words: list[str]) -> tuple[str, ...]:
@@ -426,12 +357,43 @@ def repetition(utterance: str, previous: str | None) -> float:
     return len(a & b) / len(a | b)
 
 
-def semantic_relate(said: str, utterance: str) -> float:
-    """Cosine similarity of two lines under plain all-MiniLM-L6-v2 (loaded once)."""
-    from pepper_app.policy.coherence import embed
+def _content(text: str) -> set[str]:
+    """Content words of `text`, crudely stemmed (a trailing "s" dropped)."""
+    out = set()
+    for w in taste_model.words(text):
+        if w in STOPWORDS or len(w) < 3:
+            continue
+        out.add(w[:-1] if w.endswith("s") and len(w) > 3 else w)
+    return out
 
-    rows = embed([said, utterance])
-    return float(rows[0] @ rows[1])
+
+def lexical_relate(said: str, utterance: str) -> float:
+    """How much `utterance` takes up `said`, in [0, 1]: the simulator's own reading.
+
+    0.5 when they share a topic (`detect_topics`), plus 0.5 * min(1, shared content
+    words / 2). A guess at what a listener notices, with no sentence encoder.
+    """
+    said_topics = set(detect_topics(taste_model.words(said)))
+    reply_topics = set(detect_topics(taste_model.words(utterance)))
+    shared = len(_content(said) & _content(utterance))
+    return 0.5 * float(bool(said_topics & reply_topics)) + 0.5 * min(1.0, shared / 2)
+
+
+def stance(reading: Mapping[str, float]) -> str:
+    """The stance ("sympathy", "cheer", "mixed" or "neutral") of a `sim.taste.read` reading."""
+    sympathy, cheer = reading["sympathy"] > 0, reading["cheer"] > 0
+    if sympathy and cheer:
+        return "mixed"
+    return "sympathy" if sympathy else "cheer" if cheer else "neutral"
+
+
+def congruent(emotion: str, reply_stance: str) -> bool:
+    """Whether a reply of `reply_stance` suits a person feeling `emotion` (the sim's rule)."""
+    if reply_stance == "mixed":
+        return False
+    if emotion in NEGATIVE_EMOTIONS:
+        return reply_stance != "cheer"
+    return reply_stance != "sympathy"
 
 
 def features(
@@ -451,37 +413,28 @@ def features(
         previous: the robot's previous utterance (repetition).
         said: the person's last line, for relevance (with `relate`).
         emotion: the person's current emotion, for congruence.
-        relate: similarity of (said, utterance), e.g. `semantic_relate`.
+        relate: relevance of (said, utterance), e.g. `lexical_relate`.
     """
-    text = utterance.lower()
-    words = _WORD.findall(text)
-    n = len(words)
-    positives = sum(1 for w in words if w in POSITIVE_WORDS)
-    informative = _count_phrases(text, INFORMATIVE_MARKERS) + (1 if _NUMBER.search(text) else 0)
-    style = {
-        "question": 1.0 if "?" in utterance else 0.0,
-        "enthusiastic": _clip01(0.35 * utterance.count("!") + 0.25 * positives),
-        "brief": _clip01((16 - n) / 10) if n > 0 else 0.0,
-        "empathetic": _clip01(0.6 * _count_phrases(text, EMPATHY_PHRASES)),
-        "informative": _clip01(0.35 * informative + 0.03 * max(0, n - 12)),
-    }
+    words = _WORD.findall(utterance.lower())
+    reading = taste_model.read(utterance)
     return UtteranceFeatures(
-        words=n,
-        style=style,
+        words=len(words),
+        reading=reading,
         topics=detect_topics(words),
         current_topic=current_topic,
         repetition=repetition(utterance, previous),
         relevance=relate(said, utterance) if relate is not None and said else None,
-        incongruent=None if emotion is None else float(not congruent(emotion, stance(utterance))),
+        incongruent=None if emotion is None else float(not congruent(emotion, stance(reading))),
     )
 
 
-def appraise_features(f: UtteranceFeatures, persona: Persona) -> tuple[float, float]:
+def appraise_features(f: UtteranceFeatures, who: Taste | Persona) -> tuple[float, float]:
     """(dV, dA) for already extracted features (the formula in the module docstring)."""
-    style_score = sum(persona.style_prefs[s] * f.style[s] for s in STYLES)
+    taste = taste_of(who)
+    r = f.reading
     dv = (
-        STYLE_GAIN * style_score
-        + TOPIC_GAIN * persona.topic_pref(f.topic_for(persona))
+        TASTE_GAIN * taste.score(r)
+        + TOPIC_GAIN * taste.topic_pref(f.topic_for(taste))
         - REPETITION_GAIN * max(0.0, f.repetition - REPETITION_FREE)
     )
     if f.relevance is not None:
@@ -489,10 +442,10 @@ def appraise_features(f: UtteranceFeatures, persona: Persona) -> tuple[float, fl
     if f.incongruent is not None:
         dv -= CONGRUENCE_GAIN * f.incongruent
     da = (
-        0.08 * f.style["enthusiastic"]
-        + 0.03 * f.style["question"]
-        - 0.05 * f.style["empathetic"]
-        - 0.04 * f.style["brief"]
+        0.08 * r["cheer"]
+        + 0.03 * r["asking"]
+        - 0.05 * r["sympathy"]
+        - 0.04 * max(0.0, -r["length"])
         + 0.15 * abs(dv)
     )
     return dv, da
@@ -500,7 +453,7 @@ def appraise_features(f: UtteranceFeatures, persona: Persona) -> tuple[float, fl
 
 def appraise(
     utterance: str,
-    persona: Persona,
+    who: Taste | Persona,
     current_topic: str | None,
     previous: str | None = None,
     *,
@@ -508,10 +461,11 @@ def appraise(
     emotion: str | None = None,
     relate: Relate | None = None,
 ) -> tuple[float, float]:
-    """(delta valence, delta arousal) the utterance causes in a person of `persona`.
+    """(delta valence, delta arousal) the utterance causes in a person of taste `who`.
 
-    `previous` is the robot's previous utterance, for the repetition penalty;
-    `said`, `emotion` and `relate` add the relevance and congruence terms.
+    A persona stands for its typical member (`Persona.typical_taste`). `previous`
+    is the robot's previous utterance, for the repetition penalty; `said`,
+    `emotion` and `relate` add the relevance and congruence terms.
     """
     f = features(utterance, current_topic, previous, said=said, emotion=emotion, relate=relate)
-    return appraise_features(f, persona)
+    return appraise_features(f, who)

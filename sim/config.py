@@ -10,6 +10,7 @@ from pepper_app.core.tables import check_range
 from sim.personas import PERSONAS
 
 WHERE = "[robot.sim]"
+TASTES: tuple[str, ...] = ("drawn", "typical", "opposite")
 
 
 @dataclass(frozen=True)
@@ -22,8 +23,12 @@ class SimRobotConfig(RobotConfig):
     the runtime's guard tests; `reconnect_after_s` brings a lost link back that
     long after (as the NAOqi backend's connection manager does), else it stays
     down. `notice_sense` gives the person the appraisal's relevance term (whether
-    the robot answered what they said, by MiniLM similarity; loads the encoder
-    once per process); the congruence term needs no model and is always on.
+    the robot took up what they said, by `sim.appraisal.lexical_relate`: no
+    model); the congruence term is always on. `taste` is the person's hidden
+    taste in replies (`sim.taste`): "drawn" (default) an individual's, drawn
+    around the persona's means from `seed`; "typical" the persona's means;
+    "opposite" the drawn one with every preference negated (the personalisation
+    benchmark's swapped-user control).
     """
 
     persona: str = "enthusiast"
@@ -38,11 +43,14 @@ class SimRobotConfig(RobotConfig):
     speech_words_per_s: float = 2.5
     person_id: str = ""
     notice_sense: bool = True
+    taste: str = "drawn"
 
     def validate(self) -> None:
         if self.persona not in PERSONAS:
             known = ", ".join(sorted(PERSONAS))
             raise ConfigError(WHERE, "persona", self.persona, f"a known persona ({known})")
+        if self.taste not in TASTES:
+            raise ConfigError(WHERE, "taste", self.taste, f"one of {', '.join(TASTES)}")
         check_range(WHERE, "physics_hz", self.physics_hz, 10.0, 1000.0)
         check_range(WHERE, "arrive_after_s", self.arrive_after_s, 0.0)
         if self.stay_turns is not None:

@@ -5,6 +5,11 @@ Affect dynamics, per robot utterance heard to the end:
     V, A  <- V, A + appraise(utterance) + N(0, NOISE_SD * volatility)
 clipped to [-1, 1]. Between utterances the same decay applies whenever the
 person is observed (`settle`).
+
+The appraisal weighs the person's own hidden taste (`sim.taste.Taste`; the
+persona's typical one unless an individual's is given). The taste shows only in
+how they react: their affect (so their face, voice, body and SAM ratings), the
+emotion of what they say next and the topics they move to.
 """
 
 from __future__ import annotations
@@ -20,6 +25,7 @@ from pepper_app.policy.vocabulary import TOPICS
 from sim import expression
 from sim.appraisal import Relate, UtteranceFeatures, appraise_features, features
 from sim.personas import Persona
+from sim.taste import Taste
 from sim.utterances import UtteranceBank
 
 DECAY_TAU_S = 45.0
@@ -50,10 +56,12 @@ class Reply:
 
 
 class SimHuman:
-    """A person of one persona with a personal face/voice and an inner affect.
+    """A person of one persona with a personal face/voice, taste and inner affect.
 
-    `relate` (e.g. `sim.appraisal.semantic_relate`) lets them notice whether the
-    robot answered what they said; without it the relevance term is absent.
+    `taste` is their hidden taste in replies (default: the persona's typical
+    member's, `Persona.typical_taste`). `relate` (e.g.
+    `sim.appraisal.lexical_relate`) lets them notice whether the robot took up what
+    they said; without it the relevance term is absent.
     """
 
     def __init__(
@@ -64,9 +72,11 @@ class SimHuman:
         rng: np.random.Generator,
         t: float = 0.0,
         relate: Relate | None = None,
+        taste: Taste | None = None,
     ) -> None:
         self.person_id = person_id
         self.persona = persona
+        self.taste = persona.typical_taste() if taste is None else taste
         self.bank = bank
         self.rng = rng
         self.physiognomy = expression.Physiognomy.sample(persona, rng)
@@ -123,19 +133,19 @@ class SimHuman:
         caller that settles first can score responses the person did not hear
         by the appraisal the person applies.
         """
-        return appraise_features(self.reads(utterance), self.persona)
+        return appraise_features(self.reads(utterance), self.taste)
 
     def hear(self, utterance: str, t: float) -> tuple[float, float]:
         """Appraise one completed robot utterance; returns the (dV, dA) it caused."""
         self.settle(t)
         f = self.reads(utterance)
-        dv, da = appraise_features(f, self.persona)
+        dv, da = appraise_features(f, self.taste)
         sd = NOISE_SD * self.persona.volatility
         dv += float(self.rng.normal(0.0, sd))
         da += float(self.rng.normal(0.0, sd))
         before = (self.valence, self.arousal)
         self.set_affect(self.valence + dv, self.arousal + da)
-        self.current_topic = f.topic_for(self.persona)
+        self.current_topic = f.topic_for(self.taste)
         self.last_heard = utterance
         return self.valence - before[0], self.arousal - before[1]
 
@@ -143,10 +153,10 @@ class SimHuman:
         """Stay on the current topic as far as it interests them, else move to a liked one."""
         current = self.current_topic
         if current is not None:
-            interest = self.persona.topic_pref(current)
+            interest = self.taste.topic_pref(current)
             if interest >= 0 or self.rng.random() > -interest:
                 return current
-        prefs = np.array([self.persona.topic_prefs[t] for t in TOPICS])
+        prefs = np.array([self.taste.topics[t] for t in TOPICS])
         weights = np.exp(3.0 * prefs)
         return TOPICS[int(self.rng.choice(len(TOPICS), p=weights / weights.sum()))]
 

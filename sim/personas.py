@@ -1,8 +1,12 @@
 """Who the simulated visitors are: what they talk about and how they like to be talked to.
 
-Preferences are in [-1, 1] (dislike .. like). `style_prefs` weigh the style
-features `sim.appraisal` reads off each robot utterance, over
-`pepper_app.policy.vocabulary.STYLES`; `topic_prefs` cover every topic in `TOPICS`.
+Preferences are in [-1, 1] (dislike .. like). `taste` holds the persona's mean
+preference over each dimension of a reply in `sim.taste.DIMENSIONS` (length,
+asking back, humour, formality, self-disclosure, sympathy, cheer, facts);
+`topic_prefs` cover every topic in `TOPICS`. They are the typical member's: each
+simulated individual draws their own taste around them (`draw_taste`, as
+`sim.robot.SimRobot` does from its seed), hidden from the robot. The means are
+guesses that follow each persona's description.
 Baselines are the resting affect the person decays back to; `volatility` scales
 how noisy their affect is. The face/voice baselines are the persona's typical
 neutral face (`FACE_FEATURES` values) and voice (mean pitch, loudness in dBFS,
@@ -16,7 +20,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from pepper_app.policy.vocabulary import STYLES, TOPICS
+import numpy as np
+
+from pepper_app.policy.vocabulary import TOPICS
+from sim.taste import DIMENSIONS, Taste
 
 
 @dataclass(frozen=True)
@@ -24,14 +31,14 @@ class Persona:
     """One kind of visitor (module docstring for the fields' meaning and ranges).
 
     Raises:
-        ValueError: on construction, when `topic_prefs` or `style_prefs` do not
-            cover exactly `TOPICS` or `STYLES`.
+        ValueError: on construction, when `topic_prefs` or `taste` do not
+            cover exactly `TOPICS` or `sim.taste.DIMENSIONS`.
     """
 
     name: str
     description: str
     topic_prefs: dict[str, float]
-    style_prefs: dict[str, float]
+    taste: dict[str, float]
     baseline_valence: float
     baseline_arousal: float
     volatility: float
@@ -46,11 +53,19 @@ class Persona:
     def __post_init__(self) -> None:
         if set(self.topic_prefs) != set(TOPICS):
             raise ValueError(f"persona {self.name}: topic_prefs must cover exactly {TOPICS}")
-        if set(self.style_prefs) != set(STYLES):
-            raise ValueError(f"persona {self.name}: style_prefs must cover exactly {STYLES}")
+        if set(self.taste) != set(DIMENSIONS):
+            raise ValueError(f"persona {self.name}: taste must cover exactly {DIMENSIONS}")
 
     def topic_pref(self, topic: str | None) -> float:
         return 0.0 if topic is None else self.topic_prefs.get(topic, 0.0)
+
+    def typical_taste(self) -> Taste:
+        """The taste at this persona's means."""
+        return Taste.of(self.taste, self.topic_prefs)
+
+    def draw_taste(self, rng: np.random.Generator) -> Taste:
+        """One individual's hidden taste around this persona's means (`Taste.draw`)."""
+        return Taste.draw(self.taste, self.topic_prefs, rng)
 
     @property
     def favourite_topics(self) -> tuple[str, ...]:
@@ -91,12 +106,15 @@ PERSONAS: dict[str, Persona] = {
                 weather=-0.3,
                 work=-0.5,
             ),
-            style_prefs={
-                "question": 0.8,
-                "enthusiastic": 1.0,
-                "brief": -0.4,
-                "empathetic": 0.2,
-                "informative": -0.3,
+            taste={
+                "length": 0.3,
+                "asking": 0.8,
+                "humour": 0.6,
+                "formality": -0.6,
+                "disclosure": 0.5,
+                "sympathy": 0.0,
+                "cheer": 1.0,
+                "facts": -0.3,
             },
             baseline_valence=0.35,
             baseline_arousal=0.35,
@@ -124,12 +142,15 @@ PERSONAS: dict[str, Persona] = {
                 travel=-0.2,
                 sports=-0.6,
             ),
-            style_prefs={
-                "question": -0.3,
-                "enthusiastic": -0.9,
-                "brief": 0.9,
-                "empathetic": 0.3,
-                "informative": 0.2,
+            taste={
+                "length": -0.9,
+                "asking": -0.4,
+                "humour": 0.1,
+                "formality": 0.3,
+                "disclosure": -0.3,
+                "sympathy": 0.3,
+                "cheer": -0.8,
+                "facts": 0.2,
             },
             baseline_valence=0.1,
             baseline_arousal=-0.35,
@@ -157,12 +178,15 @@ PERSONAS: dict[str, Persona] = {
                 family=-0.3,
                 pets=-0.5,
             ),
-            style_prefs={
-                "question": 0.1,
-                "enthusiastic": -1.0,
-                "brief": 0.3,
-                "empathetic": -0.4,
-                "informative": 1.0,
+            taste={
+                "length": 0.4,
+                "asking": -0.2,
+                "humour": -0.4,
+                "formality": 0.7,
+                "disclosure": -0.7,
+                "sympathy": -0.4,
+                "cheer": -1.0,
+                "facts": 1.0,
             },
             baseline_valence=-0.15,
             baseline_arousal=0.05,
@@ -190,12 +214,15 @@ PERSONAS: dict[str, Persona] = {
                 sports=-0.3,
                 work=-0.3,
             ),
-            style_prefs={
-                "question": 0.5,
-                "enthusiastic": 0.2,
-                "brief": -0.5,
-                "empathetic": 1.0,
-                "informative": -0.2,
+            taste={
+                "length": 0.4,
+                "asking": 0.5,
+                "humour": 0.2,
+                "formality": 0.0,
+                "disclosure": 0.7,
+                "sympathy": 1.0,
+                "cheer": 0.2,
+                "facts": -0.2,
             },
             baseline_valence=0.2,
             baseline_arousal=0.0,
@@ -223,12 +250,15 @@ PERSONAS: dict[str, Persona] = {
                 pets=0.1,
                 books=0.0,
             ),
-            style_prefs={
-                "question": -0.6,
-                "enthusiastic": -0.7,
-                "brief": 0.7,
-                "empathetic": 0.4,
-                "informative": 0.3,
+            taste={
+                "length": -0.7,
+                "asking": -0.6,
+                "humour": -0.3,
+                "formality": 0.2,
+                "disclosure": -0.4,
+                "sympathy": 0.4,
+                "cheer": -0.7,
+                "facts": 0.3,
             },
             baseline_valence=-0.4,
             baseline_arousal=0.25,

@@ -48,7 +48,7 @@ from pepper_app.core.events import (
     RobotEvent,
     SpeechDone,
 )
-from sim.appraisal import semantic_relate
+from sim.appraisal import lexical_relate
 from sim.config import SimRobotConfig
 from sim.human import Reply, SimHuman
 from sim.personas import PERSONAS
@@ -81,15 +81,22 @@ class SimRobot(Robot):
         self._t0 = clock.now()
         self.world = World(config.physics_hz, self._t0)
         self._acc = 0.0
-        seeds = np.random.SeedSequence(config.seed).spawn(2)
+        seeds = np.random.SeedSequence(config.seed).spawn(3)
         self._rng = np.random.default_rng(seeds[0])
         pid = config.effective_person_id
+        persona = PERSONAS[config.persona]
+        taste = persona.typical_taste()
+        if config.taste != "typical":
+            taste = persona.draw_taste(np.random.default_rng(seeds[2]))
+        if config.taste == "opposite":
+            taste = taste.opposite()
         self._human = SimHuman(
             pid,
-            PERSONAS[config.persona],
+            persona,
             UtteranceBank.load(),
             np.random.default_rng(seeds[1]),
-            relate=semantic_relate if config.notice_sense else None,
+            relate=lexical_relate if config.notice_sense else None,
+            taste=taste,
         )
         self.world.add_visitor(pid)
         self._perceived = False

@@ -8,22 +8,25 @@ responses and, once this model has seen `min_samples` reactions of the current
 user, speaks the one it predicts they will like best (until then the global
 reward model ranks them); PPO keeps adapting the generator underneath.
 
-The model is ridge regression of the Learn score on
-phi(text) = [EMBED_SCALE * sentence embedding (L2-normalised), log(1 + words),
-question marks, exclamation marks], solved in closed form from sufficient
-statistics (n, sums, X^T X, X^T y): an update is O(d^2), nothing is replayed,
-and the state saved per user is just those statistics. The three style cues
-(length, questions, exclamations) are where people differ most visibly in how
-they like to be talked to; a reaction is a weak signal, and with 384 embedding
-dimensions beside them a few dozen reactions cannot pin down a style. Scaling
-the embedding down shrinks its weights harder, so the cues are learnt first and
-content later. The measured gain of the ranking is in CHANGELOG.md (the
-simulator's appraisal reads these same surface cues, so on real people the gain
-may well be smaller).
+The model is ridge regression of the Learn score on a learned reading of the
+reply: phi(text) = EMBED_SCALE * the text model's sentence embedding of it
+(MiniLM, L2-normalised), and nothing else. There are no hand-picked cues: the
+word count, "?" and "!" counts of feature version 2 are gone, because they were
+chosen to match what the simulator's appraisal read (`sim.appraisal` then
+counted the same marks) and so showed nothing about people; which directions of
+the embedding matter to a person is learnt from their reactions alone
+(tests/pepper_app/policy/test_preference.py checks that the features are a
+function of the embedding alone and that `pepper_app.policy` never imports the
+simulator). It is solved in closed form from sufficient statistics (n, sums,
+X^T X, X^T y): an update is O(d^2), nothing is replayed, and the state saved per
+user is just those statistics. A model saved under another feature version is
+ignored with a warning (the user's taste is learnt afresh); the measured gain
+of the ranking is in README.md ("Personalisation") and CHANGELOG.md.
 """
 
 from __future__ import annotations
 
+import logging
 import math
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -35,16 +38,18 @@ from safetensors.numpy import load_file, save_file
 from pepper_app.core.atomic import atomic_path
 from pepper_app.core.errors import ConfigError, DataError
 
+log = logging.getLogger(__name__)
+
 Embedder = Callable[[Sequence[str]], np.ndarray]
 PREFERENCE_FILE = "preference.safetensors"
 MIN_SAMPLES = 6
 RIDGE = 1.0
-EMBED_SCALE = 0.3
-FEATURES_VERSION = 2
+EMBED_SCALE = 1.0
+FEATURES_VERSION = 3
 
 
 class PreferenceModel:
-    """Ridge regression of a user's reaction score on response embeddings."""
+    """Ridge regression of a user's reaction score on response embeddings alone."""
 
     def __init__(
         self, embed: Embedder, *, ridge: float = RIDGE, min_samples: int = MIN_SAMPLES
@@ -78,7 +83,10 @@ class PreferenceModel:
         return self.n >= self.min_samples
 
     def features(self, texts: Sequence[str]) -> np.ndarray:
-        """(n, dim + 3) float64: the scaled embedding, then the style cues of each text.
+        """(n, dim) float64: EMBED_SCALE * each text's L2-normalised sentence embedding.
+
+        A function of the embedding alone: two texts the embedder maps to the
+        same vector get the same features, whatever their length or punctuation.
 
         Raises:
             ValueError: the embedder returned a shape other than (n, dim).
@@ -86,8 +94,8 @@ class PreferenceModel:
         emb = np.asarray(self._embed(list(texts)), dtype=np.float64)
         if emb.ndim != 2 or emb.shape[0] != len(texts):
             raise ValueError(f"embedder returned shape {emb.shape} for {len(texts)} texts")
-        cues = np.array([[math.log1p(len(t.split())), t.count("?"), t.count("!")] for t in texts])
-        return np.concatenate([EMBED_SCALE * emb, cues], axis=1)
+        norms = np.linalg.norm(emb, axis=1, keepdims=True)
+        return EMBED_SCALE * emb / np.where(norms > 0.0, norms, 1.0)
 
     def observe(self, text: str, score: float) -> None:
         """Add one (response, reaction score) pair; non-finite scores are ignored."""
@@ -144,9 +152,13 @@ class PreferenceModel:
     def load(self, directory: Path) -> bool:
         """Restore what `save` wrote; False (and reset) when `directory` holds none.
 
+        A model of another feature version (one learnt on other features, e.g.
+        version 2's style cues) is ignored with a warning: False, and the user's
+        taste is learnt afresh (the next save replaces it).
+
         Raises:
-            DataError: the saved model is unreadable, incomplete, of another feature
-                version, or of another embedding dimension.
+            DataError: the saved model is unreadable, incomplete, or of another
+                embedding dimension.
         """
         path = Path(directory) / PREFERENCE_FILE
         self.reset()
@@ -160,10 +172,14 @@ class PreferenceModel:
         except (OSError, ValueError, KeyError, SafetensorError) as exc:
             raise DataError(f"{path}: unreadable preference model ({exc})") from exc
         if version != FEATURES_VERSION:
-            raise DataError(
-                f"{path}: preference model of feature version {version}, this app reads "
-                f"version {FEATURES_VERSION}; delete the file to learn this user's taste afresh"
+            log.warning(
+                "%s: preference model of feature version %d, this app reads version %d: "
+                "ignored, this user's taste is learnt afresh",
+                path,
+                version,
+                FEATURES_VERSION,
             )
+            return False
         if n > 0:
             missing = {"sum_x", "xx", "xy"} - set(data)
             if missing:

@@ -1,17 +1,17 @@
-"""Each persona reacts to the style and topic of what the robot says, in the
-direction its preferences imply, from the text alone."""
+"""Each person reacts to the style and topic of what the robot says, in the
+direction their taste implies, from the text alone."""
 
 from __future__ import annotations
 
 import pytest
 
-from pepper_app.policy.vocabulary import STYLES
 from sim.appraisal import appraise, detect_topics, features, repetition
 from sim.personas import PERSONAS
+from sim.taste import DIMENSIONS, Taste
 
 ENTHUSIASTIC_QUESTION = "Wow, that's amazing! What do you love most about it?"
 BRIEF_CALM = "I see. Go on."
-EMPATHIC = "That sounds hard. I understand how you feel, take your time and tell me more."
+EMPATHIC = "That sounds hard. I understand, take your time and tell me more."
 INFORMATIVE = (
     "In fact, the first public library opened in 1731, because readers pooled their money "
     "to share books."
@@ -19,17 +19,13 @@ INFORMATIVE = (
 GUSHING = "Wow! Amazing! That is so fantastic and wonderful, I love it, how exciting!"
 
 
-def test_features_read_the_styles() -> None:
+def test_features_carry_the_taste_reading() -> None:
     f = features(ENTHUSIASTIC_QUESTION)
-    assert f.style["question"] == 1.0
-    assert f.style["enthusiastic"] >= 0.8
-    assert features(BRIEF_CALM).style["brief"] == 1.0
-    assert features(EMPATHIC).style["empathetic"] >= 0.6
-    assert features(INFORMATIVE).style["informative"] >= 0.7
-    neutral = features("The station is on the left side of the main square near here.")
-    assert set(neutral.style) == set(STYLES)
-    assert neutral.style["question"] == neutral.style["enthusiastic"] == 0.0
-    assert all(0.0 <= v <= 1.0 for v in neutral.style.values())
+    assert set(f.reading) == set(DIMENSIONS)
+    assert f.reading["asking"] == 1.0 and f.reading["cheer"] > 0.5
+    assert features(BRIEF_CALM).reading["length"] < 0
+    assert features(EMPATHIC).reading["sympathy"] >= 0.6
+    assert features(INFORMATIVE).reading["facts"] >= 0.8
 
 
 def test_topic_detection_and_carry_over() -> None:
@@ -63,6 +59,20 @@ def test_style_moves_valence_by_persona(utterance: str, likes: str, dislikes: st
     dv_dislike, _ = appraise(utterance, PERSONAS[dislikes], None)
     assert dv_like > 0
     assert dv_dislike < 0
+
+
+def test_the_opposite_taste_reverses_the_taste_term() -> None:
+    taste = PERSONAS["enthusiast"].typical_taste()
+    for line in (ENTHUSIASTIC_QUESTION, INFORMATIVE, BRIEF_CALM):
+        liked = appraise(line, taste, None)[0]
+        assert appraise(line, taste.opposite(), None)[0] == pytest.approx(-liked)
+
+
+def test_a_persona_is_appraised_as_its_typical_member() -> None:
+    persona = PERSONAS["grump"]
+    assert appraise(GUSHING, persona, "food") == appraise(GUSHING, persona.typical_taste(), "food")
+    neutral = Taste(dict.fromkeys(DIMENSIONS, 0.0))
+    assert appraise(GUSHING, neutral, None)[0] == 0.0
 
 
 def test_enthusiasm_arouses_and_calm_soothes() -> None:

@@ -1,4 +1,5 @@
-"""Simulated people notice nonsense: the appraisal's relevance and congruence terms."""
+"""Simulated people notice nonsense: the appraisal's relevance and congruence terms,
+read by the simulator's own rules (no sentence encoder, no policy code)."""
 
 from __future__ import annotations
 
@@ -30,6 +31,16 @@ def test_cheering_at_sadness_displeases() -> None:
     assert to_joy - to_sad == pytest.approx(appraisal.CONGRUENCE_GAIN)
 
 
+def test_the_stance_rule() -> None:
+    read = appraisal.taste_model.read
+    assert appraisal.stance(read("I'm sorry, that sounds hard.")) == "sympathy"
+    assert appraisal.stance(read("How wonderful!")) == "cheer"
+    assert appraisal.stance(read("I'm sorry, but how wonderful!")) == "mixed"
+    assert appraisal.stance(read("The station is on the left.")) == "neutral"
+    assert not appraisal.congruent("joy", "mixed") and not appraisal.congruent("sadness", "mixed")
+    assert appraisal.congruent("neutral", "cheer") and not appraisal.congruent("fear", "cheer")
+
+
 def test_an_answer_about_what_they_said_pleases_more_than_one_about_anything_else() -> None:
     def relate(said: str, utterance: str) -> float:
         return 0.6 if "snow" in utterance.lower() else 0.0
@@ -48,11 +59,12 @@ def test_an_answer_about_what_they_said_pleases_more_than_one_about_anything_els
     assert appraisal.features("Careers!", "weather", relate=relate).relevance is None
 
 
-def test_semantic_relate_uses_minilm_and_ranks_the_on_topic_reply_higher() -> None:
+def test_lexical_relate_ranks_the_on_topic_reply_higher() -> None:
     said = "Fresh snow makes me so happy."
-    on = appraisal.semantic_relate(said, "Snow days are the best, did you build a snowman?")
-    off = appraisal.semantic_relate(said, "Many people change careers three times.")
-    assert on > appraisal.RELEVANCE_PIVOT > off
+    on = appraisal.lexical_relate(said, "Snow days are the best, did you build a snowman?")
+    off = appraisal.lexical_relate(said, "Many people change careers three times.")
+    assert on > appraisal.RELEVANCE_PIVOT > off == 0.0
+    assert 0.0 <= appraisal.lexical_relate(said, said) <= 1.0
 
 
 def test_a_simulated_person_relates_the_robot_to_their_own_last_line() -> None:

@@ -1,7 +1,7 @@
 """bench_personalisation scores responses by the simulated person's own appraisal.
 
-The benchmark's figures (dV of the spoken responses, ranking gain, coherence)
-must use the appraisal the person applies when they hear a line, with the
+The benchmark's figures (dV of the spoken responses, ranking gain, the ranking's
+share) must use the appraisal the person applies when they hear a line, with the
 relevance and congruence terms, in the person's state at that moment.
 """
 
@@ -29,8 +29,8 @@ BENCH = Path(__file__).resolve().parents[2] / "benchmarks" / "bench_personalisat
 PERSONA = PERSONAS["introvert"]
 SAID = "Fresh snow makes me so happy."
 SYMPATHY = "I can see why that annoys you."
-ON_TOPIC = "Snowmen are lovely."
-OFF_TOPIC = "Spreadsheets are lovely."
+ON_TOPIC = "Fresh snow is lovely."
+OFF_TOPIC = "Cheap tax is lovely."
 BANK = UtteranceBank.load()
 
 
@@ -51,7 +51,7 @@ def _person(emotion: str, t: float) -> SimHuman:
         PERSONA,
         BANK,
         np.random.default_rng(5),
-        relate=appraisal.semantic_relate,
+        relate=appraisal.lexical_relate,
     )
     human.hear("Hello, I am Pepper.", 0.5)
     human.current_topic = "weather"
@@ -79,7 +79,7 @@ def test_the_benchmark_scores_a_heard_response_as_the_person_feels_it() -> None:
         "Hello, I am Pepper.",
         said=SAID,
         emotion="joy",
-        relate=appraisal.semantic_relate,
+        relate=appraisal.lexical_relate,
     )[0]
     noise = copy.deepcopy(human.rng).normal(0.0, NOISE_SD * PERSONA.volatility)
     before = human.valence
@@ -96,7 +96,7 @@ def test_the_benchmark_scores_a_heard_response_as_the_person_feels_it() -> None:
     dvs: list[float] = choice["dvs"]
     sympathy, on, off = dvs  # the distinct texts, first seen first
     assert sympathy == pytest.approx(heard.dv)
-    relevance_gap = appraisal.semantic_relate(SAID, ON_TOPIC) - appraisal.semantic_relate(
+    relevance_gap = appraisal.lexical_relate(SAID, ON_TOPIC) - appraisal.lexical_relate(
         SAID, OFF_TOPIC
     )
     assert relevance_gap > 0.1
@@ -105,7 +105,7 @@ def test_the_benchmark_scores_a_heard_response_as_the_person_feels_it() -> None:
         appraisal.appraise(ON_TOPIC, PERSONA, "weather"),
         appraisal.appraise(OFF_TOPIC, PERSONA, "weather"),
     )
-    assert same[0] == pytest.approx(same[1])  # the old figures could not tell them apart
+    assert same[0] == pytest.approx(same[1])  # without the relevance term: the same
     assert bench.ranking_gain([choice], personalised=True) == [
         pytest.approx(sympathy - (sympathy + on + off) / 3)
     ]
@@ -134,19 +134,52 @@ def test_a_line_the_person_did_not_hear_gets_no_score() -> None:
     turns = bench.heard_turns([ON_TOPIC, "Goodbye!", ON_TOPIC], tap.heard)
     assert turns[0] is not None and turns[0].utterance == ON_TOPIC
     assert turns[1] is None and turns[2] is None  # each heard line matches one turn
-    share, margin = bench.coherence(turns, seed=0)
-    assert share == 1.0 and margin is None  # one pair: no re-pairing
+
+
+def test_the_window_splits_spoken_dv_into_generator_and_ranking() -> None:
+    bench = _bench()
+    choices = [
+        {"turn": 0, "dvs": [0.3, 0.1, -0.1]},  # turn 1: outside the window
+        {"turn": 1, "dvs": [0.2, 0.0]},
+        {"turn": 2, "dvs": None},  # not heard
+        {"turn": 3, "dvs": [0.1, 0.1, 0.4]},
+    ]
+    spoken, candidates = bench.window_parts(choices, 2, 4)
+    assert spoken == pytest.approx(0.15)
+    assert candidates == pytest.approx((0.1 + 0.2) / 2)
+    assert bench.window_parts(choices, 3, 3) == (None, None)
+
+
+def test_personas_take_turns_and_the_summary_has_every_control(capsys) -> None:
+    bench = _bench()
+    assert [bench.persona_of(i) for i in range(6)] == [*sorted(PERSONAS), sorted(PERSONAS)[0]]
+    rng = np.random.default_rng(0)
+    rows = []
+    for i in range(6):
+        row: dict[str, Any] = {"seed": 1000 + i, "persona": bench.persona_of(i)}
+        for condition in bench.CONDITIONS:
+            row[condition] = float(rng.normal(0.2, 0.05))
+            row[f"{condition}_est"] = row[condition] / 2
+        row["on"] += 0.2
+        row["swapped"] -= 0.2
+        rows.append(row)
+    bench.summarise(rows, {"window": [31, 40]}, None)
+    out = capsys.readouterr().out.strip().splitlines()
+    summary = json.loads(out[-1])
+    assert summary["diffs"]["personalised - unpersonalised"]["mean"] > 0.1
+    assert summary["target_met"] and summary["swapped_control_met"]
+    assert set(summary["per_persona"]) == set(PERSONAS)
 
 
 def test_combine_refuses_runs_with_other_settings(tmp_path: Path) -> None:
     bench = _bench()
-    base = {"bench": "personalisation", "per_seed": [{"seed": 0}], "persona": "introvert"}
+    base = {"bench": "personalisation", "per_seed": [{"seed": 0}], "candidates": 4}
     a, b = tmp_path / "a.txt", tmp_path / "b.txt"
     a.write_text("seed 0: ...\n" + json.dumps(base) + "\n")
     b.write_text(json.dumps({**base, "per_seed": [{"seed": 1}]}) + "\n")
     rows, settings = bench.combine([str(a), str(b)])
-    assert [r["seed"] for r in rows] == [0, 1] and settings["persona"] == "introvert"
-    b.write_text(json.dumps({**base, "persona": "skeptic", "per_seed": [{"seed": 1}]}))
+    assert [r["seed"] for r in rows] == [0, 1] and settings["candidates"] == 4
+    b.write_text(json.dumps({**base, "candidates": 2, "per_seed": [{"seed": 1}]}))
     with pytest.raises(ValueError, match="differ"):
         bench.combine([str(a), str(b)])
     with pytest.raises(ValueError, match="twice"):
@@ -154,3 +187,6 @@ def test_combine_refuses_runs_with_other_settings(tmp_path: Path) -> None:
     b.write_text("no summary here\n")
     with pytest.raises(ValueError, match="no JSON summary"):
         bench.combine([str(b)])
+    b.write_text('seed 5 ...\nrow {"seed": 5, "on": 0.1}\n  seed 6 (grump) personalised ...\n')
+    rows, _ = bench.combine([str(b)])  # a run cut off: its finished rows
+    assert rows == [{"seed": 5, "on": 0.1}]

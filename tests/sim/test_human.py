@@ -32,7 +32,7 @@ def test_personas_are_distinct_and_complete() -> None:
     baselines = {(p.baseline_valence, p.baseline_arousal) for p in PERSONAS.values()}
     assert len(baselines) == len(PERSONAS)
     for p in PERSONAS.values():
-        assert all(-1.0 <= v <= 1.0 for v in [*p.topic_prefs.values(), *p.style_prefs.values()])
+        assert all(-1.0 <= v <= 1.0 for v in [*p.topic_prefs.values(), *p.taste.values()])
         assert 0.0 < p.volatility <= 1.0
 
 

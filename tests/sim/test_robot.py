@@ -55,6 +55,8 @@ def _conversation(robot: SimRobot, clock: VirtualClock, seconds: float = 90.0) -
     queue = list(LINES)
 
     def react(event: RobotEvent) -> None:
+        if not robot.is_connected:  # an answer polled after the link dropped
+            return
         if isinstance(event, PersonArrived | Heard) and queue:
             robot.say(queue.pop(0))
         elif isinstance(event, SpeechDone) and not event.interrupted:
