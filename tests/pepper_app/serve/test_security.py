@@ -77,9 +77,10 @@ def test_two_clients_talk_through_a_plain_router(servers: list[ServerProcess]) -
     with zenoh.open(_client(endpoint, None)) as a, zenoh.open(_client(endpoint, None)) as b:
         b.declare_subscriber("pepper/pepper1/events/**", lambda s: got.append(s.payload.to_bytes()))
         assert not a.info.peers_zid() and not b.info.peers_zid()  # only the router in between
-        assert wait_until(lambda: bool(a.info.routers_zid()), 5.0)
-        time.sleep(0.3)
-        a.put("pepper/pepper1/events/Heard", b"hello")
+        heard = a.declare_publisher("pepper/pepper1/events/Heard")
+        # Put only once b's subscription reached a through the router (not after a guess).
+        assert wait_until(lambda: heard.matching_status.matching, 5.0)
+        heard.put(b"hello")
         assert wait_until(lambda: got == [b"hello"], 5.0)
 
 
