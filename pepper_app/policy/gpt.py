@@ -74,6 +74,7 @@ from pepper_app.policy.prompting import (
     FEWSHOT_PREFIX,
     MAX_TURNS,
     fewshot_turn,
+    has_sentence_end,
     prompt_for_context,
     truncate_response,
 )
@@ -444,13 +445,26 @@ class GptPolicy(Policy):
     def _engine_draw(
         self, prompts: Sequence[Sequence[int]], n: int, seed: int
     ) -> list[list[Sampled]]:
-        """`n` engine candidates per prompt; a shared few-shot prefix is passed as static."""
+        """Up to `n` engine candidates per prompt; a shared few-shot prefix is passed as static.
+
+        A candidate cut off by the token budget before its first sentence ended
+        is dropped while another of its prompt is whole (it would be spoken
+        unfinished).
+        """
         assert self.engine is not None
         prefix = self._prefix_ids
         if prefix and all(list(p[: len(prefix)]) == prefix for p in prompts):
             rests = [list(p[len(prefix) :]) for p in prompts]
-            return self.engine.sample(rests, n, self.sampling, seed=seed, static_prefix=prefix)
-        return self.engine.sample(prompts, n, self.sampling, seed=seed)
+            groups = self.engine.sample(rests, n, self.sampling, seed=seed, static_prefix=prefix)
+        else:
+            groups = self.engine.sample(prompts, n, self.sampling, seed=seed)
+        budget = self.sampling.max_new_tokens
+        decode = self.lm.tokenizer.decode
+        whole = [
+            [s for s in group if len(s.ids) < budget or has_sentence_end(decode(s.ids))]
+            for group in groups
+        ]
+        return [kept or group for kept, group in zip(whole, groups, strict=True)]
 
     def _fluency_of(self, samples: Sequence[Sampled]) -> dict[str, float]:
         """Each sample's response text -> its fluency (the best, for equal texts)."""

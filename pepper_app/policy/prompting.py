@@ -174,6 +174,11 @@ def training_text(prompt: str, response: str, eos: str) -> str:
     return f"{prompt} {_clean(response)}{eos}"
 
 
+def has_sentence_end(text: str) -> bool:
+    """Whether `text` holds a complete sentence (a ., ! or ? before a space or the end)."""
+    return _SENTENCE_END.search(text) is not None
+
+
 def truncate_response(text: str) -> str:
     """Cut a sampled continuation at its first line break, then after its last full sentence.
 

@@ -145,7 +145,7 @@ def test_a_batch_of_one_is_the_unbatched_turn_and_batches_share_one_call(
     unbatched = policy.respond(ctxs[0])
     assert policy.respond(ctxs[0], alone).text == unbatched.text
     draws = GptPolicy.draw_batch([(policy, c, 7 + i) for i, c in enumerate(ctxs)])
-    assert [len(d.texts) for d in draws] == [policy.candidates] * len(ctxs)
+    assert all(1 <= len(d.texts) <= policy.candidates for d in draws)
     for ctx, draw in zip(ctxs, draws, strict=True):
         assert draw.fluency and policy.respond(ctx, draw).text in draw.texts
 
@@ -240,3 +240,31 @@ def test_the_policy_server_batches_concurrent_requests_into_one_engine_call(
     service.batcher.close()
     assert stats["largest_batch"] > 1, stats
     assert all(r.source == "gpt" and r.text for r in replies)
+
+
+def test_policy_prepare_on_a_complete_cache_names_both_directories(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    assert main(["policy", "prepare"]) == 0
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert summary["lm"] == "gemma3-270m"
+    assert Path(summary["ctranslate2"], "model.bin").is_file()
+    assert Path(summary["transformers"], "model.safetensors").is_file()
+
+
+def test_a_corrupt_cache_makes_policy_respond_fail_with_one_line(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from pepper_app.policy import gemma
+
+    monkeypatch.setenv(gemma.CACHE_ENV, str(tmp_path / "cache"))
+    directory = gemma.model_root() / "transformers"
+    directory.mkdir(parents=True)
+    (directory / "config.json").write_text('{"model_type": "gemma3_text"}', encoding="utf-8")
+    (directory / "model.safetensors").write_bytes(b"\x00" * 64)
+    gemma.write_manifest(directory, gemma.TRANSFORMERS_FORMAT)
+    lines = tmp_path / "lines.txt"
+    lines.write_text("Hello there.\n", encoding="utf-8")
+    assert main(["policy", "respond", "--lm", "gemma3-270m", "--input", str(lines)]) == 3
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and str(directory) in err[0] and "policy prepare --rebuild" in err[0]
