@@ -138,6 +138,8 @@ def manifest_problem(directory: Path, fmt: str) -> str | None:
     path = directory / MANIFEST
     if not directory.is_dir():
         return "not built yet"
+    if not path.is_file():
+        return f"no {MANIFEST} (a build cut short, or a rebuild asked for)"
     try:
         manifest = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, ValueError) as exc:

@@ -68,7 +68,9 @@ def test_a_build_of_another_format_or_without_manifest_is_rebuilt(cache: Path) -
     lines: list[str] = []
     gemma.cached_build(target, "fmt", _writer(calls), lines.append)
     assert calls == [1, 1, 1]
-    assert "no readable pepper-cache.json" in lines[0] and lines[-1].endswith("ready")
+    assert "no pepper-cache.json" in lines[0] and lines[-1].endswith("ready")
+    (target / gemma.MANIFEST).write_text("{not json", encoding="utf-8")
+    assert "no readable pepper-cache.json" in str(gemma.manifest_problem(target, "fmt"))
 
 
 def test_a_build_killed_midway_leaves_the_previous_version_whole(cache: Path) -> None:
