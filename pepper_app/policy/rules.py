@@ -230,6 +230,7 @@ _ECHO_STOP = frozenset(
         very, too, also, again, still, today, tonight, tomorrow, yesterday, this, last, next,
         now, then, morning, evening, week, month, year, weekend, said, told, got, went, came,
         left, ran, fell, made, took, gave, broke, lost, won, ate, saw, hurt, stole, kept, passed,
+        died, lied, cried, tried,
         isn't, wasn't, doesn't, didn't, won't"""
     )
 )

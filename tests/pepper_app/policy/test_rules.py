@@ -192,6 +192,7 @@ def test_an_unsure_or_neutral_detection_leaves_the_words_to_decide() -> None:
         ("My car broke down on the motorway.", "your car"),
         ("Our garden flooded again", "your garden"),
         ("My sister called yesterday", "your sister"),
+        ("my cat died in her sleep", "your cat"),
         ("We went to the coast.", None),
         ("My stupid printer jammed.", None),
     ],
