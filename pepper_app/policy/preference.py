@@ -83,7 +83,8 @@ class PreferenceModel:
         return self.n >= self.min_samples
 
     def features(self, texts: Sequence[str]) -> np.ndarray:
-        """(n, dim) float64: EMBED_SCALE * each text's L2-normalised sentence embedding.
+        """(n, dim) float64: EMBED_SCALE * each text's sentence embedding, as the embedder
+        gives it (the text model's is L2-normalised).
 
         A function of the embedding alone: two texts the embedder maps to the
         same vector get the same features, whatever their length or punctuation.
@@ -94,8 +95,7 @@ class PreferenceModel:
         emb = np.asarray(self._embed(list(texts)), dtype=np.float64)
         if emb.ndim != 2 or emb.shape[0] != len(texts):
             raise ValueError(f"embedder returned shape {emb.shape} for {len(texts)} texts")
-        norms = np.linalg.norm(emb, axis=1, keepdims=True)
-        return EMBED_SCALE * emb / np.where(norms > 0.0, norms, 1.0)
+        return EMBED_SCALE * emb
 
     def observe(self, text: str, score: float) -> None:
         """Add one (response, reaction score) pair; non-finite scores are ignored."""

@@ -289,8 +289,10 @@ def test_a_session_shares_its_text_model_with_the_ranking(tiny_dir: Path, tmp_pa
 
 
 def _fake_embed(texts: Sequence[str]) -> np.ndarray:
-    """Deterministic 'embedding': whether a text has '!' and its length (a real function)."""
-    return np.array([[float("!" in t), len(t) / 50.0] for t in texts])
+    """Deterministic 'embedding': whether a text has '!' and its length (a real function;
+    the preference model reads nothing but the embedding, so length must be in it at a
+    scale its ridge does not shrink away)."""
+    return np.array([[float("!" in t), len(t) / 10.0] for t in texts])
 
 
 def test_the_gpt_policy_ranks_by_preference_once_ready(tiny_dir: Path, tmp_path: Path) -> None:

@@ -122,7 +122,7 @@ def _letters_embed(texts: list[str]) -> np.ndarray:
 
 
 def test_the_features_are_the_embedding_alone() -> None:
-    """No hand-picked cue: the features are the scaled, normalised embedding, of the
+    """No hand-picked cue: the features are the scaled embedding, of the
     embedder's dimension, so texts that differ only in length of punctuation, "?"
     or "!" (which the embedder here cannot see) get identical features."""
     model = PreferenceModel(_letters_embed)
@@ -130,7 +130,7 @@ def test_the_features_are_the_embedding_alone() -> None:
     phi = model.features(texts)
     assert phi.shape == (4, 16)
     emb = _letters_embed(texts)
-    np.testing.assert_allclose(phi, EMBED_SCALE * emb / np.linalg.norm(emb, axis=1)[:, None])
+    np.testing.assert_allclose(phi, EMBED_SCALE * emb)
     for row in phi[1:]:
         np.testing.assert_array_equal(row, phi[0])
     constant = PreferenceModel(lambda texts: np.ones((len(texts), 4)))
@@ -151,7 +151,7 @@ def test_the_features_do_not_depend_on_the_simulator(embed) -> None:
     phi = model.features(texts)
     emb = np.asarray(embed(texts), dtype=np.float64)
     assert phi.shape == emb.shape
-    np.testing.assert_allclose(phi, EMBED_SCALE * emb / np.linalg.norm(emb, axis=1)[:, None])
+    np.testing.assert_allclose(phi, EMBED_SCALE * emb)
 
 
 def _imported(path: Path) -> set[str]:
