@@ -71,6 +71,7 @@ from pepper_app.policy.lm import (
 )
 from pepper_app.policy.preference import Embedder, PreferenceModel
 from pepper_app.policy.prompting import (
+    FEWSHOT_EXAMPLES,
     FEWSHOT_PREFIX,
     MAX_TURNS,
     fewshot_turn,
@@ -217,6 +218,26 @@ def build_engine(lm: LoadedLM, config: PolicyConfig) -> Ct2Engine | None:
         )
     except PepperAppError as exc:
         raise LMLoadError(f"LM {lm.name!r}: {exc}") from exc
+
+
+def _normalised(text: str) -> str:
+    return " ".join(re.sub(r"[^\w\s']", " ", text.lower()).split())
+
+
+def echoed_lines(ctx: PolicyContext) -> frozenset[str]:
+    """What a candidate must not repeat: the person's line, the history, the prompt's examples.
+
+    A base LM continuing a script readily copies a line it has just read; said
+    back, it answers nothing.
+    """
+    lines = [ctx.user_text, *(turn.text for turn in ctx.history)]
+    lines += [line for _, said, answer in FEWSHOT_EXAMPLES for line in (said, answer)]
+    return frozenset(_normalised(line) for line in lines)
+
+
+def fresh(text: str, seen: frozenset[str]) -> bool:
+    """Whether `text` is a non-empty candidate that repeats none of the `seen` lines."""
+    return bool(text) and _normalised(text) not in seen
 
 
 def batch_seed(seeds: Sequence[int]) -> int:
@@ -656,16 +677,17 @@ class GptPolicy(Policy):
         with self._lock:
             self._prepare(ctx)
             self._fluency = {}
+            seen = echoed_lines(ctx)
             if draw is None:
                 prompt, ids = self.prompt_ids(ctx)
-                texts = [t for t in self.sample(ids, self.candidates) if t]
+                texts = [t for t in self.sample(ids, self.candidates) if fresh(t, seen)]
             else:
                 prompt, ids = draw.prompt, draw.ids
                 self._generator.set_state(draw.generator_state)
                 self._fluency = dict(draw.fluency or {})
-                texts = [t for t in draw.texts if t]
+                texts = [t for t in draw.texts if fresh(t, seen)]
             if not texts:
-                texts = [t for t in self.sample(ids, self.candidates) if t]
+                texts = [t for t in self.sample(ids, self.candidates) if fresh(t, seen)]
             fluency = self._fluency
         if not texts:
             texts = [""]

@@ -19,7 +19,7 @@ from pepper_app.core.dialogue import DialogueTurn, PolicyContext
 from pepper_app.core.errors import ConfigError
 from pepper_app.policy.config import PolicyConfig
 from pepper_app.policy.ct2_engine import SUBSET_FILE, Ct2Engine, SamplingSettings
-from pepper_app.policy.gpt import GptPolicy, build_engine
+from pepper_app.policy.gpt import GptPolicy, build_engine, echoed_lines, fresh
 from pepper_app.policy.lm import LMLoadError, LoadedLM, load_lm
 from pepper_app.policy.prompting import FEWSHOT_PREFIX, fewshot_turn, person_label
 
@@ -73,6 +73,21 @@ def test_the_fewshot_prompt_carries_the_mood_and_the_recent_turns() -> None:
         person_label("bored")
     # The examples end with a blank line so the live exchange starts a new block.
     assert FEWSHOT_PREFIX.endswith("Pepper: Wow, what news! Did you see it coming?\n\n")
+
+
+def test_a_candidate_that_repeats_a_line_it_read_is_not_fresh() -> None:
+    ctx = PolicyContext(
+        user_id="u",
+        topic="pets",
+        user_text="My dog learned a new trick today, it was great!",
+        history=(DialogueTurn("robot", "Do you have any pets?"),),
+    )
+    seen = echoed_lines(ctx)
+    assert not fresh("my dog learned a new trick today -- it was great", seen)
+    assert not fresh("Do you have any pets?", seen)
+    assert not fresh("I'm so sorry. He was lucky to have you.", seen)  # a prompt example
+    assert not fresh("", seen)
+    assert fresh("What trick did he learn?", seen)
 
 
 def test_a_seed_repeats_its_candidates_and_another_seed_draws_others(
