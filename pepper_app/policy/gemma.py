@@ -212,21 +212,32 @@ def cached_build(
     return directory
 
 
+@contextlib.contextmanager
+def quiet_progress() -> Iterator[None]:
+    """Turn transformers' progress bars off for the block (a bar per load clutters output)."""
+    from transformers.utils import logging as hf_logging
+
+    bars = hf_logging.is_progress_bar_enabled()
+    hf_logging.disable_progress_bar()
+    try:
+        yield
+    finally:
+        if bars:
+            hf_logging.enable_progress_bar()
+
+
 def _convert(out: Path, progress: Progress) -> None:
     """The wheel's GGUF as a transformers directory in `out` (float32 safetensors)."""
     import torch
     from safetensors.torch import save_file
     from transformers import AutoConfig, AutoModelForCausalLM, AutoTokenizer
     from transformers.modeling_gguf_pytorch_utils import load_gguf_checkpoint
-    from transformers.utils import logging as hf_logging
 
     package = _package()
     gguf_dir = out / ".gguf"
     progress(f"{NAME}: joining the wheel's GGUF chunks")
     gguf = Path(package.assemble(gguf_dir / package.MODEL_NAME))
-    bars = hf_logging.is_progress_bar_enabled()
-    hf_logging.disable_progress_bar()
-    try:
+    with quiet_progress():
         progress(f"{NAME}: reading the GGUF metadata")
         parsed = load_gguf_checkpoint(str(gguf), return_tensors=False)
         fields = dict(parsed["config"])
@@ -247,9 +258,6 @@ def _convert(out: Path, progress: Progress) -> None:
         progress(f"{NAME}: building the tokenizer")
         tokenizer = AutoTokenizer.from_pretrained(str(gguf_dir), gguf_file=gguf.name)
         tokenizer.save_pretrained(out)
-    finally:
-        if bars:
-            hf_logging.enable_progress_bar()
     gguf.unlink()
     gguf_dir.rmdir()
 
@@ -284,22 +292,17 @@ def load(device: str = "cpu", *, progress: Progress | None = None) -> tuple[Any,
     """
     from safetensors import SafetensorError
     from transformers import AutoModelForCausalLM, AutoTokenizer
-    from transformers.utils import logging as hf_logging
 
     directory = model_dir(progress=progress)
-    bars = hf_logging.is_progress_bar_enabled()
-    hf_logging.disable_progress_bar()
     try:
-        tokenizer = AutoTokenizer.from_pretrained(str(directory))
-        model: Any = AutoModelForCausalLM.from_pretrained(str(directory))
+        with quiet_progress():
+            tokenizer = AutoTokenizer.from_pretrained(str(directory))
+            model: Any = AutoModelForCausalLM.from_pretrained(str(directory))
     except (OSError, ValueError, RuntimeError, SafetensorError) as exc:
         raise ModelCacheError(
             f"{NAME}: the converted model in {directory} cannot be loaded ({exc}); delete "
             "that directory or run `pepper-app policy prepare --rebuild`"
         ) from exc
-    finally:
-        if bars:
-            hf_logging.enable_progress_bar()
     model.to(device)
     model.eval()
     return model, tokenizer
