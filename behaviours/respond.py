@@ -178,6 +178,7 @@ class Respond(SpeakingLeaf, register=False):
             return (response, [], False)
         asked = time.perf_counter() - self._started
         if asked >= settings.deadline_s:
+            future.cancel()  # still queued: never run; running: finishes unheard
             self._future = None
             return self._fall_back(f"deadline {settings.deadline_s * 1000:.0f} ms passed")
         waited = self._waited()
