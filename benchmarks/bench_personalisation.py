@@ -430,7 +430,8 @@ def summarise(rows: list[dict[str, Any]], settings: dict[str, Any], plot: Path |
         ranking = mean_ci(
             [(r["on_dv"] - r["on_cand_dv"]) - (r["off_dv"] - r["off_cand_dv"]) for r in parts]
         )
-        share = ranking[0] / spoken[0] if spoken[0] else math.nan
+        # a share of a gain only where there is one
+        share = ranking[0] / spoken[0] if spoken[0] > 0 else math.nan
         summary.update(
             {
                 "spoken_dv_diff": spoken[0],
@@ -446,7 +447,8 @@ def summarise(rows: list[dict[str, Any]], settings: dict[str, Any], plot: Path |
             f"appraisal dV of the replies spoken over turns {first}-{last}, personalised - "
             f"unpersonalised: {spoken[0]:+.4f} +- {spoken[1]:.4f} = generator (mean candidate) "
             f"{generator[0]:+.4f} +- {generator[1]:.4f} + ranking (chosen - mean) "
-            f"{ranking[0]:+.4f} +- {ranking[1]:.4f}: the ranking's share {share:.2f}"
+            f"{ranking[0]:+.4f} +- {ranking[1]:.4f}: the ranking's share "
+            + (f"{share:.2f}" if math.isfinite(share) else "n/a (no gain to share)")
         )
     for key, label in (("on_gain", "preference model"), ("off_gain", "global reward model")):
         gain = mean_ci([r[key] for r in rows if r.get(key) is not None])
@@ -621,7 +623,7 @@ def run_seeds(args: argparse.Namespace, settings: Settings) -> list[dict[str, An
             ),
             flush=True,
         )
-        print(ROW_PREFIX + json.dumps(_clean({k: v for k, v in row.items() if k != "curves"})))
+        print(ROW_PREFIX + json.dumps(_clean(row)), flush=True)  # with its valence curves
 
     if args.jobs > 1:
         with ProcessPoolExecutor(args.jobs, mp_context=get_context("spawn")) as pool:
