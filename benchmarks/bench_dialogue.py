@@ -22,7 +22,8 @@ utterances (a seeded derangement), rules, the default policy, every `--lm`
   (`quality.judge_scores`), normalised so the re-paired human replies score 0 and
   the human replies 1. Judges: SmolLM2-135M-Instruct (chat template) and
   gemma-3-270m (plain "Person A:/Person B:"). A judge that is the row's own base
-  is marked `*`, not independent, and left out of the targets.
+  is marked `*`, not independent, and left out of the targets. A 95% bootstrap
+  interval over pairs (the human scale resampled with the row) follows the table.
 - ppl[judge]: per-token perplexity of the replies given the utterance.
 - rel share: MiniLM relevance margin (cosine to the utterance minus cosine to
   other utterances) as a share of the human replies' margin. The GPT ranking's
@@ -86,6 +87,7 @@ CLEAR_LINES = Path(__file__).with_name("clear_lines.json")
 TINY = "tiny"
 # cos(utterance, reply) is capped here in PPO's coherence term (coherence_reward.py)
 PPO_COS_CAP = 0.5
+BOOTSTRAP = 2000
 
 
 # --- the corpus helpers bench_ppo_sense shares -------------------------------------------
@@ -322,7 +324,7 @@ class JudgeResult:
     note: str
     human_pmi: float
     shuffled_pmi: float
-    rows: dict[str, dict[str, float]]
+    rows: dict[str, dict[str, Any]]
 
 
 def judge_rows(
@@ -358,11 +360,30 @@ def judge_rows(
             tuple(scores.tokens[i] for i in keep),
         )
 
-    out: dict[str, dict[str, float]] = {}
+    def per_pair(scores: quality.JudgeScores) -> np.ndarray:
+        return np.array(
+            [
+                (c - u) / n
+                for c, u, n in zip(
+                    scores.conditional, scores.unconditional, scores.tokens, strict=True
+                )
+            ]
+        )
+
+    # a 95% bootstrap interval over pairs: the human scale resampled with the row
+    draws = np.random.default_rng(0).integers(0, len(users), size=(BOOTSTRAP, len(users)))
+    h_draws, s_draws = per_pair(human)[draws].mean(1), per_pair(shuffled)[draws].mean(1)
+    out: dict[str, Any] = {}
     for row, scores in scored.items():
-        figures = {
+        with np.errstate(divide="ignore", invalid="ignore"):
+            normed = (per_pair(scores)[draws].mean(1) - s_draws) / (h_draws - s_draws)
+        normed = normed[np.isfinite(normed)]
+        figures: dict[str, Any] = {
             "pmi_raw": round(scores.pmi(), 4),
             "pmi": round(quality.normalised(scores.pmi(), shuffled.pmi(), human.pmi()), 3),
+            "pmi_ci95": [round(float(q), 3) for q in np.percentile(normed, [2.5, 97.5])]
+            if normed.size
+            else None,
             "ppl": round(scores.perplexity(), 2),
         }
         for source in sorted(set(sources)):
@@ -709,7 +730,13 @@ def main(argv: list[str] | None = None) -> int:
     for r in judged.values():
         print(
             f"judge {r.note}: raw PMI human {r.human_pmi:+.3f},"
-            f" re-paired {r.shuffled_pmi:+.3f} nats/token"
+            f" re-paired {r.shuffled_pmi:+.3f} nats/token; normalised PMI, 95% bootstrap"
+            " interval over pairs: "
+            + ", ".join(
+                f"{row} [{f['pmi_ci95'][0]:.2f}, {f['pmi_ci95'][1]:.2f}]"
+                for row, f in r.rows.items()
+                if not row.startswith("human") and f["pmi_ci95"]
+            )
         )
 
     picks = sorted({0, len(pairs) // 2 - 1, len(pairs) // 2, len(pairs) - 1})[: args.examples + 1]
