@@ -13,10 +13,12 @@ off: pass `ref_model=None` and no second copy of the base is held.
 Training only the top block of the embedded model made its update much shorter
 for the same two epochs (CHANGELOG.md has the figures).
 
-How the live policy samples a user who has an adapter is the engine's business
-(`pepper_app.policy.gpt`): the CTranslate2 engine serves the unadapted base, and
-a user's LoRA model is sampled in torch (`learner.model`), or merged
-(`export_merged`) and converted to CTranslate2 between sessions.
+How the live policy uses this is `pepper_app.policy.gpt`'s business: under the
+CTranslate2 engine every user shares the unadapted base and the online step is
+the preference ranking; a user with a saved adapter is sampled in torch from
+`learner.model`. A user's tuned model can also be merged (`export_merged`) into
+a model directory, which `pepper_app.policy.ct2_engine.local_ct2_dir` converts,
+between sessions.
 
 Per-user state (trainable weights, value head, Adam moments, beta, the buffer) is
 saved to and restored from one directory per user id; `reset()` returns to the

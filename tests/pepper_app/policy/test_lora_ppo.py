@@ -309,3 +309,21 @@ def test_a_cut_query_keeps_its_bos_and_contexts_come_in_the_live_style(gemma_dir
     assert plain.query_rows([prompts[0]]) == [lm.tokenizer(prompts[0])["input_ids"][-12:]]
     with pytest.raises(UsageError, match="prompt style 'chat'"):
         load_contexts("corpus", held_out=True, style="chat")
+
+
+def test_an_lm_reward_head_reads_the_frozen_base_of_a_lora_policy(tiny_tokenizer) -> None:
+    from pepper_app.affect.meld import MeldUtterance
+    from pepper_app.policy.reward import LMRewardModel
+
+    def said(i: int, text: str, emotion: str) -> MeldUtterance:
+        sentiment = "positive" if emotion == "joy" else "negative"
+        return MeldUtterance(i, text, "Joey", emotion, sentiment, i, 0)
+
+    train = [said(0, "a lovely day!", "joy"), said(1, "a hard week.", "sadness")]
+    base = _gemma(tiny_tokenizer)
+    policy = wrap_lora(base)
+    reference = AdapterDisabled(policy)
+    head, _ = LMRewardModel.fit(reference, tiny_tokenizer, train, train, epochs=2)
+    before = head.score(["a lovely day!", "a hard week."])
+    _perturb_adapters(policy)
+    assert head.score(["a lovely day!", "a hard week."]) == pytest.approx(before, abs=1e-6)
