@@ -419,32 +419,40 @@ def bench_base_online(lm_name: str, repeats: int) -> dict[str, Any]:
 
     lm = load_lm(lm_name, device="cpu")
     learner = OnlineLearner(lm.model, None, lm.tokenizer, config=PPOConfig.online(), adapter="lora")
-    exchanges = load_corpus(split="held_out")[: 16 + repeats]
-    first: list[float] = []
-    full: list[float] = []
-    for i, e in enumerate(exchanges):
+    exchanges = load_corpus(split="held_out")[: 15 + repeats]
+
+    def step(i: int) -> float:
+        e = exchanges[i]
         t = time.perf_counter()
-        stats = learner.step(e.prompt(), e.robot, 0.5 if i % 2 else -0.5)
-        elapsed = time.perf_counter() - t
-        if stats.updated and stats.buffer_size == MIN_SAMPLES:
-            first.append(elapsed)
-        elif stats.updated and stats.buffer_size == 16:
-            full.append(elapsed)
+        learner.step(e.prompt(), e.robot, 0.5 if i % 2 else -0.5)
+        return time.perf_counter() - t
+
+    # The first update (at 8 samples), then the buffer topped up to 15 without
+    # updating (the turns in between update as these do) and `repeats` full ones.
+    first = [step(i) for i in range(MIN_SAMPLES)][-1]
+    learner.buffer.extend(
+        (e.prompt(), e.robot, 0.5 if i % 2 else -0.5)
+        for i, e in enumerate(exchanges[MIN_SAMPLES:15], start=MIN_SAMPLES)
+    )
+    full = [step(i) for i in range(15, 15 + repeats)]
     with tempfile.TemporaryDirectory(prefix="bench-ppo-user-") as tmp:
         learner.save(Path(tmp))
         size = sum(p.stat().st_size for p in Path(tmp).iterdir())
+        weights = (Path(tmp) / "weights.safetensors").stat().st_size
     summary = {
         "online_base_lm": lm_name,
-        "online_base_buffer8_s": first[0] if first else None,
-        "online_base_buffer16_s": statistics.median(full) if full else None,
+        "online_base_buffer8_s": first,
+        "online_base_buffer16_s": statistics.median(full),
         "online_base_updates_timed": len(full),
         "online_base_adapter_bytes": size,
+        "online_base_adapter_weights_bytes": weights,
     }
     log(
         f"online LoRA update on {lm_name}: first (8 samples) "
         f"{summary['online_base_buffer8_s']:.1f} s, full 16-sample buffer median "
         f"{summary['online_base_buffer16_s']:.1f} s over "
-        f"{len(full)}; the user's saved adapter {size / 1e6:.2f} MB"
+        f"{len(full)}; the user's saved adapter {size / 1e6:.2f} MB "
+        f"(LoRA weights {weights / 1e6:.2f} MB, the rest Adam state and buffer)"
     )
     return summary
 
@@ -473,6 +481,8 @@ def main() -> int:
     args = parser.parse_args()
     if args.steps < 2:
         parser.error("--steps must be >= 2 (one warm-up step plus timed steps)")
+    if args.base_online < 0 or args.base_ppo_steps < 0 or args.base_eval < 0:
+        parser.error("--base-online, --base-ppo-steps and --base-eval must be >= 0")
     torch.set_num_threads(args.threads)
     threads = torch.get_num_threads()
     summary: dict[str, Any] = {"bench": "ppo", "threads": threads, "batch": BATCH}
