@@ -386,14 +386,16 @@ class GptPolicy(Policy):
 
     @torch.no_grad()
     def warm_up(self) -> None:
-        """Run one pass through each model before the first live turn.
+        """Run one pass through each model a live turn uses before the first one.
 
         torch's start-up costs would otherwise fall on turn 1 and can push it past
-        Respond's deadline.
+        Respond's deadline. With the engine, live turns do not touch the torch
+        copy, so only the engine (and its cached prefix) is warmed.
         """
         ids = self.lm.tokenizer("Robot:")["input_ids"] or [self._pad_id]
-        self.lm.model(input_ids=torch.tensor([ids], device=self.lm.device), use_cache=True)
-        if self.engine is not None:
+        if self.engine is None:
+            self.lm.model(input_ids=torch.tensor([ids], device=self.lm.device), use_cache=True)
+        else:
             self.engine.warm_up()
             if self._prefix_ids:  # computes and caches the few-shot prefix's state
                 self.engine.sample(
