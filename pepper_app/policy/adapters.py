@@ -18,8 +18,6 @@ policy on another thread meanwhile (PPO and `GptPolicy` serialise their passes).
 from __future__ import annotations
 
 import json
-from collections.abc import Iterator
-from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, Literal
 
@@ -147,16 +145,6 @@ class AdapterDisabled(nn.Module):
             return self.policy(**kwargs)
 
 
-@contextmanager
-def adapters_off(model: Any) -> Iterator[Any]:
-    """Within the block, `model` computes its base (a no-op for a model without adapters)."""
-    if is_lora(model):
-        with model.disable_adapter():
-            yield model
-    else:
-        yield model
-
-
 def merged_state_dict(model: Any) -> dict[str, torch.Tensor]:
     """The base's state dict with every LoRA delta folded into its weight, under base names.
 
@@ -222,8 +210,3 @@ def save_merged(model: Any, tokenizer: Any, out: Path) -> Path:
     if config.pop("quantization_config", None) is not None:
         config_file.write_text(json.dumps(config, indent=2, sort_keys=True), encoding="utf-8")
     return out
-
-
-def adapter_bytes(directory: Path) -> int:
-    """The size of the files in an adapter directory (what a user's or a run's adapter costs)."""
-    return sum(p.stat().st_size for p in directory.rglob("*") if p.is_file())
