@@ -11,17 +11,21 @@
              directory (required); pocketsphinx: an optional acoustic model
              directory instead of the wheel's
     cpu_threads  whisper's CPU threads
+    beam_size    whisper's beam (1: greedy); wider hears noisy speech better, at
+             some decoding time per utterance
     lm_dir   a domain language model built by `pepper-app listen build-lm`; used
              by pocketsphinx when `domain_lm` is true and the directory holds one.
              Off by default: on everyday sentences it was not built from, it makes
-             pocketsphinx worse (held-out WER 0.61 against 0.31 with the general
-             model); it helps only on the project's own lines
+             pocketsphinx worse than the general model (CHANGELOG.md); it helps
+             only on the project's own lines
 
 Times are seconds of audio. Speech starts and ends where pocketsphinx's
 endpointer says (`vad_window_s`, `vad_ratio` of voiced frames in the window,
-`vad_mode` its VAD's aggressiveness 0-3: default 2, since modes 0 and 1, the
+`vad_mode` its VAD's aggressiveness 0-3: default 3, since modes 0 and 1, the
 library's default, call steady room noise speech and never end an utterance in
-white noise at 10 dB SNR);
+white noise at 10 dB SNR, and mode 2, in such noise heard for minutes, now and
+then misses the end of one and runs two sentences together); the recogniser also
+hears a short lead-in before each speech start (`stream.PREROLL_S`);
 utterances shorter than `min_speech_s` are dropped as noise, longer than
 `max_utterance_s` are cut. After the robot stops talking, `self_hearing_tail_s`
 more of audio is ignored (echo, the end of its own sentence). `second_pass`
@@ -60,12 +64,13 @@ class ListenConfig:
     engine: Engine = DEFAULT_ENGINE
     model: Path | None = None
     cpu_threads: int = 2
+    beam_size: int = 1
     lm_dir: Path = DEFAULT_LM_DIR
     domain_lm: bool = False
     language: str = "en"
     vad_window_s: float = 0.3
     vad_ratio: float = 0.9
-    vad_mode: int = 2
+    vad_mode: int = 3
     min_speech_s: float = 0.25
     max_utterance_s: float = 20.0
     self_hearing_tail_s: float = 0.4
@@ -83,6 +88,7 @@ class ListenConfig:
                 f"a local {self.engine} model directory when engine = {self.engine!r}",
             )
         check_range(WHERE, "cpu_threads", self.cpu_threads, 1, 64)
+        check_range(WHERE, "beam_size", self.beam_size, 1, 16)
         check_range(WHERE, "vad_window_s", self.vad_window_s, 0.03, 3.0)
         check_range(WHERE, "vad_ratio", self.vad_ratio, 0.05, 1.0)
         check_range(WHERE, "vad_mode", self.vad_mode, 0, 3)

@@ -45,7 +45,10 @@ def build_recogniser(config: ListenConfig) -> Recogniser | None:
 
             return WhisperRecogniser(model, language=config.language)
         return FasterWhisperRecogniser(
-            model, language=config.language, cpu_threads=config.cpu_threads
+            model,
+            language=config.language,
+            cpu_threads=config.cpu_threads,
+            beam_size=config.beam_size,
         )
     if config.engine == "vosk":
         from pepper_app.speech.vosk import VoskRecogniser

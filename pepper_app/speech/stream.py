@@ -8,13 +8,22 @@ returns what happened in that chunk: a `Partial` when speech starts and each
 time the running hypothesis changes (at most every `partial_every_s` of audio),
 a `Final` at each utterance end. Utterances shorter than `min_speech_s` are
 dropped as noise (a cough, a door). The VAD's aggressiveness is `vad_mode`
-(pocketsphinx's 0-3, default 2): in steady room noise the loosest modes call
-the noise speech (white noise at 10 dB SNR: 93% of its frames voiced in mode 0,
-91% in mode 1, 2% in mode 2), so the endpointer never heard speech end and the
-robot transcribed nothing; mode 2 ends every utterance there and keeps clean
-speech's boundaries within about 0.1 s of mode 0's. Times are seconds of audio since the
-listener was built or reset, so the same code runs on a live stream, a file and
-a benchmark.
+(pocketsphinx's 0-3, default 3): in steady room noise the loosest modes call
+the noise speech (white noise at 10 dB SNR: nearly all its frames voiced in
+modes 0 and 1), so the endpointer never heard speech end and the robot
+transcribed nothing; mode 2 ends a single utterance there but, in the same
+noise heard continuously as a robot hears its room, now and then misses an end
+and runs two sentences into one; mode 3 ends them, and its tighter speech
+starts are covered by the lead-in below.
+
+The recogniser also hears `PREROLL_S` of the audio before the endpointer's
+speech start: under noise the endpointer's window opens after a soft first
+consonant ("could" heard as "of"), and Whisper, given a window that starts
+abruptly mid-noise, drops the first word. That lead-in goes to the recogniser
+only; `Final.audio` (what voice affect reads) stays the end-pointed speech.
+
+Times are seconds of audio since the listener was built or reset, so the same
+code runs on a live stream, a file and a benchmark.
 
 One thread owns a listener (for the robot, its listening thread): nothing here
 is thread-safe.
@@ -29,6 +38,9 @@ from typing import Any
 from pepper_app.speech.config import ListenConfig
 from pepper_app.speech.sphinx import import_pocketsphinx
 from pepper_app.speech.types import BYTES_PER_SAMPLE, SAMPLE_RATE, Recogniser, Transcript
+
+PREROLL_S = 0.4
+"""Seconds of audio before the endpointer's speech start that the recogniser also hears."""
 
 
 @dataclass(frozen=True)
@@ -79,6 +91,7 @@ class StreamListener:
         self._frame_bytes = int(self._endpointer.frame_bytes)
         self._pending = b""
         self._samples = 0
+        self._recent = b""
         self._in_speech = False
         self._utterance: list[bytes] = []
         self._start_s = 0.0
@@ -129,6 +142,8 @@ class StreamListener:
 
     def _frame(self, frame: bytes, events: list[Event]) -> None:
         self._samples += len(frame) // BYTES_PER_SAMPLE
+        if not self._in_speech:
+            self._remember(frame)
         speech = self._endpointer.process(frame)
         if speech is None:
             return
@@ -138,6 +153,9 @@ class StreamListener:
             self._utterance = []
             self._last_partial, self._last_partial_s = "", self._start_s
             self.recogniser.start()
+            lead = self._preroll()
+            if lead:
+                self.recogniser.feed(lead)
             events.append(Partial("", self._start_s))
         self._speech(speech, events)
         now = self.position_s
@@ -147,6 +165,20 @@ class StreamListener:
         elif now - self._start_s >= self.config.max_utterance_s:
             self._end(events, now, delay_s=0.0)
             self._endpointer = self._new_endpointer()
+
+    def _remember(self, frame: bytes) -> None:
+        """Keep the last audio heard outside speech (the endpointer's window and `PREROLL_S`)."""
+        keep = int((PREROLL_S + self.config.vad_window_s) * SAMPLE_RATE) * BYTES_PER_SAMPLE
+        self._recent = (self._recent + frame)[-keep - len(frame) :]
+
+    def _preroll(self) -> bytes:
+        """The `PREROLL_S` of remembered audio just before the speech start."""
+        recent_start_s = self.position_s - len(self._recent) / BYTES_PER_SAMPLE / SAMPLE_RATE
+        begin_s = max(recent_start_s, self._start_s - PREROLL_S)
+        first = round((begin_s - recent_start_s) * SAMPLE_RATE) * BYTES_PER_SAMPLE
+        last = round((self._start_s - recent_start_s) * SAMPLE_RATE) * BYTES_PER_SAMPLE
+        self._recent, lead = b"", self._recent[max(0, first) : max(0, last)]
+        return lead
 
     def _speech(self, pcm: bytes, events: list[Event]) -> None:
         self._utterance.append(pcm)

@@ -3,8 +3,9 @@
 hears each sentence end, so the transcripts come back.
 
 With the VAD's loosest modes (pocketsphinx's default, and this project's before `vad_mode`)
-about nine in ten noise frames count as speech, the first utterance never ends, and this
-test times out waiting for the first Heard: a robot in a noisy room was deaf."""
+nearly every noise frame counts as speech, the first utterance never ends, and this test
+times out waiting for the first Heard: a robot in a noisy room was deaf. Each sentence must
+come back as its own Heard (a missed end runs two sentences into one)."""
 
 from __future__ import annotations
 
@@ -30,7 +31,7 @@ HELD_OUT = Path(__file__).parents[2] / "pepper_app" / "speech" / "held_out_sente
 SENTENCES = tuple(line.strip() for line in HELD_OUT.read_text().splitlines() if line.strip())[:3]
 SNR_DB = 10.0
 SPEED = 3.0
-# Measured at 10 dB: 0.40 and 0.47 over two runs (clean 0.07); bound with margin.
+# Three sentences: a loose bound that a deaf or cross-talking path fails (bench_stt measures).
 NOISY_WER_BOUND = 0.7
 
 

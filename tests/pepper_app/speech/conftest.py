@@ -17,6 +17,9 @@ import pytest
 from pepper_app.speech import synth
 
 HELD_OUT_FILE = Path(__file__).with_name("held_out_sentences.txt")
+EXTRA_HELD_OUT_FILE = Path(__file__).with_name("extra_held_out_sentences.txt")
+DEV_FILE = Path(__file__).with_name("dev_sentences.txt")
+"""Sentences for tuning the listening path (never reported as held out)."""
 
 SENTENCES = (
     "I went to the coast last summer.",
@@ -38,10 +41,15 @@ def speech() -> dict[str, bytes]:
     return {s: pad + synth.render(s) + pad for s in SENTENCES}
 
 
+def sentences_of(path: Path) -> list[str]:
+    """The sentences of a sentence file, one a line, in file order."""
+    lines = path.read_text(encoding="utf-8").splitlines()
+    return [line.strip() for line in lines if line.strip()]
+
+
 def held_out_sentences() -> list[str]:
     """The sentences of HELD_OUT_FILE, one a line, in file order."""
-    lines = HELD_OUT_FILE.read_text(encoding="utf-8").splitlines()
-    return [line.strip() for line in lines if line.strip()]
+    return sentences_of(HELD_OUT_FILE)
 
 
 @pytest.fixture(scope="session")

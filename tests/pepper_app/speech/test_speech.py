@@ -21,12 +21,20 @@ from pepper_app.speech.factory import build_recogniser
 from pepper_app.speech.fast_whisper import FasterWhisperRecogniser
 from pepper_app.speech.ngram_lm import split_sentences
 from pepper_app.speech.sphinx import PocketsphinxRecogniser
-from pepper_app.speech.stream import Final, Partial, StreamListener
-from pepper_app.speech.types import Transcript
+from pepper_app.speech.stream import PREROLL_S, Final, Partial, StreamListener
+from pepper_app.speech.types import Recogniser, Transcript
 from pepper_app.speech.vosk import VoskRecogniser
 from pepper_app.speech.wer import normalise, word_error_rate, word_errors
 from pepper_app.speech.whisper import WhisperRecogniser
-from tests.pepper_app.speech.conftest import SENTENCES, held_out_sentences
+from tests.pepper_app.speech.conftest import (
+    DEV_FILE,
+    EXTRA_HELD_OUT_FILE,
+    HELD_OUT_FILE,
+    SENTENCES,
+    sentences_of,
+)
+
+ROOT = Path(__file__).parents[3]
 
 # Bounds on the word error rate of pocketsphinx with the domain LM on the default
 # espeak-ng voice; synthetic speech: a person in a room does worse.
@@ -103,22 +111,47 @@ def test_pocketsphinx_with_the_domain_lm_beats_the_general_one_in_domain(
     assert domain_wer < word_error_rate(general_pairs), (domain_pairs, general_pairs)
 
 
-def test_held_out_sentences_share_no_phrase_with_the_domain_lm_text() -> None:
-    held_out = held_out_sentences()
-    assert len(held_out) >= 15 and len(set(held_out)) == len(held_out)
-    assert not set(held_out) & set(SENTENCES)
-    texts = domain_texts()
-    sentences = {normalise(t) for t in texts} | {" ".join(w) for w in split_sentences(texts)}
-    shingles: set[tuple[str, ...]] = set()
-    for text in texts:
-        words = normalise(text).split()
-        shingles.update(zip(*(words[i:] for i in range(SHINGLE)), strict=False))
-    for sentence in held_out:
-        words = normalise(sentence).split()
-        assert len(words) >= SHINGLE + 2, sentence
-        assert normalise(sentence) not in sentences, sentence
-        shared = set(zip(*(words[i:] for i in range(SHINGLE)), strict=False)) & shingles
-        assert not shared, (sentence, shared)
+def _shingles(text: str) -> set[tuple[str, ...]]:
+    words = normalise(text).split()
+    return set(zip(*(words[i:] for i in range(SHINGLE)), strict=False))
+
+
+def _shipped_texts() -> list[str]:
+    """Every text the project ships for its LMs and corpora: the domain LM's text (the
+    dialogue corpus, its templates, the simulator's utterance bank) and the benchmark's
+    emotionally clear lines."""
+    clear = json.loads((ROOT / "benchmarks" / "clear_lines.json").read_text(encoding="utf-8"))
+    return domain_texts() + [row["text"] for row in clear["lines"]]
+
+
+@pytest.mark.parametrize("path", [HELD_OUT_FILE, EXTRA_HELD_OUT_FILE, DEV_FILE], ids=str)
+def test_benchmark_sentences_share_no_4_gram_with_any_shipped_text(path: Path) -> None:
+    sentences = sentences_of(path)
+    assert len(sentences) >= 10 and len(set(sentences)) == len(sentences)
+    assert not set(sentences) & set(SENTENCES)
+    texts = _shipped_texts()
+    assert len(texts) > 1000
+    whole = {normalise(t) for t in texts} | {" ".join(w) for w in split_sentences(texts)}
+    shingles = set().union(*map(_shingles, texts))
+    for sentence in sentences:
+        assert len(normalise(sentence).split()) >= SHINGLE + 2, sentence
+        assert normalise(sentence) not in whole, sentence
+        assert not _shingles(sentence) & shingles, (sentence, _shingles(sentence) & shingles)
+
+
+def test_the_dev_sentences_share_no_4_gram_with_the_held_out_ones() -> None:
+    held_out = sentences_of(HELD_OUT_FILE) + sentences_of(EXTRA_HELD_OUT_FILE)
+    reported = set().union(*map(_shingles, held_out))
+    for sentence in sentences_of(DEV_FILE):
+        assert not _shingles(sentence) & reported, sentence
+
+
+def test_the_4_gram_check_catches_a_phrase_lifted_from_the_corpus() -> None:
+    texts = _shipped_texts()
+    shingles = set().union(*map(_shingles, texts))
+    lifted = next(t for t in texts if len(normalise(t).split()) >= SHINGLE + 2)
+    planted = "Yesterday at noon " + " ".join(normalise(lifted).split()[:SHINGLE])
+    assert _shingles(planted) & shingles
 
 
 def test_the_default_engine_bounds_its_word_error_rate_on_held_out_sentences(
@@ -167,6 +200,49 @@ def test_the_endpointer_finds_the_utterance_and_reports_partials(
     assert 1.0 < final.start_s < 2.0 and abs((final.end_s - final.start_s) - speech_s) < 1.0
     assert len(final.audio) >= 0.8 * speech_s * 32000
     assert word_error_rate([(sentence, final.transcript.text)]) <= IN_DOMAIN_WER_BOUND
+
+
+class _Tape(Recogniser):
+    """Records what the listener feeds it: the contract under test is the stream's, not an
+    engine's."""
+
+    engine = "tape"
+
+    def __init__(self) -> None:
+        self.heard = b""
+        self.utterances: list[bytes] = []
+
+    def start(self) -> None:
+        self.heard = b""
+
+    def feed(self, pcm: bytes) -> None:
+        self.heard += pcm
+
+    def finish(self) -> Transcript:
+        self.utterances.append(self.heard)
+        return Transcript("", 0.0, self.engine)
+
+
+def test_the_recogniser_also_hears_the_lead_in_before_the_speech_start(
+    speech: dict[str, bytes],
+) -> None:
+    sentence = SENTENCES[0]
+    rng = np.random.default_rng(0)
+    hiss = np.rint(rng.normal(0.0, 300.0, 32000)).astype("<i2").tobytes()
+    pcm = hiss + speech[sentence] + bytes(32000)
+    tape = _Tape()
+    listener = StreamListener(tape, ListenConfig())
+    events = []
+    for offset in range(0, len(pcm), 5440):
+        events += listener.feed(pcm[offset : offset + 5440])
+    events += listener.flush()
+    (final,) = [e for e in events if isinstance(e, Final)]
+    (heard,) = tape.utterances
+    lead = round(PREROLL_S * 16000) * 2
+    assert len(heard) == len(final.audio) + lead
+    begin = round((final.start_s - PREROLL_S) * 16000) * 2
+    assert heard[:lead] == pcm[begin : begin + lead]
+    assert heard[lead:] == final.audio
 
 
 def test_a_click_shorter_than_min_speech_is_not_an_utterance() -> None:
