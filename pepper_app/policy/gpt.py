@@ -796,12 +796,16 @@ class GptPolicy(Policy):
     def _ensure_learner(self) -> Any:
         if self._learner is None:
             self.own_model()
+            from pepper_app.policy.adapters import resolve_mode
             from pepper_app.policy.online import OnlineLearner
             from pepper_app.policy.ppo import PPOConfig
 
-            ref_model = copy.deepcopy(self.base_model).eval()
-            for parameter in ref_model.parameters():
-                parameter.requires_grad_(False)
+            # LoRA: the reference is the base with the user's adapter off, not a second copy.
+            ref_model = None
+            if resolve_mode("auto", parameter_count(self.base_model)) == "full":
+                ref_model = copy.deepcopy(self.base_model).eval()
+                for parameter in ref_model.parameters():
+                    parameter.requires_grad_(False)
             self._learner = OnlineLearner(
                 self.base_model,
                 ref_model,

@@ -141,7 +141,10 @@ class LMRewardModel:
                 mask[i, : len(r)] = 1
             ids_t, mask = ids_t.to(self.device), mask.to(self.device)
             hidden = self.lm(
-                input_ids=ids_t, attention_mask=mask, output_hidden_states=True
+                input_ids=ids_t,
+                attention_mask=mask,
+                output_hidden_states=True,
+                logits_to_keep=1,
             ).hidden_states[-1]
             m = mask.unsqueeze(-1).to(hidden.dtype)
             out.append(((hidden * m).sum(1) / m.sum(1)).float())
