@@ -10,7 +10,9 @@ the highest predicted reward is spoken: this user's own predicted reaction
 reward model (an injected scorer; by default the MiniLM one) until then. The
 coherence term (`pepper_app.policy.coherence`, `[policy]` weights) is added to
 that prediction for the ranking only: relevance to the utterance, congruence with
-the person's emotion, fluency under this LM. An LM whose tokenizer has a chat
+the person's emotion, fluency under this LM; for a person in distress it also
+scales the prediction down (`CoherenceTerm.reward_share`), whose preference for
+cheerful text would otherwise outvote sympathy. An LM whose tokenizer has a chat
 template is prompted in it (`pepper_app.policy.chat_format`), others in the
 corpus's plain format (`pepper_app.policy.prompting`), and a pre-trained base
 (gemma-3-270m) few-shot, after a fixed prefix of example exchanges.
@@ -719,7 +721,9 @@ class GptPolicy(Policy):
                 ctx.user_text, feeling, texts, logprobs, relevance=not late
             )
             base = scores if scores is not None else [0.0] * len(texts)
-            ranking = [b + s for b, s in zip(bonus, base, strict=True)]
+            # The reward prefers cheerful text: scaled down for a person in distress.
+            share = self.coherence.reward_share(ctx.user_text, feeling)
+            ranking = [b + share * s for b, s in zip(bonus, base, strict=True)]
             order.sort(key=lambda i: -ranking[i])
             choice = order[0]
             predicted = None if scores is None else scores[choice]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -93,3 +94,22 @@ def test_a_late_turn_keeps_only_the_congruence_part(policy: GptPolicy) -> None:
     policy.coherence_budget_s = None
     assert policy.respond(_sad("My cat is ill.")).extras["coherence_late"] == 0.0
     assert len(encoded) == 1
+
+
+def test_a_grief_line_read_as_neutral_gets_sympathy_not_the_cheer_the_reward_likes(
+    policy: GptPolicy,
+) -> None:
+    cheer, comfort = "How wonderful, what a day!", "That's so sad."
+    policy.sample = lambda prompt_ids, n: [cheer, comfort]  # type: ignore[method-assign]
+    policy.scorer = lambda texts: [0.95 if t == cheer else -0.85 for t in texts]
+    neutral = tuple(1.0 if e == "neutral" else 0.0 for e in EMOTIONS)
+    affect = FusedAffect(fused=Affect(neutral, 0.0, 0.0, 0.6, "text"))
+    ctx = PolicyContext(
+        user_id="u", topic="family", user_text="My grandfather passed away.", affect=affect
+    )
+    policy.coherence = CoherenceTerm(relevance_weight=0.0, congruence_weight=3.0)
+    response = policy.respond(ctx)
+    assert response.text == comfort
+    assert response.predicted_reward == pytest.approx(-0.85)
+    # a line without a sadness word, read as neutral: the reward's cheer stands
+    assert policy.respond(replace(ctx, user_text="We went to the park.")).text == cheer

@@ -148,9 +148,9 @@ def test_coherence_term_prefers_the_relevant_congruent_fluent_candidate() -> Non
     assert int(np.argmax(bonus)) == 0
     assert bonus[1] == pytest.approx(-1.0)  # irrelevant and sympathy to joy
     assert bonus[2] == pytest.approx(0.0)
-    # the penalty is the expected one under the person's emotion distribution
+    # expected under the person's emotion distribution: sympathy fits anger, not joy
     unsure = term.bonus("snow", _probs(joy=0.25, anger=0.75), candidates)
-    assert unsure[1] == pytest.approx(-0.25)
+    assert unsure[1] == pytest.approx(0.75 - 0.25)
     assert term.bonus("snow", None, candidates)[1] == pytest.approx(-1.0)  # neutral: sympathy
     fluent = CoherenceTerm(
         relevance_weight=0.0, congruence_weight=0.0, fluency_weight=2.0, encode=encode
