@@ -1,35 +1,50 @@
 """Speech-to-text on synthetic speech: word error rate, latency, real-time factor, affect cost.
 
-    python benchmarks/bench_stt.py [--seed 0] [--snr-db 10] [--whisper DIR] [--vosk DIR]
+    python benchmarks/bench_stt.py [--seed 0] [--snr-db 10] [--voices bench,persona]
+        [--engines whisper,pocketsphinx,pocketsphinx-domain] [--emulator / --no-emulator]
+        [--whisper DIR] [--vosk DIR]
 
-Sentences are held out of every text the project ships (the domain LM's text
-included): tests/pepper_app/speech/held_out_sentences.txt plus `EXTRA` below,
-rendered by espeak-ng (`-v en-us -s 150`) with 0.5 s of silence around each, clean
-and with seeded white noise at `--snr-db` below the speech's mean power. Each is
+Sentences are held out of every text the project ships (the domain LM's text, the
+dialogue corpus, the utterance bank, the clear lines: `test_speech` checks that
+none shares a 4-gram with them): tests/pepper_app/speech/held_out_sentences.txt
+and extra_held_out_sentences.txt. (dev_sentences.txt is for tuning the listening
+path and is never reported here.) Each is rendered by espeak-ng in each voice:
+"bench" (`-v en-us -s 150`) and the five persona voices the simulator speaks in
+(`synth.voice_for(persona, 0)`), with 0.5 s of silence around it, clean and with
+seeded white noise at `--snr-db` below the speech's mean power. Each clip is
 streamed through the app's own listening path (`StreamListener`: pocketsphinx's
 endpointer, then the engine) in 170 ms chunks, as the robot's frames arrive.
-Conditions, side by side in one run:
+Engines, side by side in one run:
 
-- pocketsphinx, general: the en-us language model the wheel ships;
-- pocketsphinx, domain: the model `pepper-app listen build-lm` builds from the
+- pocketsphinx: the en-us language model the wheel ships;
+- pocketsphinx-domain: the model `pepper-app listen build-lm` builds from the
   project's text (which never saw these sentences);
 - whisper: faster-whisper on the wheel's tiny.en (the default engine), or on
   `--whisper DIR`; vosk on `--vosk DIR` when given.
 
-Per condition and noise: WER, end of speech -> transcript latency p50/p95 (the
-audio the endpointer needs after the speech ends, plus the decoder's finish), the
-finish alone (p95), decoding real-time factor (wall time of feeding and
-finishing / audio time), and the affect cost of recognition errors: the text
-model's valence on the transcript against on the true sentence (mean absolute
-difference) and how often its emotion agrees. Synthetic speech is not a person in
-a noisy room: these figures bound what the pipeline does, not what a user will
-see. Last line: one-line JSON.
+The "emulator" rows go end to end: the NAOqi emulator's simulated person says
+each sentence (bench voice) into its microphone over its room noise (none, then
+`--snr-db`), the frames cross libqi to `NaoqiRobot`'s hearing thread, and each
+sentence's text is every `Heard` that arrives before the next one starts, as
+`tests/hardware/naoqi/test_hearing_noise.py` does. The emulator sends frames
+three times faster than real time, so its rows carry WER only.
+
+Per row: WER, end of speech -> transcript latency p50/p95 (the audio the
+endpointer needs after the speech ends, plus the decoder's finish), the finish
+alone (p95), decoding real-time factor (wall time of feeding and finishing /
+audio time), and the affect cost of recognition errors: the text model's valence
+on the transcript against on the true sentence (mean absolute difference) and
+how often its emotion agrees. The machine's load average is printed before and
+after (timings on a shared machine are not a quiet machine's). Synthetic speech
+is not a person in a noisy room: these figures bound what the pipeline does, not
+what a user will see. Last line: one-line JSON.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import tempfile
 import time
@@ -48,20 +63,18 @@ from pepper_app.speech.stream import Final, StreamListener
 from pepper_app.speech.types import Recogniser
 from pepper_app.speech.wer import normalise, word_error_rate
 
-HELD_OUT = Path(__file__).parents[1] / "tests/pepper_app/speech/held_out_sentences.txt"
-EXTRA = (
-    "My sister called me from the airport this afternoon.",
-    "Do you know a good place to get coffee around here?",
-    "I left my umbrella on the bus again.",
-    "The kids built a snowman in the garden yesterday.",
-    "We are thinking about painting the kitchen yellow.",
-    "He fixed the broken chair with some glue and tape.",
-    "It took me an hour to find a parking space.",
-    "Our neighbours have a very noisy dog.",
-    "Can you remind me to call the dentist tomorrow?",
-    "She reads the newspaper every morning with her tea.",
-)
+SPEECH_DIR = Path(__file__).parents[1] / "tests/pepper_app/speech"
+HELD_OUT = (SPEECH_DIR / "held_out_sentences.txt", SPEECH_DIR / "extra_held_out_sentences.txt")
 VOICE = synth.Voice("en-us", rate_wpm=150, pitch=50)
+VOICES: dict[str, synth.Voice] = {
+    "bench": VOICE,
+    **{persona: synth.voice_for(persona, 0.0) for persona in synth.PERSONA_VOICES},
+}
+ENGINES = ("whisper", "pocketsphinx", "pocketsphinx-domain")
+EMULATOR_SPEED = 3.0
+EMULATOR_WAIT_S = 15.0
+EMULATOR_QUIET_S = 1.5
+"""Wall seconds without a Heard or partial after which a sentence counts as fully heard."""
 
 CHUNK = 5440  # 170 ms of 16 kHz int16, the robot's buffer
 PAD = bytes(16000)  # 0.5 s of silence
@@ -123,15 +136,110 @@ def affect_cost(truths: list[str], hyps: list[str], model: Any) -> tuple[float, 
     return mae, agree
 
 
+def run_emulator(listen: ListenConfig, sentences: list[str], snr_db: float | None) -> list[str]:
+    """What `NaoqiRobot` heard of each sentence through libqi and the emulator at `snr_db`."""
+    from hardware.naoqi.config import NaoqiConfig
+    from hardware.naoqi.robot import NaoqiRobot
+    from hardware.naoqi_emulator.emulator import NaoqiEmulator
+    from pepper_app.core.clock import WallClock
+    from pepper_app.core.events import Heard, HeardPartial
+
+    hyps: list[str] = []
+    with NaoqiEmulator(speed=EMULATOR_SPEED, room_noise_snr_db=snr_db, noise_seed=0) as emulator:
+        config = NaoqiConfig(url=emulator.url, min_confidence=0.0, perception_hz=10.0)
+        robot = NaoqiRobot(config, WallClock(), listen=listen)
+        robot.connect()
+        try:
+            emulator.person_arrives(1)
+            robot.listen(None)
+            microphone = emulator.microphone
+            for sentence in sentences:
+                emulator.person_says(sentence, person_id=1, voice=VOICE)
+                heard: list[str] = []
+                now = time.monotonic()
+                deadline, last_event = now + EMULATOR_WAIT_S, now
+                while time.monotonic() < deadline:
+                    events = robot.poll_events()
+                    if any(isinstance(e, Heard | HeardPartial) for e in events):
+                        last_event = time.monotonic()
+                    heard += [e.text for e in events if isinstance(e, Heard)]
+                    quiet = time.monotonic() - last_event >= EMULATOR_QUIET_S
+                    if heard and quiet and not microphone.busy():
+                        break
+                    time.sleep(0.02)
+                hyps.append(" ".join(heard))
+            robot.stop_listening()
+        finally:
+            robot.disconnect()
+    return hyps
+
+
+def _row(truths: list[str], out: dict[str, Any], model: Any) -> dict[str, float | None]:
+    wer = word_error_rate(list(zip(truths, out["hyps"], strict=True)))
+    mae, agree = affect_cost(truths, out["hyps"], model)
+
+    def ms(values: list[float], q: float) -> float | None:
+        value = _percentile(values, q)
+        return None if value is None else round(1000 * value, 1)
+
+    return {
+        "wer": round(wer, 4),
+        "latency_p50_ms": ms(out["latencies"], 50),
+        "latency_p95_ms": ms(out["latencies"], 95),
+        "finish_p95_ms": ms(out["decodes"], 95),
+        "rtf": None if out["rtf"] is None else round(out["rtf"], 4),
+        "valence_mae": round(mae, 4),
+        "emotion_agreement": round(agree, 4),
+    }
+
+
+def _print_row(name: str, r: dict[str, float | None]) -> None:
+    print(
+        f"{name:40} {r['wer']:6.3f} {r['latency_p50_ms']!s:>8} {r['latency_p95_ms']!s:>8} "
+        f"{r['rtf']!s:>7} {r['finish_p95_ms']!s:>8} {r['valence_mae']:7.3f} "
+        f"{r['emotion_agreement']:9.3f}",
+        flush=True,
+    )
+
+
+def _load() -> list[float]:
+    return [round(x, 2) for x in os.getloadavg()]
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seed", type=int, default=0, help="the noise's seed")
-    parser.add_argument("--snr-db", type=float, default=10.0, help="the noisy row's SNR")
+    parser.add_argument("--snr-db", type=float, default=10.0, help="the noisy rows' SNR")
+    parser.add_argument(
+        "--voices",
+        default=",".join(VOICES),
+        help="comma-separated voices (bench and the personas; default: all)",
+    )
+    parser.add_argument(
+        "--engines", default=",".join(ENGINES), help="comma-separated engines (default: all)"
+    )
+    parser.add_argument(
+        "--emulator",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="the end-to-end rows through libqi and the NAOqi emulator",
+    )
     parser.add_argument(
         "--whisper", type=Path, metavar="DIR", help="Whisper directory (default: tiny.en)"
     )
     parser.add_argument("--vosk", type=Path, metavar="DIR", help="local Vosk model")
     args = parser.parse_args()
+    voices = [v for v in args.voices.split(",") if v]
+    engines = [e for e in args.engines.split(",") if e] + (["vosk"] if args.vosk else [])
+    unknown = [v for v in voices if v not in VOICES] + [
+        e for e in engines if e not in (*ENGINES, "vosk")
+    ]
+    if unknown or not voices or not engines:
+        sys.stderr.write(
+            f"bench_stt: unknown or no voices/engines {unknown}: voices are "
+            f"{', '.join(VOICES)}; engines {', '.join(ENGINES)}\n"
+        )
+        return 2
     if not synth.available():
         sys.stderr.write("bench_stt: espeak-ng is not installed (apt-get install espeak-ng)\n")
         return 3
@@ -139,16 +247,29 @@ def main() -> int:
     import torch
 
     torch.set_num_threads(1)
-    lines = HELD_OUT.read_text(encoding="utf-8").splitlines()
-    chosen = [line.strip() for line in lines if line.strip()] + list(EXTRA)
-    t0 = time.perf_counter()
-    speech = [synth.render(s, VOICE) for s in chosen]
-    rng = np.random.default_rng(args.seed)
-    noises = {"clean": [PAD + pcm + PAD for pcm in speech]}
-    noises[f"{args.snr_db:g} dB"] = [
-        _noisy(PAD + pcm + PAD, pcm, args.snr_db, rng) for pcm in speech
+    chosen = [
+        line.strip()
+        for path in HELD_OUT
+        for line in path.read_text(encoding="utf-8").splitlines()
+        if line.strip()
     ]
-    print(f"rendered {len(chosen)} held-out sentences in {time.perf_counter() - t0:.1f} s")
+    load_before = _load()
+    print(f"load average (1, 5, 15 min) before: {load_before} on {os.cpu_count()} CPUs")
+    t0 = time.perf_counter()
+    rng = np.random.default_rng(args.seed)
+    clips: dict[str, list[bytes]] = {}
+    speech_s = 0.0
+    for voice in voices:
+        speech = [synth.render(s, VOICES[voice]) for s in chosen]
+        speech_s = max([speech_s, *(len(pcm) / 32000 for pcm in speech)])
+        clips[f"{voice} clean"] = [PAD + pcm + PAD for pcm in speech]
+        clips[f"{voice} {args.snr_db:g} dB"] = [
+            _noisy(PAD + pcm + PAD, pcm, args.snr_db, rng) for pcm in speech
+        ]
+    print(
+        f"rendered {len(chosen)} held-out sentences in {len(voices)} voices "
+        f"in {time.perf_counter() - t0:.1f} s"
+    )
 
     listen = ListenConfig()
     with tempfile.TemporaryDirectory() as tmp:
@@ -156,62 +277,54 @@ def main() -> int:
         texts = domain_texts()
         assert not set(chosen) & set(texts), "a benchmark sentence is in the domain text"
         build_lm(texts, domain_dir)
-        ps = replace(listen, engine="pocketsphinx")
-        conditions: list[tuple[str, Recogniser | None]] = [
-            ("pocketsphinx general", build_recogniser(replace(ps, domain_lm=False))),
-            (
-                "pocketsphinx domain",
-                build_recogniser(replace(ps, lm_dir=domain_dir, domain_lm=True)),
+        configs = {
+            "whisper": replace(listen, engine="whisper", model=args.whisper),
+            "pocketsphinx": replace(listen, engine="pocketsphinx", domain_lm=False),
+            "pocketsphinx-domain": replace(
+                listen, engine="pocketsphinx", lm_dir=domain_dir, domain_lm=True
             ),
-            ("whisper", build_recogniser(replace(listen, engine="whisper", model=args.whisper))),
-        ]
-        if args.vosk is not None:
-            conditions.append(
-                ("vosk", build_recogniser(replace(listen, engine="vosk", model=args.vosk)))
-            )
+            "vosk": replace(listen, engine="vosk", model=args.vosk),
+        }
         from pepper_app.affect.text import TextAffectModel
 
         model = TextAffectModel.load_default()
-        results: dict[str, dict[str, Any]] = {}
+        results: dict[str, dict[str, float | None]] = {}
         print(
-            f"{'condition':30} {'WER':>6} {'lat p50':>8} {'lat p95':>8} {'RTF':>6} "
+            f"{'engine voice noise':40} {'WER':>6} {'lat p50':>8} {'lat p95':>8} {'RTF':>7} "
             f"{'finish95':>8} {'dV MAE':>7} {'emo agree':>9}"
         )
-        for base, recogniser in conditions:
+        for engine in engines:
+            recogniser = build_recogniser(configs[engine])
             assert recogniser is not None
-            for noise, clips in noises.items():
-                name = f"{base} {noise}"
-                out = run_condition(recogniser, listen, clips)
-                wer = word_error_rate(list(zip(chosen, out["hyps"], strict=True)))
-                mae, agree = affect_cost(chosen, out["hyps"], model)
-                p50, p95 = _percentile(out["latencies"], 50), _percentile(out["latencies"], 95)
-                finish95 = _percentile(out["decodes"], 95)
-                results[name] = {
-                    "wer": round(wer, 4),
-                    "latency_p50_ms": None if p50 is None else round(1000 * p50, 1),
-                    "latency_p95_ms": None if p95 is None else round(1000 * p95, 1),
-                    "finish_p95_ms": None if finish95 is None else round(1000 * finish95, 1),
-                    "rtf": round(out["rtf"], 4),
-                    "valence_mae": round(mae, 4),
-                    "emotion_agreement": round(agree, 4),
-                }
-                r = results[name]
-                print(
-                    f"{name:30} {wer:6.3f} {r['latency_p50_ms']!s:>8} "
-                    f"{r['latency_p95_ms']!s:>8} {out['rtf']:6.3f} {r['finish_p95_ms']!s:>8} "
-                    f"{mae:7.3f} {agree:9.3f}",
-                    flush=True,
-                )
-    longest = max(len(pcm) for pcm in speech) / 32000
+            for condition, audio in clips.items():
+                name = f"{engine} {condition}"
+                results[name] = _row(chosen, run_condition(recogniser, listen, audio), model)
+                _print_row(name, results[name])
+            if args.emulator:
+                for noise, snr in (("clean", None), (f"{args.snr_db:g} dB", args.snr_db)):
+                    name = f"{engine} emulator {noise}"
+                    hyps = run_emulator(configs[engine], chosen, snr)
+                    out = {"hyps": hyps, "latencies": [], "decodes": [], "rtf": None}
+                    results[name] = _row(chosen, out, model)
+                    _print_row(name, results[name])
+    load_after = _load()
+    print(f"load average (1, 5, 15 min) after: {load_after}")
     summary = {
         "sentences": len(chosen),
-        "longest_s": round(longest, 2),
+        "longest_s": round(speech_s, 2),
         "seed": args.seed,
         "snr_db": args.snr_db,
-        "voice": f"{VOICE.name} -s {VOICE.rate_wpm}",
+        "voices": {
+            v: f"{VOICES[v].name} -s {VOICES[v].rate_wpm} -p {VOICES[v].pitch}" for v in voices
+        },
         "endpointer_window_s": listen.vad_window_s,
+        "vad_mode": listen.vad_mode,
+        "whisper_beam": listen.beam_size,
         "default_engine": listen.engine,
-        "conditions": results,
+        "cpus": os.cpu_count(),
+        "load_before": load_before,
+        "load_after": load_after,
+        "rows": results,
     }
     print(json.dumps(summary, sort_keys=True))
     return 0
