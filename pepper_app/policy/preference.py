@@ -83,8 +83,9 @@ class PreferenceModel:
         return self.n >= self.min_samples
 
     def features(self, texts: Sequence[str]) -> np.ndarray:
-        """(n, dim) float64: EMBED_SCALE * each text's sentence embedding, as the embedder
-        gives it (the text model's is L2-normalised).
+        """(n, dim) float64: EMBED_SCALE * each text's sentence embedding, as embedded.
+
+        The embedder's vectors are taken as given (the text model's are L2-normalised).
 
         A function of the embedding alone: two texts the embedder maps to the
         same vector get the same features, whatever their length or punctuation.
