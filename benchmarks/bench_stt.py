@@ -64,7 +64,17 @@ from pepper_app.speech.types import Recogniser
 from pepper_app.speech.wer import normalise, word_error_rate
 
 SPEECH_DIR = Path(__file__).parents[1] / "tests/pepper_app/speech"
-HELD_OUT = (SPEECH_DIR / "held_out_sentences.txt", SPEECH_DIR / "extra_held_out_sentences.txt")
+HELD_OUT = SPEECH_DIR / "held_out_sentences.txt"
+EXTRA_FILE = SPEECH_DIR / "extra_held_out_sentences.txt"
+
+
+def _sentences(path: Path) -> tuple[str, ...]:
+    return tuple(
+        line.strip() for line in path.read_text(encoding="utf-8").splitlines() if line.strip()
+    )
+
+
+EXTRA = _sentences(EXTRA_FILE)
 VOICE = synth.Voice("en-us", rate_wpm=150, pitch=50)
 VOICES: dict[str, synth.Voice] = {
     "bench": VOICE,
@@ -247,12 +257,7 @@ def main() -> int:
     import torch
 
     torch.set_num_threads(1)
-    chosen = [
-        line.strip()
-        for path in HELD_OUT
-        for line in path.read_text(encoding="utf-8").splitlines()
-        if line.strip()
-    ]
+    chosen = [*_sentences(HELD_OUT), *EXTRA]
     load_before = _load()
     print(f"load average (1, 5, 15 min) before: {load_before} on {os.cpu_count()} CPUs")
     t0 = time.perf_counter()
