@@ -608,7 +608,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--data", type=Path, default=None, help="the directory holding dailydialog/ and meld/"
     )
-    parser.add_argument("--candidates", type=int, default=4)
+    parser.add_argument(
+        "--candidates",
+        type=int,
+        default=PolicyConfig().candidates,
+        help="candidates per GPT turn (default: [policy] candidates, as live)",
+    )
     parser.add_argument(
         "--lm",
         action="append",

@@ -48,6 +48,7 @@ import os
 import sys
 import tempfile
 import time
+import zlib
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -223,7 +224,8 @@ def main() -> int:
     parser.add_argument(
         "--voices",
         default=",".join(VOICES),
-        help="comma-separated voices (bench and the personas; default: all)",
+        help="comma-separated voices: bench, the personas' names, or 'persona' for all five "
+        "(default: all)",
     )
     parser.add_argument(
         "--engines", default=",".join(ENGINES), help="comma-separated engines (default: all)"
@@ -239,7 +241,8 @@ def main() -> int:
     )
     parser.add_argument("--vosk", type=Path, metavar="DIR", help="local Vosk model")
     args = parser.parse_args()
-    voices = [v for v in args.voices.split(",") if v]
+    personas = [v for v in VOICES if v != "bench"]
+    voices = [p for v in args.voices.split(",") if v for p in (personas if v == "persona" else [v])]
     engines = [e for e in args.engines.split(",") if e] + (["vosk"] if args.vosk else [])
     unknown = [v for v in voices if v not in VOICES] + [
         e for e in engines if e not in (*ENGINES, "vosk")
@@ -247,7 +250,7 @@ def main() -> int:
     if unknown or not voices or not engines:
         sys.stderr.write(
             f"bench_stt: unknown or no voices/engines {unknown}: voices are "
-            f"{', '.join(VOICES)}; engines {', '.join(ENGINES)}\n"
+            f"{', '.join(VOICES)} ('persona': all five); engines {', '.join(ENGINES)}\n"
         )
         return 2
     if not synth.available():
@@ -261,10 +264,11 @@ def main() -> int:
     load_before = _load()
     print(f"load average (1, 5, 15 min) before: {load_before} on {os.cpu_count()} CPUs")
     t0 = time.perf_counter()
-    rng = np.random.default_rng(args.seed)
     clips: dict[str, list[bytes]] = {}
     speech_s = 0.0
     for voice in voices:
+        # Each voice draws its own noise, so a row does not depend on which others run.
+        rng = np.random.default_rng([args.seed, zlib.crc32(voice.encode())])
         speech = [synth.render(s, VOICES[voice]) for s in chosen]
         speech_s = max([speech_s, *(len(pcm) / 32000 for pcm in speech)])
         clips[f"{voice} clean"] = [PAD + pcm + PAD for pcm in speech]
