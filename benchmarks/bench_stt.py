@@ -7,8 +7,9 @@
 Sentences are held out of every text the project ships (the domain LM's text, the
 dialogue corpus, the utterance bank, the clear lines: `test_speech` checks that
 none shares a 4-gram with them): tests/pepper_app/speech/held_out_sentences.txt
-and extra_held_out_sentences.txt. (dev_sentences.txt is for tuning the listening
-path and is never reported here.) Each is rendered by espeak-ng in each voice:
+and extra_held_out_sentences.txt. `--dev` runs the 20 sentences of
+dev_sentences.txt instead, for tuning the listening path: their rows say "dev" and
+are never the figures to report. Each is rendered by espeak-ng in each voice:
 "bench" (`-v en-us -s 150`) and the five persona voices the simulator speaks in
 (`synth.voice_for(persona, 0)`), with 0.5 s of silence around it, clean and with
 seeded white noise at `--snr-db` below the speech's mean power. Each clip is
@@ -66,6 +67,7 @@ from pepper_app.speech.wer import normalise, word_error_rate
 
 SPEECH_DIR = Path(__file__).parents[1] / "tests/pepper_app/speech"
 HELD_OUT = SPEECH_DIR / "held_out_sentences.txt"
+DEV = SPEECH_DIR / "dev_sentences.txt"
 EXTRA_FILE = SPEECH_DIR / "extra_held_out_sentences.txt"
 
 
@@ -240,6 +242,12 @@ def main() -> int:
         "--whisper", type=Path, metavar="DIR", help="Whisper directory (default: tiny.en)"
     )
     parser.add_argument("--vosk", type=Path, metavar="DIR", help="local Vosk model")
+    parser.add_argument(
+        "--beam-size", type=int, default=None, help="Whisper's beam (default: [listen] beam_size)"
+    )
+    parser.add_argument(
+        "--dev", action="store_true", help="the dev sentences (for tuning) instead of the held-out"
+    )
     args = parser.parse_args()
     personas = [v for v in VOICES if v != "bench"]
     voices = [p for v in args.voices.split(",") if v for p in (personas if v == "persona" else [v])]
@@ -260,7 +268,8 @@ def main() -> int:
     import torch
 
     torch.set_num_threads(1)
-    chosen = [*_sentences(HELD_OUT), *EXTRA]
+    chosen = list(_sentences(DEV)) if args.dev else [*_sentences(HELD_OUT), *EXTRA]
+    kind = "dev (tuning)" if args.dev else "held-out"
     load_before = _load()
     print(f"load average (1, 5, 15 min) before: {load_before} on {os.cpu_count()} CPUs")
     t0 = time.perf_counter()
@@ -276,11 +285,13 @@ def main() -> int:
             _noisy(PAD + pcm + PAD, pcm, args.snr_db, rng) for pcm in speech
         ]
     print(
-        f"rendered {len(chosen)} held-out sentences in {len(voices)} voices "
+        f"rendered {len(chosen)} {kind} sentences in {len(voices)} voices "
         f"in {time.perf_counter() - t0:.1f} s"
     )
 
     listen = ListenConfig()
+    if args.beam_size is not None:
+        listen = replace(listen, beam_size=args.beam_size)
     with tempfile.TemporaryDirectory() as tmp:
         domain_dir = Path(tmp) / "domain"
         texts = domain_texts()
@@ -320,6 +331,7 @@ def main() -> int:
     print(f"load average (1, 5, 15 min) after: {load_after}")
     summary = {
         "sentences": len(chosen),
+        "sentence_set": kind,
         "longest_s": round(speech_s, 2),
         "seed": args.seed,
         "snr_db": args.snr_db,
