@@ -83,8 +83,9 @@ class RemoteAudio:
         """Call `name.processRemote` with 170 ms int16 buffers until unsubscribed.
 
         Raises:
-            RuntimeError: no client preferences for `name`, or `name` is already
-                subscribed (a stale subscription included), as the call's error.
+            RuntimeError: no client preferences for `name`, `name` is already
+                subscribed (a stale subscription included), or the session is
+                closing (`kill` under way), as the call's error.
         """
         with self.core.lock:
             self.core.require(
@@ -93,8 +94,11 @@ class RemoteAudio:
             self.core.require(
                 name not in self._streams, f"ALAudioDevice::subscribe: {name} is already subscribed"
             )
-            stop = self._streams[name] = threading.Event()
             session = self.core.session
+            # A subscribe that lands while the robot is being killed has no session to
+            # reach the client through: it fails, as the call to a dying NAOqi would.
+            self.core.require(session is not None, "ALAudioDevice::subscribe: NAOqi is stopping")
+            stop = self._streams[name] = threading.Event()
             rate, _channels = self.core.audio_prefs[name]
         threading.Thread(
             target=self._stream_audio, args=(session, name, rate, stop), daemon=True

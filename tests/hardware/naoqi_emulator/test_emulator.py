@@ -208,6 +208,20 @@ def test_a_kill_ends_every_audio_subscription(emulator: NaoqiEmulator) -> None:
     emulator.stop_audio("Client")
 
 
+def test_a_subscribe_that_lands_after_a_kill_fails_and_streams_nothing(
+    emulator: NaoqiEmulator,
+) -> None:
+    """A subscribe in flight when NAOqi dies: the call fails; no thread reaches a closed session."""
+    emulator.audio_prefs["Client"] = (16000, 3)
+    emulator.kill()
+    with pytest.raises(RuntimeError, match="NAOqi is stopping"):
+        emulator.start_audio("Client")
+    assert not emulator.audio_clients()
+    emulator.restart()
+    emulator.start_audio("Client")  # the failed call left no stale subscription
+    emulator.stop_audio("Client")
+
+
 def test_slow_delays_every_call_until_set_back_to_zero(
     emulator: NaoqiEmulator, client: Any
 ) -> None:
