@@ -11,8 +11,9 @@
              directory (required); pocketsphinx: an optional acoustic model
              directory instead of the wheel's
     cpu_threads  whisper's CPU threads
-    beam_size    whisper's beam (1: greedy); wider hears noisy speech better, at
-             some decoding time per utterance
+    beam_size    whisper's beam (default 5; 1: greedy); wider hears noisy speech
+             better, at some decoding time per utterance (CHANGELOG.md has the
+             dev-set comparison it was chosen by)
     lm_dir   a domain language model built by `pepper-app listen build-lm`; used
              by pocketsphinx when `domain_lm` is true and the directory holds one.
              Off by default: on everyday sentences it was not built from, it makes
@@ -64,7 +65,7 @@ class ListenConfig:
     engine: Engine = DEFAULT_ENGINE
     model: Path | None = None
     cpu_threads: int = 2
-    beam_size: int = 1
+    beam_size: int = 5
     lm_dir: Path = DEFAULT_LM_DIR
     domain_lm: bool = False
     language: str = "en"
