@@ -11,7 +11,7 @@
              directory (required); pocketsphinx: an optional acoustic model
              directory instead of the wheel's
     cpu_threads  whisper's CPU threads
-    beam_size    whisper's beam (default 3; 1: greedy); wider hears noisy speech
+    beam_size    whisper's beam (default 5; 1: greedy); wider hears noisy speech
              better, at some decoding time per utterance (CHANGELOG.md has the
              dev-set comparison it was chosen by)
     lm_dir   a domain language model built by `pepper-app listen build-lm`; used
@@ -65,7 +65,7 @@ class ListenConfig:
     engine: Engine = DEFAULT_ENGINE
     model: Path | None = None
     cpu_threads: int = 2
-    beam_size: int = 3
+    beam_size: int = 5
     lm_dir: Path = DEFAULT_LM_DIR
     domain_lm: bool = False
     language: str = "en"

@@ -105,7 +105,7 @@ class FasterWhisperRecogniser(Recogniser):
         *,
         cpu_threads: int = 2,
         compute_type: str = "int8",
-        beam_size: int = 3,
+        beam_size: int = 5,
     ) -> None:
         try:
             from faster_whisper import WhisperModel
