@@ -56,6 +56,7 @@ from typing import Any
 
 import numpy as np
 
+from pepper_app.core.errors import ConfigError
 from pepper_app.session.listening import domain_texts
 from pepper_app.speech import synth
 from pepper_app.speech.config import ListenConfig
@@ -261,6 +262,14 @@ def main() -> int:
             f"{', '.join(VOICES)} ('persona': all five); engines {', '.join(ENGINES)}\n"
         )
         return 2
+    listen = ListenConfig()
+    if args.beam_size is not None:
+        listen = replace(listen, beam_size=args.beam_size)
+        try:
+            listen.validate()
+        except ConfigError as exc:
+            sys.stderr.write(f"bench_stt: --beam-size: {exc}\n")
+            return 2
     if not synth.available():
         sys.stderr.write("bench_stt: espeak-ng is not installed (apt-get install espeak-ng)\n")
         return 3
@@ -289,9 +298,6 @@ def main() -> int:
         f"in {time.perf_counter() - t0:.1f} s"
     )
 
-    listen = ListenConfig()
-    if args.beam_size is not None:
-        listen = replace(listen, beam_size=args.beam_size)
     with tempfile.TemporaryDirectory() as tmp:
         domain_dir = Path(tmp) / "domain"
         texts = domain_texts()

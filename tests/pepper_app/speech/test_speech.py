@@ -394,6 +394,9 @@ def test_whisper_tiny_en_is_the_default_and_hears_held_out_sentences(
     pairs = [(s, t.text) for s, t in zip(held_out_speech, transcripts, strict=True)]
     assert word_error_rate(pairs) <= WHISPER_HELD_OUT_WER_BOUND, pairs
     assert all(t.engine == "whisper" and 0.0 < t.confidence <= 1.0 for t in transcripts)
+    # Confidence is the mean per-token probability, not the beam's summed log-probability
+    # (which would put a clean ten-word sentence near 0.05).
+    assert float(np.mean([t.confidence for t in transcripts])) >= 0.6, transcripts
     rng = np.random.default_rng(0)
     noisy = [bury_in_noise(pcm, WHISPER_NOISY_SNR_DB, rng) for pcm in held_out_speech.values()]
     noisy_pairs = [
