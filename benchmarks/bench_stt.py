@@ -30,10 +30,11 @@ sentence's text is every `Heard` that arrives before the next one starts, as
 `tests/hardware/naoqi/test_hearing_noise.py` does. The emulator sends frames
 three times faster than real time, so its rows carry WER only.
 
-Per row: WER, end of speech -> transcript latency p50/p95 (the audio the
-endpointer needs after the speech ends, plus the decoder's finish), the finish
-alone (p95), decoding real-time factor (wall time of feeding and finishing /
-audio time), and the affect cost of recognition errors: the text model's valence
+Per row: WER, end of speech -> transcript latency p50/p95 (with the chunks
+arriving at real-time pace: `run_condition`), the decode that gave the
+transcript alone (p95), early decodes and how many of them stood (in the
+JSON), decoding real-time factor (wall time of feeding and finishing / audio
+time), and the affect cost of recognition errors: the text model's valence
 on the transcript against on the true sentence (mean absolute difference) and
 how often its emotion agrees. The machine's load average is printed before and
 after (timings on a shared machine are not a quiet machine's). Synthetic speech
@@ -101,6 +102,18 @@ def _percentile(values: list[float], q: float) -> float | None:
 def run_condition(
     recogniser: Recogniser, listen: ListenConfig, clips: list[bytes]
 ) -> dict[str, Any]:
+    """Stream each clip through the listening path; words, latencies and real-time factor.
+
+    Latency is measured as the robot lives it: the clip's 170 ms chunks arrive at
+    real-time pace (chunk i at its last sample's audio time), the listener takes
+    each one once it has arrived and has finished the one before, and a `Final`
+    is ready when the `feed` call that returned it returns. Its latency is that
+    moment minus the audio time of the endpointer's end of speech. The arrival
+    schedule is simulated (the clip is not played out in real time), the
+    processing times are measured, so whatever the listener does while the
+    person speaks (partials) and after they stop (endpointing, decoding) counts,
+    and the benchmark still runs faster than real time.
+    """
     listener = StreamListener(recogniser, listen)
     hypotheses: list[str] = []
     latencies: list[float] = []
@@ -110,18 +123,30 @@ def run_condition(
     for pcm in clips:
         listener.reset()
         finals: list[Final] = []
-        began = time.perf_counter()
+        free_at = 0.0
         for offset in range(0, len(pcm), CHUNK):
-            finals += [
-                e for e in listener.feed(pcm[offset : offset + CHUNK]) if isinstance(e, Final)
-            ]
-        finals += [e for e in listener.flush() if isinstance(e, Final)]
-        busy += time.perf_counter() - began
+            chunk = pcm[offset : offset + CHUNK]
+            began = time.perf_counter()
+            events = listener.feed(chunk)
+            if offset + CHUNK >= len(pcm):
+                events += listener.flush()
+            took = time.perf_counter() - began
+            busy += took
+            free_at = max(free_at, (offset + len(chunk)) / 32000) + took
+            for event in events:
+                if isinstance(event, Final):
+                    finals.append(event)
+                    latencies.append(free_at - event.end_s)
         audio += len(pcm) / 32000
         hypotheses.append(" ".join(f.transcript.text for f in finals))
-        latencies += [f.endpoint_delay_s + f.decode_s for f in finals]
         decodes += [f.decode_s for f in finals]
-    return {"hyps": hypotheses, "latencies": latencies, "decodes": decodes, "rtf": busy / audio}
+    return {
+        "hyps": hypotheses,
+        "latencies": latencies,
+        "decodes": decodes,
+        "rtf": busy / audio,
+        "early": (listener.early_decodes, listener.early_used),
+    }
 
 
 def _noisy(clip: bytes, speech: bytes, snr_db: float, rng: np.random.Generator) -> bytes:
@@ -202,6 +227,8 @@ def _row(truths: list[str], out: dict[str, Any], model: Any) -> dict[str, float 
         "latency_p95_ms": ms(out["latencies"], 95),
         "finish_p95_ms": ms(out["decodes"], 95),
         "rtf": None if out["rtf"] is None else round(out["rtf"], 4),
+        "early_decodes": out["early"][0],
+        "early_used": out["early"][1],
         "valence_mae": round(mae, 4),
         "emotion_agreement": round(agree, 4),
     }
@@ -247,6 +274,13 @@ def main() -> int:
         "--beam-size", type=int, default=None, help="Whisper's beam (default: [listen] beam_size)"
     )
     parser.add_argument(
+        "--early-decode-s",
+        type=float,
+        default=None,
+        help="Whisper's early decode after this much pause (default: [listen] early_decode_s; "
+        "0: off)",
+    )
+    parser.add_argument(
         "--dev", action="store_true", help="the dev sentences (for tuning) instead of the held-out"
     )
     args = parser.parse_args()
@@ -263,12 +297,15 @@ def main() -> int:
         )
         return 2
     listen = ListenConfig()
-    if args.beam_size is not None:
-        listen = replace(listen, beam_size=args.beam_size)
+    for option, field in (("--beam-size", "beam_size"), ("--early-decode-s", "early_decode_s")):
+        value = getattr(args, field)
+        if value is None:
+            continue
+        listen = replace(listen, **{field: value})
         try:
             listen.validate()
         except ConfigError as exc:
-            sys.stderr.write(f"bench_stt: --beam-size: {exc}\n")
+            sys.stderr.write(f"bench_stt: {option}: {exc}\n")
             return 2
     if not synth.available():
         sys.stderr.write("bench_stt: espeak-ng is not installed (apt-get install espeak-ng)\n")
@@ -330,7 +367,13 @@ def main() -> int:
                 for noise, snr in (("clean", None), (f"{args.snr_db:g} dB", args.snr_db)):
                     name = f"{engine} emulator {noise}"
                     hyps = run_emulator(configs[engine], chosen, snr)
-                    out = {"hyps": hyps, "latencies": [], "decodes": [], "rtf": None}
+                    out = {
+                        "hyps": hyps,
+                        "latencies": [],
+                        "decodes": [],
+                        "rtf": None,
+                        "early": (None, None),
+                    }
                     results[name] = _row(chosen, out, model)
                     _print_row(name, results[name])
     load_after = _load()
@@ -347,6 +390,7 @@ def main() -> int:
         "endpointer_window_s": listen.vad_window_s,
         "vad_mode": listen.vad_mode,
         "whisper_beam": listen.beam_size,
+        "early_decode_s": listen.early_decode_s,
         "default_engine": listen.engine,
         "cpus": os.cpu_count(),
         "load_before": load_before,

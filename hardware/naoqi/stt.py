@@ -184,7 +184,7 @@ class Hearing:
             self._push(HeardPartial(now, event.text, person))
             return
         assert isinstance(event, Final)
-        self.latencies_s.append(event.endpoint_delay_s + event.decode_s)
+        self.latencies_s.append(event.latency_s)
         voice = prosody(np.frombuffer(event.audio, "<i2"), SAMPLE_RATE, t=now, person_id=person)
         if voice is not None:
             self._push(voice)

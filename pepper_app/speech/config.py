@@ -28,7 +28,10 @@ white noise at 10 dB SNR, and mode 2, in such noise heard for minutes, now and
 then misses the end of one and runs two sentences together); the recogniser also
 hears a short lead-in before each speech start (`stream.PREROLL_S`);
 utterances shorter than `min_speech_s` are dropped as noise, longer than
-`max_utterance_s` are cut. After the robot stops talking, `self_hearing_tail_s`
+`max_utterance_s` are cut. Whisper decodes an utterance once `early_decode_s`
+of silence follows it, while the endpointer is still making sure, and keeps
+that transcript if the person has not gone on (`stream` module; 0: decode only
+at the endpoint; at most `vad_window_s`). After the robot stops talking, `self_hearing_tail_s`
 more of audio is ignored (echo, the end of its own sentence). `second_pass`
 runs pocketsphinx's second decoding pass when an utterance ends: off by default,
 since it multiplies the end-of-speech -> transcript latency for a small gain.
@@ -76,6 +79,7 @@ class ListenConfig:
     max_utterance_s: float = 20.0
     self_hearing_tail_s: float = 0.4
     partial_every_s: float = 0.3
+    early_decode_s: float = 0.09
     second_pass: bool = False
 
     def validate(self) -> None:
@@ -97,5 +101,6 @@ class ListenConfig:
         check_range(WHERE, "max_utterance_s", self.max_utterance_s, 1.0, 120.0)
         check_range(WHERE, "self_hearing_tail_s", self.self_hearing_tail_s, 0.0, 10.0)
         check_range(WHERE, "partial_every_s", self.partial_every_s, 0.05, 10.0)
+        check_range(WHERE, "early_decode_s", self.early_decode_s, 0.0, self.vad_window_s)
         if not self.language.strip():
             raise ConfigError(WHERE, "language", self.language, "a language code such as 'en'")

@@ -19,8 +19,11 @@ prevent that. The log-mel spectrogram is computed on the padded audio, so its
 normalisation (relative to the loudest frame) is Whisper's own.
 
 Partials: Whisper has no running hypothesis, so `partial()` decodes the audio
-heard so far once at least `PARTIAL_EVERY_S` more has arrived (cheap: the window
-is short), and returns the last one in between.
+heard so far once at least `PARTIAL_EVERY_S` more has arrived, greedily (a
+partial is only shown; a beam there would keep the listening thread busy while
+the person speaks and delay the end of their utterance), and returns the last
+one in between. `decode_pcm` (the stream's early decode) and `finish()` use the
+beam.
 
 Confidence is the geometric mean probability of the generated tokens; a window
 the model calls silence (no-speech probability over `NO_SPEECH`, tokens under
@@ -97,6 +100,7 @@ class FasterWhisperRecogniser(Recogniser):
     """
 
     engine = "whisper"
+    speculative = True
 
     def __init__(
         self,
@@ -164,8 +168,14 @@ class FasterWhisperRecogniser(Recogniser):
             self._partial_at = self._bytes
             pcm = b"".join(self._chunks)
             audio = np.frombuffer(pcm, "<i2").astype(np.float32) / 32768.0
-            self._partial = self.decode(audio[: int(WINDOW_S * SAMPLE_RATE)]).text
+            self._partial = self.decode(audio[: int(WINDOW_S * SAMPLE_RATE)], beam_size=1).text
         return self._partial
+
+    def decode_pcm(self, pcm: bytes) -> Transcript:
+        if not pcm:
+            return Transcript("", 0.0, self.engine)
+        audio = np.frombuffer(pcm, "<i2").astype(np.float32) / 32768.0
+        return self.decode(audio[: int(WINDOW_S * SAMPLE_RATE)])
 
     def finish(self) -> Transcript:
         pcm = b"".join(self._chunks)
@@ -175,8 +185,11 @@ class FasterWhisperRecogniser(Recogniser):
         audio = np.frombuffer(pcm, "<i2").astype(np.float32) / 32768.0
         return self.decode(audio[: int(WINDOW_S * SAMPLE_RATE)])
 
-    def decode(self, audio: np.ndarray) -> Transcript:
-        """Float samples in [-1, 1] at 16 kHz (at most 30 s) -> their transcript."""
+    def decode(self, audio: np.ndarray, beam_size: int | None = None) -> Transcript:
+        """Float samples in [-1, 1] at 16 kHz (at most 30 s) -> their transcript.
+
+        `beam_size` None: the recogniser's own.
+        """
         import ctranslate2
 
         seconds = len(audio) / SAMPLE_RATE
@@ -193,7 +206,7 @@ class FasterWhisperRecogniser(Recogniser):
         result = self._model.model.generate(
             encoded,
             [self._prompt],
-            beam_size=self.beam_size,
+            beam_size=self.beam_size if beam_size is None else beam_size,
             length_penalty=0.0,
             max_length=limit,
             return_scores=True,

@@ -22,6 +22,23 @@ consonant ("could" heard as "of"), and Whisper, given a window that starts
 abruptly mid-noise, drops the first word. That lead-in goes to the recogniser
 only; `Final.audio` (what voice affect reads) stays the end-pointed speech.
 
+Early decoding: the endpointer needs most of its window of silence
+(`vad_window_s` x `vad_ratio`) to be sure speech has ended, and an engine that
+decodes the whole utterance at once (Whisper: `Recogniser.speculative`) would
+only start then. So once `early_decode_s` of unvoiced frames (the endpointer's
+own VAD, run beside it) follow speech, everything heard of the utterance so
+far, that pause included (a soft last syllable the VAD called unvoiced stays
+in), is decoded then (`Recogniser.decode_pcm`), while the endpointer is still
+making sure; if the endpointer then ends the utterance with no voiced frame
+since, that transcript is the `Final`'s and `finish()` is not run. A voiced
+frame throws the early transcript away (the person went on; its text is the
+next `Partial`), and the next pause decodes again. No partial is decoded while
+the person pauses or an early transcript stands: it would hear nothing new, and
+would hold up the end of the utterance.
+The early decode blocks the owning thread as `finish()` does; frames queue
+meanwhile (the robot's hearing queue holds seconds) and are end-pointed as soon
+as it returns.
+
 Times are seconds of audio since the listener was built or reset, so the same
 code runs on a live stream, a file and a benchmark.
 
@@ -57,7 +74,9 @@ class Final:
 
     `audio` is its PCM (for the voice prosody estimator); `endpoint_delay_s` is
     how much audio after the end of speech the endpointer needed to be sure;
-    `decode_s` the wall time `finish()` took once it was.
+    `decode_s` the wall time of the decode that gave the transcript, and
+    `decode_from_s` how much audio after the end of speech it began (the
+    endpoint delay for `finish()`, less for an early decode).
     """
 
     transcript: Transcript
@@ -66,6 +85,13 @@ class Final:
     audio: bytes
     endpoint_delay_s: float
     decode_s: float
+    decode_from_s: float | None = None
+
+    @property
+    def latency_s(self) -> float:
+        """End of speech -> transcript on a live stream, had no other work queued."""
+        began = self.endpoint_delay_s if self.decode_from_s is None else self.decode_from_s
+        return max(self.endpoint_delay_s, began + self.decode_s)
 
 
 Event = Partial | Final
@@ -83,12 +109,21 @@ class StreamListener:
         self._ps = import_pocketsphinx()
         self.recogniser = recogniser
         self.config = config
+        self._early_on = recogniser.speculative and config.early_decode_s > 0
+        self.early_decodes = 0
+        self.early_used = 0
         self.reset()
 
     def reset(self) -> None:
         """Forget any half-heard utterance and restart the clock at 0 (listening resumed)."""
         self._endpointer = self._new_endpointer()
+        self._vad = self._ps.Vad(mode=self.config.vad_mode, sample_rate=SAMPLE_RATE)
         self._frame_bytes = int(self._endpointer.frame_bytes)
+        self._frame_s = self._frame_bytes / BYTES_PER_SAMPLE / SAMPLE_RATE
+        self._heard = bytearray()
+        self._quiet_s = 0.0
+        self._early: tuple[Transcript, float, float] | None = None
+        self._went_on = ""
         self._pending = b""
         self._samples = 0
         self._recent = b""
@@ -136,13 +171,16 @@ class StreamListener:
             tail = self._endpointer.end_stream(self._pending)
             if tail:
                 self._speech(tail, events)
+            self._early = None
             self._end(events, self.position_s, delay_s=0.0)
         self._pending = b""
         return events
 
     def _frame(self, frame: bytes, events: list[Event]) -> None:
         self._samples += len(frame) // BYTES_PER_SAMPLE
-        if not self._in_speech:
+        if self._in_speech:
+            self._heard += frame
+        else:
             self._remember(frame)
         speech = self._endpointer.process(frame)
         if speech is None:
@@ -152,8 +190,10 @@ class StreamListener:
             self._start_s = float(self._endpointer.speech_start)
             self._utterance = []
             self._last_partial, self._last_partial_s = "", self._start_s
+            self._quiet_s, self._early, self._went_on = 0.0, None, ""
             self.recogniser.start()
-            lead = self._preroll()
+            lead, held = self._preroll()
+            self._heard = bytearray(lead + held)
             if lead:
                 self.recogniser.feed(lead)
             events.append(Partial("", self._start_s))
@@ -163,43 +203,76 @@ class StreamListener:
             end = float(self._endpointer.speech_end)
             self._end(events, end, delay_s=max(0.0, now - end))
         elif now - self._start_s >= self.config.max_utterance_s:
+            self._early = None
             self._end(events, now, delay_s=0.0)
             self._endpointer = self._new_endpointer()
+        elif self._early_on:
+            self._maybe_decode_early(frame)
+
+    def _maybe_decode_early(self, frame: bytes) -> None:
+        """Track the pause after the last voiced frame; decode once it is `early_decode_s` long."""
+        if self._vad.is_speech(frame):
+            self._quiet_s = 0.0
+            if self._early is not None:
+                self._went_on, self._early = self._early[0].text, None
+            return
+        self._quiet_s += self._frame_s
+        if self._early is None and self._quiet_s >= self.config.early_decode_s - 1e-9:
+            began = time.perf_counter()
+            transcript = self.recogniser.decode_pcm(bytes(self._heard))
+            self._early = (transcript, time.perf_counter() - began, self._quiet_s)
+            self.early_decodes += 1
 
     def _remember(self, frame: bytes) -> None:
         """Keep the last audio heard outside speech (the endpointer's window and `PREROLL_S`)."""
         keep = int((PREROLL_S + self.config.vad_window_s) * SAMPLE_RATE) * BYTES_PER_SAMPLE
         self._recent = (self._recent + frame)[-keep - len(frame) :]
 
-    def _preroll(self) -> bytes:
-        """The `PREROLL_S` of remembered audio just before the speech start."""
+    def _preroll(self) -> tuple[bytes, bytes]:
+        """The `PREROLL_S` of remembered audio before the speech start, and the audio since."""
         recent_start_s = self.position_s - len(self._recent) / BYTES_PER_SAMPLE / SAMPLE_RATE
         begin_s = max(recent_start_s, self._start_s - PREROLL_S)
         first = round((begin_s - recent_start_s) * SAMPLE_RATE) * BYTES_PER_SAMPLE
         last = round((self._start_s - recent_start_s) * SAMPLE_RATE) * BYTES_PER_SAMPLE
-        self._recent, lead = b"", self._recent[max(0, first) : max(0, last)]
-        return lead
+        recent, self._recent = self._recent, b""
+        return recent[max(0, first) : max(0, last)], recent[max(0, last) :]
 
     def _speech(self, pcm: bytes, events: list[Event]) -> None:
         self._utterance.append(pcm)
         self.recogniser.feed(pcm)
         now = self.position_s
-        if now - self._last_partial_s >= self.config.partial_every_s:
+        if self._went_on:
             self._last_partial_s = now
-            text = self.recogniser.partial()
-            if text and text != self._last_partial:
-                self._last_partial = text
-                events.append(Partial(text, self._start_s))
+            self._say_partial(self._went_on, events)
+            self._went_on = ""
+        elif self._quiet_s or self._early is not None:
+            return
+        elif now - self._last_partial_s >= self.config.partial_every_s:
+            self._last_partial_s = now
+            self._say_partial(self.recogniser.partial(), events)
+
+    def _say_partial(self, text: str, events: list[Event]) -> None:
+        if text and text != self._last_partial:
+            self._last_partial = text
+            events.append(Partial(text, self._start_s))
 
     def _end(self, events: list[Event], end_s: float, delay_s: float) -> None:
         self._in_speech = False
         audio = b"".join(self._utterance)
-        self._utterance = []
-        began = time.perf_counter()
-        transcript = self.recogniser.finish()
-        decode_s = time.perf_counter() - began
+        self._utterance, self._heard = [], bytearray()
+        early, self._early = self._early, None
+        if early is not None:
+            transcript, decode_s, decode_from_s = early
+            self.recogniser.start()
+            self.early_used += 1
+        else:
+            began = time.perf_counter()
+            transcript = self.recogniser.finish()
+            decode_s, decode_from_s = time.perf_counter() - began, delay_s
         if end_s - self._start_s < self.config.min_speech_s:
             self.dropped_short += 1
             return
         self.utterances += 1
-        events.append(Final(transcript, self._start_s, end_s, audio, delay_s, decode_s))
+        events.append(
+            Final(transcript, self._start_s, end_s, audio, delay_s, decode_s, decode_from_s)
+        )

@@ -29,6 +29,11 @@ class Recogniser(ABC):
     """
 
     engine: str = ""
+    speculative: bool = False
+    """Whether `finish()` decodes the whole utterance at once, so that decoding it
+    early (`decode_pcm`, while the endpointer is still making sure the person has
+    stopped) saves the person time; streaming engines, whose `finish()` is cheap,
+    leave it False."""
 
     @abstractmethod
     def start(self) -> None:
@@ -45,6 +50,14 @@ class Recogniser(ABC):
     @abstractmethod
     def finish(self) -> Transcript:
         """End the utterance and return its transcript (text "" when nothing was heard)."""
+
+    def decode_pcm(self, pcm: bytes) -> Transcript:
+        """This audio's transcript, leaving the utterance being fed untouched.
+
+        Raises:
+            NotImplementedError: the engine is not `speculative`.
+        """
+        raise NotImplementedError(f"{self.engine or type(self).__name__} decodes only at finish()")
 
     def transcribe(self, pcm: bytes) -> Transcript:
         """A whole utterance at once."""

@@ -245,6 +245,109 @@ def test_the_recogniser_also_hears_the_lead_in_before_the_speech_start(
     assert heard[lead:] == final.audio
 
 
+class _EarlyTape(_Tape):
+    """A `_Tape` that decodes early: each `decode_pcm` is recorded, and answered by its length."""
+
+    speculative = True
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.early: list[bytes] = []
+        self.calls: list[str] = []
+
+    def partial(self) -> str:
+        self.calls.append("partial")
+        return f"partial {len(self.heard)}"
+
+    def decode_pcm(self, pcm: bytes) -> Transcript:
+        self.calls.append("early")
+        self.early.append(pcm)
+        return Transcript(f"early {len(pcm)}", 0.9, self.engine)
+
+
+def _events(listener: StreamListener, pcm: bytes) -> list[Partial | Final]:
+    events = []
+    for offset in range(0, len(pcm), 5440):
+        events += listener.feed(pcm[offset : offset + 5440])
+    return events + listener.flush()
+
+
+def _stream(listener: StreamListener, pcm: bytes) -> list[Final]:
+    return [e for e in _events(listener, pcm) if isinstance(e, Final)]
+
+
+def test_an_early_decode_is_the_final_when_the_person_has_stopped(
+    speech: dict[str, bytes],
+) -> None:
+    sentence = SENTENCES[0]
+    pcm = bytes(32000) + speech[sentence] + bytes(32000)
+    tape = _EarlyTape()
+    listener = StreamListener(tape, ListenConfig())
+    (final,) = _stream(listener, pcm)
+    assert tape.utterances == [], "finish() ran although the early decode stood"
+    # Pauses inside the sentence may decode early too; the last decode is the one that stood.
+    early = tape.early[-1]
+    assert final.transcript.text == f"early {len(early)}"
+    assert listener.early_used == 1 and listener.early_decodes == len(tape.early)
+    # The early decode heard what finish() would have (the lead-in and the utterance, to
+    # within one endpointer frame at its end), and the pause it waited for.
+    lead = round(PREROLL_S * 16000) * 2
+    begin = round((final.start_s - PREROLL_S) * 16000) * 2
+    assert early == pcm[begin : begin + len(early)]
+    pause = round(ListenConfig().early_decode_s * 16000) * 2
+    assert abs(len(early) - (lead + len(final.audio) + pause)) <= 960
+    assert final.decode_from_s is not None
+    assert final.decode_from_s < final.endpoint_delay_s
+    assert final.latency_s == max(final.endpoint_delay_s, final.decode_from_s + final.decode_s)
+
+
+def _voiced(pcm: bytes) -> bytes:
+    """`pcm` without the silence before its first and after its last loud sample."""
+    loud = np.flatnonzero(np.abs(np.frombuffer(pcm, "<i2").astype(np.int32)) > 500)
+    return pcm[2 * int(loud[0]) : 2 * int(loud[-1]) + 2]
+
+
+def test_speech_after_a_pause_throws_the_early_decode_away(speech: dict[str, bytes]) -> None:
+    pause = bytes(round(0.15 * 16000) * 2)  # past early_decode_s, short of the endpoint
+    first, second = (_voiced(speech[s]) for s in SENTENCES[:2])
+    pcm = bytes(32000) + first + pause + second + bytes(32000)
+    tape = _EarlyTape()
+    listener = StreamListener(tape, ListenConfig(partial_every_s=0.05))
+    events = _events(listener, pcm)
+    (final,) = [e for e in events if isinstance(e, Final)]
+    assert len(tape.early) >= 2 and listener.early_used == 1
+    assert final.transcript.text == f"early {len(tape.early[-1])}"
+    assert len(tape.early[-1]) > len(first) + len(second), "the used decode missed words"
+    # What the thrown-away decode heard is shown as the hypothesis so far.
+    partials = [e.text for e in events if isinstance(e, Partial)]
+    assert f"early {len(tape.early[0])}" in partials
+    # No partial is decoded once the pause that ended the utterance was decoded.
+    assert tape.calls[-1] == "early" and "partial" in tape.calls
+
+
+def test_early_decoding_is_off_at_zero_and_for_streaming_engines(speech: dict[str, bytes]) -> None:
+    pcm = bytes(32000) + speech[SENTENCES[0]] + bytes(32000)
+    tape = _EarlyTape()
+    listener = StreamListener(tape, ListenConfig(early_decode_s=0.0))
+    (final,) = _stream(listener, pcm)
+    assert (
+        tape.early == []
+        and len(tape.utterances) == 1
+        and final.decode_from_s == final.endpoint_delay_s
+    )
+    streaming = _Tape()
+    listener = StreamListener(streaming, ListenConfig())
+    _stream(listener, pcm)
+    assert listener.early_decodes == 0 and len(streaming.utterances) == 1
+
+
+def test_an_early_decode_window_past_the_endpointer_window_is_a_config_error() -> None:
+    with pytest.raises(ConfigError, match="early_decode_s"):
+        ListenConfig(early_decode_s=0.5).validate()
+    with pytest.raises(ConfigError, match="early_decode_s"):
+        ListenConfig(early_decode_s=-0.1).validate()
+
+
 def test_a_click_shorter_than_min_speech_is_not_an_utterance() -> None:
     rng = np.random.default_rng(0)
     click = (rng.normal(0, 8000, 1600)).astype("<i2").tobytes()  # 0.1 s of noise
@@ -417,6 +520,7 @@ def test_whisper_hears_nothing_in_silence_and_streams_through_the_endpointer(
     finals = [e for e in events if isinstance(e, Final)]
     assert len(finals) == 1 and finals[0].transcript.engine == "whisper"
     assert word_error_rate([(sentence, finals[0].transcript.text)]) <= 0.2, finals
+    assert listener.early_used == 1, "the utterance was not decoded while the endpointer waited"
 
 
 def test_a_missing_whisper_package_or_model_is_a_config_error_naming_what_to_install(
