@@ -2,14 +2,15 @@
 
     python benchmarks/bench_stt.py [--seed 0] [--snr-db 10] [--voices bench,persona]
         [--engines whisper,pocketsphinx,pocketsphinx-domain] [--emulator / --no-emulator]
-        [--whisper DIR] [--vosk DIR]
+        [--whisper DIR] [--vosk DIR] [--beam-size N] [--early-decode-s S] [--long | --dev]
 
 Sentences are held out of every text the project ships (the domain LM's text, the
 dialogue corpus, the utterance bank, the clear lines: `test_speech` checks that
 none shares a 4-gram with them): tests/pepper_app/speech/held_out_sentences.txt
-and extra_held_out_sentences.txt. `--dev` runs the 20 sentences of
-dev_sentences.txt instead, for tuning the listening path: their rows say "dev" and
-are never the figures to report. Each is rendered by espeak-ng in each voice:
+and extra_held_out_sentences.txt; `--long` runs long_held_out_sentences.txt
+instead (5-6 s each, the longest utterances the latency target names). `--dev`
+runs the 20 sentences of dev_sentences.txt, for tuning the listening path: their
+rows say "dev" and are never the figures to report. Each is rendered by espeak-ng in each voice:
 "bench" (`-v en-us -s 150`) and the five persona voices the simulator speaks in
 (`synth.voice_for(persona, 0)`), with 0.5 s of silence around it, clean and with
 seeded white noise at `--snr-db` below the speech's mean power. Each clip is
@@ -71,6 +72,7 @@ SPEECH_DIR = Path(__file__).parents[1] / "tests/pepper_app/speech"
 HELD_OUT = SPEECH_DIR / "held_out_sentences.txt"
 DEV = SPEECH_DIR / "dev_sentences.txt"
 EXTRA_FILE = SPEECH_DIR / "extra_held_out_sentences.txt"
+LONG = SPEECH_DIR / "long_held_out_sentences.txt"
 
 
 def _sentences(path: Path) -> tuple[str, ...]:
@@ -281,6 +283,11 @@ def main() -> int:
         "0: off)",
     )
     parser.add_argument(
+        "--long",
+        action="store_true",
+        help="the held-out sentences of 5-6 s (the latency target's longest) instead",
+    )
+    parser.add_argument(
         "--dev", action="store_true", help="the dev sentences (for tuning) instead of the held-out"
     )
     args = parser.parse_args()
@@ -314,8 +321,15 @@ def main() -> int:
     import torch
 
     torch.set_num_threads(1)
-    chosen = list(_sentences(DEV)) if args.dev else [*_sentences(HELD_OUT), *EXTRA]
-    kind = "dev (tuning)" if args.dev else "held-out"
+    if args.dev and args.long:
+        sys.stderr.write("bench_stt: --dev and --long are two sentence sets: choose one\n")
+        return 2
+    if args.dev:
+        chosen, kind = list(_sentences(DEV)), "dev (tuning)"
+    elif args.long:
+        chosen, kind = list(_sentences(LONG)), "held-out, 5-6 s"
+    else:
+        chosen, kind = [*_sentences(HELD_OUT), *EXTRA], "held-out"
     load_before = _load()
     print(f"load average (1, 5, 15 min) before: {load_before} on {os.cpu_count()} CPUs")
     t0 = time.perf_counter()

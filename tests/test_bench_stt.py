@@ -18,6 +18,7 @@ BENCH = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_stt.py"
         (["--beam-size", "17"], "--beam-size: [listen]: field 'beam_size' = 17"),
         (["--early-decode-s", "0.4"], "--early-decode-s: [listen]: field 'early_decode_s' = 0.4"),
         (["--voices", "choir"], "unknown or no voices/engines ['choir']"),
+        (["--dev", "--long"], "--dev and --long are two sentence sets"),
     ],
 )
 def test_bad_arguments_are_refused_on_one_line(argv: list[str], message: str) -> None:

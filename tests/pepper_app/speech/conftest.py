@@ -18,6 +18,8 @@ from pepper_app.speech import synth
 
 HELD_OUT_FILE = Path(__file__).with_name("held_out_sentences.txt")
 EXTRA_HELD_OUT_FILE = Path(__file__).with_name("extra_held_out_sentences.txt")
+LONG_HELD_OUT_FILE = Path(__file__).with_name("long_held_out_sentences.txt")
+"""Held-out sentences of 5-6 s (the latency target's longest utterances)."""
 DEV_FILE = Path(__file__).with_name("dev_sentences.txt")
 """Sentences for tuning the listening path (never reported as held out)."""
 

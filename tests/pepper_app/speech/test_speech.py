@@ -30,6 +30,7 @@ from tests.pepper_app.speech.conftest import (
     DEV_FILE,
     EXTRA_HELD_OUT_FILE,
     HELD_OUT_FILE,
+    LONG_HELD_OUT_FILE,
     SENTENCES,
     sentences_of,
 )
@@ -124,7 +125,9 @@ def _shipped_texts() -> list[str]:
     return domain_texts() + [row["text"] for row in clear["lines"]]
 
 
-@pytest.mark.parametrize("path", [HELD_OUT_FILE, EXTRA_HELD_OUT_FILE, DEV_FILE], ids=str)
+@pytest.mark.parametrize(
+    "path", [HELD_OUT_FILE, EXTRA_HELD_OUT_FILE, LONG_HELD_OUT_FILE, DEV_FILE], ids=str
+)
 def test_benchmark_sentences_share_no_4_gram_with_any_shipped_text(path: Path) -> None:
     sentences = sentences_of(path)
     assert len(sentences) >= 10 and len(set(sentences)) == len(sentences)
@@ -140,7 +143,11 @@ def test_benchmark_sentences_share_no_4_gram_with_any_shipped_text(path: Path) -
 
 
 def test_the_dev_sentences_share_no_4_gram_with_the_held_out_ones() -> None:
-    held_out = sentences_of(HELD_OUT_FILE) + sentences_of(EXTRA_HELD_OUT_FILE)
+    held_out = [
+        *sentences_of(HELD_OUT_FILE),
+        *sentences_of(EXTRA_HELD_OUT_FILE),
+        *sentences_of(LONG_HELD_OUT_FILE),
+    ]
     reported = set().union(*map(_shingles, held_out))
     for sentence in sentences_of(DEV_FILE):
         assert not _shingles(sentence) & reported, sentence
