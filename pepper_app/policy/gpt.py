@@ -5,10 +5,9 @@ KL that PPO measures against the reference model is honest; the pad logit is
 masked so pad is never produced. A response stops at eos or a line break (the LM
 starting the next turn) and is cut after its last complete sentence. With
 `candidates` > 1, several responses are sampled in one batch and the one with
-the highest predicted reward is spoken: the global reward model's (an injected
-scorer; by default the MiniLM one), and, once this user has reacted often
-enough, blended with their own predicted reaction (`pepper_app.policy.preference`)
-by the trust that model has earned predicting them. The
+the highest predicted reward is spoken: this user's own predicted reaction
+(`pepper_app.policy.preference`) once they have reacted often enough, the global
+reward model (an injected scorer; by default the MiniLM one) until then. The
 coherence term (`pepper_app.policy.coherence`, `[policy]` weights) is added to
 that prediction for the ranking only: relevance to the utterance, congruence with
 the person's emotion, fluency under this LM; for a person in distress it also
@@ -700,15 +699,9 @@ class GptPolicy(Policy):
         choice = 0
         by_preference = False
         scores: list[float] | None = None
-        trust = 0.0
         if len(texts) > 1 and self.preference is not None and self.preference.ready:
             with self._lock:
-                theirs = self.preference.predict(texts)
-                trust = 1.0 if self.scorer is None else self.preference.trust
-            if self.scorer is not None and trust < 1.0:
-                overall = [float(s) for s in self.scorer(texts)]
-                theirs = [(1 - trust) * g + trust * u for g, u in zip(overall, theirs, strict=True)]
-            scores = theirs
+                scores = self.preference.predict(texts)
             by_preference = True
         elif self.scorer is not None:
             scores = [float(s) for s in self.scorer(texts)]
@@ -753,7 +746,6 @@ class GptPolicy(Policy):
                 "candidates": float(len(texts)),
                 "prompt_tokens": float(len(ids)),
                 "ranked_by_preference": float(by_preference),
-                "preference_trust": trust,
                 "coherence_late": float(late),
             },
             alternatives=alternatives,

@@ -19,20 +19,7 @@ the embedding matter to a person is learnt from their reactions alone
 function of the embedding alone and that `pepper_app.policy` never imports the
 simulator). It is solved in closed form from sufficient statistics (n, sums,
 X^T X, X^T y): an update is O(d^2), nothing is replayed, and the state saved per
-user is just those statistics.
-
-Trust: a ridge fit to a few noisy reactions always prefers some candidate, even
-when the reactions say nothing about what was said, and ranking by it alone
-then only adds variance (a learner handed shuffled rewards did worse than the
-global ranking). So the model keeps its own track record: each reaction is
-first predicted (prequentially, by the model of the reactions before it), and
-`trust` is the correlation of those predictions with the reactions that
-followed, floored at 0 and shrunk toward 0 over the first `TRUST_PRIOR`
-predictions. The policy ranks by (1 - trust) x the global reward + trust x this
-model's prediction: a person whose reactions follow what was said moves the
-ranking toward their taste as fast as the model earns it, and one whose
-reactions do not leaves the global ranking as it was. The track record is saved
-with the statistics. A model saved under another feature version is
+user is just those statistics. A model saved under another feature version is
 ignored with a warning (the user's taste is learnt afresh); the measured gain
 of the ranking is in README.md ("Personalisation") and CHANGELOG.md.
 """
@@ -59,9 +46,6 @@ MIN_SAMPLES = 6
 RIDGE = 1.0
 EMBED_SCALE = 1.0
 FEATURES_VERSION = 3
-TRUST_PRIOR = 10.0
-"""Prequential predictions after which the track record counts half (see `trust`)."""
-MIN_TRACK = 3
 
 
 class PreferenceModel:
@@ -92,7 +76,6 @@ class PreferenceModel:
         self._xx: np.ndarray | None = None
         self._xy: np.ndarray | None = None
         self._w: np.ndarray | None = None
-        self._track = np.zeros(6)  # m, sum p, sum y, sum p^2, sum y^2, sum p*y
 
     @property
     def ready(self) -> bool:
@@ -115,37 +98,11 @@ class PreferenceModel:
             raise ValueError(f"embedder returned shape {emb.shape} for {len(texts)} texts")
         return EMBED_SCALE * emb
 
-    @property
-    def trust(self) -> float:
-        """How far to rank by this user's predictions rather than the global reward, in [0, 1].
-
-        The correlation of the model's prequential predictions with the
-        reactions that followed them (0 while fewer than `MIN_TRACK`, or when
-        either side has not varied), floored at 0, times m / (m + `TRUST_PRIOR`)
-        for m predictions.
-        """
-        m, sp, sy, spp, syy, spy = (float(v) for v in self._track)
-        if m < MIN_TRACK:
-            return 0.0
-        var_p, var_y = spp - sp * sp / m, syy - sy * sy / m
-        if var_p <= 1e-12 or var_y <= 1e-12:
-            return 0.0
-        r = (spy - sp * sy / m) / math.sqrt(var_p * var_y)
-        return max(0.0, min(1.0, r)) * m / (m + TRUST_PRIOR)
-
     def observe(self, text: str, score: float) -> None:
-        """Add one (response, reaction score) pair; non-finite scores are ignored.
-
-        Once `ready`, the reaction is first predicted from the ones before it,
-        for `trust`'s track record.
-        """
+        """Add one (response, reaction score) pair; non-finite scores are ignored."""
         if not text.strip() or not math.isfinite(score):
             return
         (x,) = self.features([text])
-        if self.ready:
-            w, mean_x, mean_y = self._weights()
-            p = float(mean_y + (x - mean_x) @ w)
-            self._track += (1.0, p, score, p * p, score * score, p * score)
         if self._xx is None:
             self._dim = x.shape[0]
             self._sum_x = np.zeros(self._dim)
@@ -186,7 +143,6 @@ class PreferenceModel:
             "version": np.array([FEATURES_VERSION], dtype=np.int64),
             "n": np.array([self.n], dtype=np.int64),
             "sum_y": np.array([self._sum_y]),
-            "track": self._track.copy(),
         }
         if self._xx is not None:
             assert self._sum_x is not None and self._xy is not None
@@ -240,9 +196,5 @@ class PreferenceModel:
                 )
             self._sum_x, self._xx, self._xy = data["sum_x"], data["xx"], data["xy"]
             self._dim = dim
-        if "track" in data:
-            if data["track"].shape != (6,) or not np.all(np.isfinite(data["track"])):
-                raise DataError(f"{path}: preference model's track record is not 6 finite numbers")
-            self._track = data["track"].astype(np.float64)
         self.n, self._sum_y = n, sum_y
         return True

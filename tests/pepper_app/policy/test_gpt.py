@@ -295,16 +295,13 @@ def _fake_embed(texts: Sequence[str]) -> np.ndarray:
     return np.array([[float("!" in t), len(t) / 10.0] for t in texts])
 
 
-def test_the_gpt_policy_ranks_by_preference_as_far_as_it_has_earned_trust(
-    tiny_dir: Path, tmp_path: Path
-) -> None:
+def test_the_gpt_policy_ranks_by_preference_once_ready(tiny_dir: Path, tmp_path: Path) -> None:
     lm = load_lm(tiny_dir, device="cpu")
     policy = GptPolicy(
         lm,
         seed=3,
         candidates=6,
-        # The global reward likes long responses; this person dislikes them.
-        scorer=lambda texts: [len(t) / 50.0 for t in texts],
+        scorer=lambda texts: [float(len(t)) for t in texts],
         users_dir=tmp_path / "users",
         embed=_fake_embed,
     )
@@ -312,14 +309,11 @@ def test_the_gpt_policy_ranks_by_preference_as_far_as_it_has_earned_trust(
     ctx = _ctx("I have a cat.", user="ann")
     first = policy.respond(ctx)
     assert first.extras["ranked_by_preference"] == 0.0
-
-    def react(turns: int) -> None:
-        for _ in range(turns):
-            response = policy.respond(ctx)
-            policy.learn(ctx, response, score=-len(response.text) / 50.0)
-
-    react(6)
-    assert policy.preference.ready and policy.preference.trust == 0.0
+    for i in range(6):
+        response = policy.respond(ctx)
+        # This person dislikes long responses: the shorter, the better.
+        policy.learn(ctx, response, score=-len(response.text) / 50.0 + 0.01 * i)
+    assert policy.preference.ready
     ranked: list[list[str]] = []
     predict = policy.preference.predict
 
@@ -328,34 +322,20 @@ def test_the_gpt_policy_ranks_by_preference_as_far_as_it_has_earned_trust(
         return predict(texts)
 
     policy.preference.predict = recording  # type: ignore[method-assign]
-    untrusted = policy.respond(ctx)
-    # Ready, but with no track record yet: the global ranking stands.
-    assert untrusted.extras["ranked_by_preference"] == 1.0
-    assert untrusted.extras["preference_trust"] == 0.0
-    assert len(untrusted.text) == max(len(t) for t in ranked[-1])
-    policy.preference.predict = predict  # type: ignore[method-assign]
-    react(16)
-    trust = policy.preference.trust
-    assert 0.5 < trust < 1.0  # its predictions have followed this person's reactions
-    policy.preference.predict = recording  # type: ignore[method-assign]
     picked = policy.respond(ctx)
-    assert picked.extras["preference_trust"] == pytest.approx(trust)
-    candidates = ranked[-1]
-    blended = [
-        (1 - trust) * len(t) / 50.0 + trust * p
-        for t, p in zip(candidates, predict(candidates), strict=True)
-    ]
-    assert picked.text == candidates[blended.index(max(blended))]
-    assert picked.predicted_reward == pytest.approx(max(blended))
-    # Trusted past a half, the person's taste outweighs the global reward's opposite one.
+    assert picked.extras["ranked_by_preference"] == 1.0
+    (candidates,) = ranked
+    predicted = predict(candidates)
+    assert picked.text == candidates[predicted.index(max(predicted))]
+    assert picked.predicted_reward == pytest.approx(max(predicted))
+    # The global scorer would have spoken the longest; this person's taste is the opposite.
     assert len(picked.text) == min(len(t) for t in candidates) or len(set(candidates)) == 1
     policy.save_user("ann")
     assert (tmp_path / "users" / user_slug("ann") / PREFERENCE_FILE).is_file()
     policy.load_user("bob")
-    assert not policy.preference.ready and policy.preference.trust == 0.0
+    assert not policy.preference.ready
     policy.load_user("ann")
-    assert policy.preference.ready and policy.preference.n == 22
-    assert policy.preference.trust == pytest.approx(trust)
+    assert policy.preference.ready and policy.preference.n == 6
 
 
 def test_for_user_copies_share_the_base_model_until_they_learn(

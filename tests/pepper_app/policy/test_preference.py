@@ -105,46 +105,6 @@ def test_save_and_load_round_trip(embed, tmp_path: Path) -> None:
     assert restored.n == 0 and not restored.ready
 
 
-def _reactions(taste: float, rng: np.random.Generator, shuffle: bool) -> PreferenceModel:
-    """30 reactions to calm and gushing replies by a person who likes calm ones by `taste`
-    (plus noise); with `shuffle`, the same scores handed over in a random order."""
-    texts = [*(CALM * 3)[:15], *(GUSHING * 3)[:15]]
-    order = rng.permutation(len(texts))
-    texts = [texts[i] for i in order]
-    scores = [(taste if t in CALM else -taste) + rng.normal(0.0, 0.1) for t in texts]
-    if shuffle:
-        scores = list(rng.permutation(scores))
-    model = PreferenceModel(_letters_embed)
-    for text, score in zip(texts, scores, strict=True):
-        model.observe(text, score)
-    return model
-
-
-def test_trust_is_earned_by_predicting_reactions_and_not_by_shuffled_ones() -> None:
-    rng = np.random.default_rng(0)
-    followed = [_reactions(0.2, rng, shuffle=False).trust for _ in range(10)]
-    shuffled = [_reactions(0.2, rng, shuffle=True).trust for _ in range(10)]
-    assert min(followed) > 0.2 and float(np.mean(followed)) > 0.3, followed
-    assert float(np.mean(shuffled)) < 0.1, shuffled
-    assert all(0.0 <= t <= 1.0 for t in followed + shuffled)
-    assert PreferenceModel(_letters_embed).trust == 0.0
-
-
-def test_the_track_record_is_saved_and_a_broken_one_is_a_data_error(tmp_path: Path) -> None:
-    model = _reactions(0.2, np.random.default_rng(1), shuffle=False)
-    model.save(tmp_path / "u")
-    restored = PreferenceModel(_letters_embed)
-    assert restored.load(tmp_path / "u")
-    assert restored.trust == pytest.approx(model.trust) and restored.trust > 0.2
-    from safetensors.numpy import load_file, save_file
-
-    data = load_file(str(tmp_path / "u" / PREFERENCE_FILE))
-    data["track"] = np.array([3.0, np.nan, 0.0, 0.0, 0.0, 0.0])
-    save_file(data, str(tmp_path / "u" / PREFERENCE_FILE))
-    with pytest.raises(DataError, match="track record"):
-        PreferenceModel(_letters_embed).load(tmp_path / "u")
-
-
 def test_a_broken_file_is_a_data_error(embed, tmp_path: Path) -> None:
     (tmp_path / PREFERENCE_FILE).write_bytes(b"not safetensors")
     with pytest.raises(DataError, match="unreadable preference model"):
