@@ -303,6 +303,9 @@ def main() -> int:
             f"{', '.join(VOICES)} ('persona': all five); engines {', '.join(ENGINES)}\n"
         )
         return 2
+    if args.dev and args.long:
+        sys.stderr.write("bench_stt: --dev and --long are two sentence sets: choose one\n")
+        return 2
     listen = ListenConfig()
     for option, field in (("--beam-size", "beam_size"), ("--early-decode-s", "early_decode_s")):
         value = getattr(args, field)
@@ -321,9 +324,6 @@ def main() -> int:
     import torch
 
     torch.set_num_threads(1)
-    if args.dev and args.long:
-        sys.stderr.write("bench_stt: --dev and --long are two sentence sets: choose one\n")
-        return 2
     if args.dev:
         chosen, kind = list(_sentences(DEV)), "dev (tuning)"
     elif args.long:

@@ -48,6 +48,7 @@ is thread-safe.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -120,8 +121,10 @@ class StreamListener:
         self._vad = self._ps.Vad(mode=self.config.vad_mode, sample_rate=SAMPLE_RATE)
         self._frame_bytes = int(self._endpointer.frame_bytes)
         self._frame_s = self._frame_bytes / BYTES_PER_SAMPLE / SAMPLE_RATE
+        # The whole frames of pause that make `early_decode_s`.
+        self._early_frames = math.ceil(self.config.early_decode_s / self._frame_s - 1e-9)
         self._heard = bytearray()
-        self._quiet_s = 0.0
+        self._quiet = 0
         self._early: tuple[Transcript, float, float] | None = None
         self._went_on = ""
         self._pending = b""
@@ -190,7 +193,7 @@ class StreamListener:
             self._start_s = float(self._endpointer.speech_start)
             self._utterance = []
             self._last_partial, self._last_partial_s = "", self._start_s
-            self._quiet_s, self._early, self._went_on = 0.0, None, ""
+            self._quiet, self._early, self._went_on = 0, None, ""
             self.recogniser.start()
             lead, held = self._preroll()
             self._heard = bytearray(lead + held)
@@ -212,15 +215,15 @@ class StreamListener:
     def _maybe_decode_early(self, frame: bytes) -> None:
         """Track the pause after the last voiced frame; decode once it is `early_decode_s` long."""
         if self._vad.is_speech(frame):
-            self._quiet_s = 0.0
+            self._quiet = 0
             if self._early is not None:
                 self._went_on, self._early = self._early[0].text, None
             return
-        self._quiet_s += self._frame_s
-        if self._early is None and self._quiet_s >= self.config.early_decode_s - 1e-9:
+        self._quiet += 1
+        if self._early is None and self._quiet >= self._early_frames:
             began = time.perf_counter()
             transcript = self.recogniser.decode_pcm(bytes(self._heard))
-            self._early = (transcript, time.perf_counter() - began, self._quiet_s)
+            self._early = (transcript, time.perf_counter() - began, self._quiet * self._frame_s)
             self.early_decodes += 1
 
     def _remember(self, frame: bytes) -> None:
@@ -245,7 +248,7 @@ class StreamListener:
             self._last_partial_s = now
             self._say_partial(self._went_on, events)
             self._went_on = ""
-        elif self._quiet_s or self._early is not None:
+        elif self._quiet or self._early is not None:
             return
         elif now - self._last_partial_s >= self.config.partial_every_s:
             self._last_partial_s = now
